@@ -1,0 +1,70 @@
+"""The ``hybrid-transport`` command line.
+
+Subcommands are small functions that parse their arguments and hand off to library code,
+so everything the CLI does is also reachable from Python.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+from hybrid_transport.benchmarks import BENCHMARKS
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    module = importlib.import_module(BENCHMARKS[args.benchmark])
+    result = module.run(args)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key:>28}: {value}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from hybrid_transport.demo import run_demo
+
+    run_demo(
+        object_name=args.object,
+        seed=args.seed,
+        seconds=args.seconds,
+        out_dir=args.out,
+        video=not args.no_video,
+    )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hybrid-transport", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    bench = sub.add_parser("bench", help="run a benchmark and print its figures")
+    bench_sub = bench.add_subparsers(dest="benchmark", required=True)
+    for name, module_path in BENCHMARKS.items():
+        module = importlib.import_module(module_path)
+        p = bench_sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        module.add_arguments(p)
+    bench.set_defaults(func=_cmd_bench)
+
+    demo = sub.add_parser("demo", help="render the scene and run a short random-policy episode")
+    demo.add_argument("--object", default="bar", help="catalog object name")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--seconds", type=float, default=4.0)
+    demo.add_argument("--out", default="results/demo")
+    demo.add_argument("--no-video", action="store_true")
+    demo.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
