@@ -1,3 +1,13 @@
-"""hybrid_transport: DeReCo decentralized cooperative transport with a shared whole-body IK layer."""
+"""hybrid_transport: DeReCo decentralized cooperative transport with a shared whole-body IK layer.
+
+Importing the package selects MuJoCo's OSMesa (CPU) rendering backend unless ``MUJOCO_GL``
+is already set: MuJoCo reads the variable when it is first imported, so this must happen
+before any ``import mujoco``. Set ``MUJOCO_GL=egl`` to render on a GPU instead.
+"""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 __version__ = "0.1.0"

@@ -1,0 +1,304 @@
+"""The object catalog: transportable objects described as data (``models/objects.toml``).
+
+An object is a union of convex pieces in its own frame (x along the long axis, z up,
+origin at the geometric centre) plus the two grasp points the robots go for. Concave
+objects (the L bar, the frame) are unions of several convex pieces. Prism-like pieces
+are turned into convex meshes at load time, so a user adds an object by writing a TOML
+table, never code. See the header of ``models/objects.toml`` for the piece types.
+
+Every piece's local frame is the centre of its bounding box. For the extruded pieces
+(``regular_prism``, ``semi_ellipse``, ``polygon_prism``) the cross-section lies in the
+local y-z plane and the extrusion runs along local x from ``-length/2`` to ``+length/2``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hybrid_transport.paths import models_dir
+
+SPLITS = ("seen", "unseen", "real")
+PIECE_TYPES = ("box", "cylinder", "regular_prism", "semi_ellipse", "polygon_prism")
+_PIECE_FIELDS = {
+    "box": {"size"},
+    "cylinder": {"radius", "length", "axis"},
+    "regular_prism": {"sides", "circumradius", "length"},
+    "semi_ellipse": {"semi_axes", "length", "segments"},
+    "polygon_prism": {"points", "length"},
+}
+_PLACEMENT_FIELDS = {"type", "pos", "euler"}
+_OBJECT_FIELDS = {"split", "description", "grasp_points", "pieces"}
+
+
+class CatalogError(ValueError):
+    """A catalog entry is malformed; the message names the entry and the field."""
+
+
+@dataclass(frozen=True)
+class Piece:
+    """One convex piece of an object.
+
+    ``kind`` is one of :data:`PIECE_TYPES`. Primitive pieces (box, cylinder) keep their
+    MuJoCo geom ``size``; extruded pieces carry ``vertices`` (local frame, (n, 3)) that
+    MuJoCo turns into a convex mesh.
+    """
+
+    kind: str
+    pos: np.ndarray
+    quat: np.ndarray  # (w, x, y, z)
+    mujoco_size: np.ndarray | None = None
+    vertices: np.ndarray | None = None
+    cylinder_axis: np.ndarray | None = None  # unit axis in the piece frame (cylinders only)
+
+    def lowest_point(self) -> float:
+        """Lowest z of the piece in the object frame (exact for every piece type)."""
+        rot = quat_to_matrix(self.quat)
+        if self.kind == "box":
+            corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T
+            points = corners * self.mujoco_size
+            return float((points @ rot.T)[:, 2].min() + self.pos[2])
+        if self.kind == "cylinder":
+            radius, half_length = self.mujoco_size[:2]
+            axis_world = rot @ self.cylinder_axis
+            az = abs(axis_world[2])
+            return float(self.pos[2] - half_length * az - radius * math.sqrt(max(0.0, 1 - az * az)))
+        return float((self.vertices @ rot.T)[:, 2].min() + self.pos[2])
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A catalog object: pieces, grasp points (robot 0 takes row 0, robot 1 row 1)."""
+
+    name: str
+    split: str
+    description: str
+    grasp_points: np.ndarray  # (2, 3) in the object frame
+    pieces: tuple[Piece, ...] = field(default_factory=tuple)
+
+    def lowest_point(self) -> float:
+        """Lowest z over all pieces in the object frame: the object rests at ``table - lowest``."""
+        return min(piece.lowest_point() for piece in self.pieces)
+
+
+def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = quat
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def euler_xyz_to_quat(euler: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) of intrinsic x-y-z Euler angles: q = q_x(rx) q_y(ry) q_z(rz)."""
+
+    def axis_quat(axis: int, angle: float) -> np.ndarray:
+        q = np.zeros(4)
+        q[0] = math.cos(angle / 2)
+        q[1 + axis] = math.sin(angle / 2)
+        return q
+
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for axis, angle in enumerate(euler):
+        q = quat_multiply(q, axis_quat(axis, float(angle)))
+    return q
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def _extrude(section_yz: np.ndarray, length: float) -> np.ndarray:
+    """Vertices of a cross-section (m, 2) in the y-z plane extruded along x, centred on its bounding box."""
+    lo, hi = section_yz.min(axis=0), section_yz.max(axis=0)
+    section = section_yz - (lo + hi) / 2
+    half = length / 2
+    front = np.column_stack([np.full(len(section), -half), section])
+    back = np.column_stack([np.full(len(section), half), section])
+    return np.vstack([front, back])
+
+
+def _regular_polygon(sides: int, circumradius: float) -> np.ndarray:
+    """Regular polygon in the y-z plane with one flat edge at the bottom."""
+    # Vertex k at angle -pi/2 + pi/sides + 2 pi k / sides: the bottom edge is horizontal.
+    angles = -math.pi / 2 + math.pi / sides + 2 * math.pi * np.arange(sides) / sides
+    return circumradius * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
+def _half_ellipse(a_y: float, b_z: float, segments: int) -> np.ndarray:
+    """Upper half of the ellipse (y/a)^2 + (z/b)^2 = 1, flat face on z = 0."""
+    angles = np.linspace(0.0, math.pi, segments + 1)
+    return np.column_stack([a_y * np.cos(angles), b_z * np.sin(angles)])
+
+
+def _is_convex_polygon(points: np.ndarray) -> bool:
+    """True if the closed polygon turns consistently one way (and has non-zero area)."""
+    d1 = np.roll(points, -1, axis=0) - points
+    d2 = np.roll(d1, -1, axis=0)
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    return bool(np.all(cross > 1e-12) or np.all(cross < -1e-12))
+
+
+class _EntryReader:
+    """Reads typed fields from one catalog entry, raising :class:`CatalogError` that names them."""
+
+    def __init__(self, object_name: str) -> None:
+        self.object_name = object_name
+
+    def fail(self, field_name: str, message: str) -> CatalogError:
+        return CatalogError(f"catalog object '{self.object_name}', field '{field_name}': {message}")
+
+    def positive(self, table: dict[str, Any], key: str, where: str) -> float:
+        if key not in table:
+            raise self.fail(f"{where}.{key}", "missing")
+        value = table[key]
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+            raise self.fail(f"{where}.{key}", f"must be a positive number, got {value!r}")
+        return float(value)
+
+    def vector(self, table: dict[str, Any], key: str, where: str, length: int, positive: bool = False) -> np.ndarray:
+        if key not in table:
+            raise self.fail(f"{where}.{key}", "missing")
+        value = table[key]
+        ok = isinstance(value, list) and len(value) == length
+        ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        if not ok:
+            raise self.fail(f"{where}.{key}", f"must be a list of {length} numbers, got {value!r}")
+        array = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(array)):
+            raise self.fail(f"{where}.{key}", f"must be finite, got {value!r}")
+        if positive and np.any(array <= 0):
+            raise self.fail(f"{where}.{key}", f"every entry must be positive, got {value!r}")
+        return array
+
+    def integer(self, table: dict[str, Any], key: str, where: str, minimum: int) -> int:
+        if key not in table:
+            raise self.fail(f"{where}.{key}", "missing")
+        value = table[key]
+        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+            raise self.fail(f"{where}.{key}", f"must be an integer >= {minimum}, got {value!r}")
+        return value
+
+
+def _parse_piece(reader: _EntryReader, table: Any, where: str) -> Piece:
+    if not isinstance(table, dict):
+        raise reader.fail(where, f"must be a table, got {table!r}")
+    kind = table.get("type")
+    if kind not in PIECE_TYPES:
+        raise reader.fail(f"{where}.type", f"unknown geometry type {kind!r}; allowed: {', '.join(PIECE_TYPES)}")
+    unknown = set(table) - _PIECE_FIELDS[kind] - _PLACEMENT_FIELDS
+    if unknown:
+        allowed = sorted(_PIECE_FIELDS[kind] | _PLACEMENT_FIELDS)
+        raise reader.fail(f"{where}.{sorted(unknown)[0]}", f"unknown field for a {kind}; allowed: {', '.join(allowed)}")
+    pos = reader.vector(table, "pos", where, 3) if "pos" in table else np.zeros(3)
+    euler = reader.vector(table, "euler", where, 3) if "euler" in table else np.zeros(3)
+    quat = euler_xyz_to_quat(euler)
+
+    if kind == "box":
+        size = reader.vector(table, "size", where, 3, positive=True)
+        return Piece(kind, pos, quat, mujoco_size=size / 2)
+    if kind == "cylinder":
+        radius = reader.positive(table, "radius", where)
+        length = reader.positive(table, "length", where)
+        axis_name = table.get("axis", "z")
+        if axis_name not in ("x", "y", "z"):
+            raise reader.fail(f"{where}.axis", f"must be 'x', 'y' or 'z', got {axis_name!r}")
+        # MuJoCo cylinders run along their local z; rotate z onto the requested axis.
+        if axis_name == "x":
+            align = np.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])
+        elif axis_name == "y":
+            align = np.array([math.cos(math.pi / 4), -math.sin(math.pi / 4), 0.0, 0.0])
+        else:
+            align = np.array([1.0, 0.0, 0.0, 0.0])
+        return Piece(
+            kind,
+            pos,
+            quat_multiply(quat, align),
+            mujoco_size=np.array([radius, length / 2, 0.0]),
+            cylinder_axis=np.array([0.0, 0.0, 1.0]),
+        )
+
+    length = reader.positive(table, "length", where)
+    if kind == "regular_prism":
+        sides = reader.integer(table, "sides", where, minimum=3)
+        section = _regular_polygon(sides, reader.positive(table, "circumradius", where))
+    elif kind == "semi_ellipse":
+        semi_axes = reader.vector(table, "semi_axes", where, 2, positive=True)
+        segments = reader.integer(table, "segments", where, minimum=4)
+        section = _half_ellipse(semi_axes[0], semi_axes[1], segments)
+    else:
+        points = table.get("points")
+        if not isinstance(points, list) or len(points) < 3:
+            raise reader.fail(f"{where}.points", "must be a list of at least 3 [y, z] pairs")
+        section = np.array([reader.vector({"p": p}, "p", f"{where}.points", 2) for p in points])
+        if not _is_convex_polygon(section):
+            raise reader.fail(f"{where}.points", "must form a convex polygon (split concave shapes into pieces)")
+    return Piece(kind, pos, quat, vertices=_extrude(section, length))
+
+
+def parse_object(name: str, table: Any) -> ObjectSpec:
+    """Validate one catalog entry and build its :class:`ObjectSpec`."""
+    reader = _EntryReader(name)
+    if not isinstance(table, dict):
+        raise reader.fail("<entry>", f"must be a table, got {table!r}")
+    unknown = set(table) - _OBJECT_FIELDS
+    if unknown:
+        raise reader.fail(sorted(unknown)[0], f"unknown field; allowed: {', '.join(sorted(_OBJECT_FIELDS))}")
+    split = table.get("split")
+    if split not in SPLITS:
+        raise reader.fail("split", f"must be one of {', '.join(SPLITS)}, got {split!r}")
+    grasp = table.get("grasp_points")
+    if grasp is None:
+        raise reader.fail("grasp_points", "missing: give the two grasp locations [[x, y, z], [x, y, z]]")
+    if not isinstance(grasp, list) or len(grasp) != 2:
+        raise reader.fail("grasp_points", f"must hold exactly two [x, y, z] points, got {grasp!r}")
+    grasp_points = np.array([reader.vector({"p": g}, "p", f"grasp_points[{k}]", 3) for k, g in enumerate(grasp)])
+    pieces = table.get("pieces")
+    if not isinstance(pieces, list) or not pieces:
+        raise reader.fail("pieces", "must be a non-empty list of piece tables")
+    parsed = tuple(_parse_piece(reader, piece, f"pieces[{k}]") for k, piece in enumerate(pieces))
+    return ObjectSpec(
+        name=name,
+        split=split,
+        description=str(table.get("description", "")),
+        grasp_points=grasp_points,
+        pieces=parsed,
+    )
+
+
+def parse_catalog(document: dict[str, Any]) -> dict[str, ObjectSpec]:
+    """Validate a whole catalog document (the parsed TOML) into ``{name: ObjectSpec}``."""
+    objects = document.get("objects")
+    if not isinstance(objects, dict) or not objects:
+        raise CatalogError("catalog: expected a non-empty [objects] table")
+    return {name: parse_object(name, entry) for name, entry in objects.items()}
+
+
+def load_catalog(path: str | Path | None = None) -> dict[str, ObjectSpec]:
+    """Load and validate a catalog file (default: the shipped ``models/objects.toml``)."""
+    path = Path(path) if path is not None else models_dir() / "objects.toml"
+    with open(path, "rb") as handle:
+        try:
+            document = tomllib.load(handle)
+        except tomllib.TOMLDecodeError as error:
+            raise CatalogError(f"catalog {path}: not valid TOML: {error}") from error
+    return parse_catalog(document)

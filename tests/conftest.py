@@ -1,0 +1,24 @@
+"""Shared fixtures: the scene is compiled once per test session (it takes ~15 ms, but the catalog is parsed too)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from hybrid_transport.object_catalog import load_catalog  # noqa: E402
+from hybrid_transport.scene import SceneConfig, build_scene  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def catalog():
+    return load_catalog()
+
+
+@pytest.fixture(scope="session")
+def full_scene(catalog):
+    """A scene holding every catalog object (one is active at a time)."""
+    return build_scene(SceneConfig(objects=tuple(catalog)), catalog)
