@@ -15,7 +15,14 @@ from hybrid_transport.benchmarks import BENCHMARKS
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    # Import only the benchmark asked for: each pulls in its own heavy dependencies.
     module = importlib.import_module(BENCHMARKS[args.benchmark])
+    parser = argparse.ArgumentParser(
+        prog=f"hybrid-transport bench {args.benchmark}", description=(module.__doc__ or "").strip()
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    module.add_arguments(parser)
+    args = parser.parse_args(args.options)
     result = module.run(args)
     if args.json:
         print(json.dumps(result))
@@ -42,13 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hybrid-transport", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    bench = sub.add_parser("bench", help="run a benchmark and print its figures")
-    bench_sub = bench.add_subparsers(dest="benchmark", required=True)
-    for name, module_path in BENCHMARKS.items():
-        module = importlib.import_module(module_path)
-        p = bench_sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
-        p.add_argument("--json", action="store_true", help="print one JSON object")
-        module.add_arguments(p)
+    bench = sub.add_parser(
+        "bench",
+        help="run a benchmark and print its figures",
+        description="hybrid-transport bench NAME [--json] [options]; NAME --help lists a benchmark's options",
+    )
+    bench.add_argument("benchmark", choices=sorted(BENCHMARKS))
+    bench.add_argument("options", nargs=argparse.REMAINDER, help="the benchmark's own options, e.g. --json")
     bench.set_defaults(func=_cmd_bench)
 
     demo = sub.add_parser("demo", help="render the scene and run a short random-policy episode")

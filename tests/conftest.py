@@ -2,15 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-
-from hybrid_transport.object_catalog import load_catalog  # noqa: E402
-from hybrid_transport.scene import SceneConfig, build_scene  # noqa: E402
+from hybrid_transport.object_catalog import load_catalog
+from hybrid_transport.scene import SceneConfig, build_scene
 
 
 @pytest.fixture(scope="session")

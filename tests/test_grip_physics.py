@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from grasp_script import drive, grasp_and_lift
+from hybrid_transport.analytic_grasp import drive, grasp_and_lift
 from hybrid_transport.scene import EpisodeParams
 
 

@@ -1,4 +1,4 @@
-"""An open-loop, analytic grasp-and-lift script used by the physics tests.
+"""An open-loop, analytic grasp-and-lift script for physics checks (tests, benchmark, demo).
 
 It drives the robots' own actuators (integrated-velocity servos and the gripper motor)
 towards joint targets computed in closed form for this arm with the hand pointing down:
@@ -6,8 +6,9 @@ with ``arm_flex = f`` and ``wrist_flex = -pi - f`` the end-effector sits at
 
     x = base_x + 0.141 + 0.345 sin(-f),    z = 0.340 + arm_lift + 0.345 cos(f) - 0.19
 
-in the robot frame. It is independent of the kinematic layer on purpose: the tests that
-use it check physics, not the controllers.
+in the robot frame. It is independent of the kinematic layer and reads the simulator's
+state directly, so it is no controller (controllers live in ``controllers/`` and see only
+local observations); it exists to check that the physics admits the task.
 """
 
 from __future__ import annotations
