@@ -56,6 +56,20 @@ class Piece:
     vertices: np.ndarray | None = None
     cylinder_axis: np.ndarray | None = None  # unit axis in the piece frame (cylinders only)
 
+    def surface_points(self) -> np.ndarray:
+        """Points on the piece's hull in the object frame (exact corners; 64 per rim for cylinders)."""
+        rot = quat_to_matrix(self.quat)
+        if self.kind == "box":
+            local = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T * self.mujoco_size
+        elif self.kind == "cylinder":
+            radius, half_length = self.mujoco_size[:2]
+            angles = np.linspace(0, 2 * math.pi, 64, endpoint=False)
+            rim = np.column_stack([radius * np.cos(angles), radius * np.sin(angles)])
+            local = np.vstack([np.column_stack([rim, np.full(64, z)]) for z in (-half_length, half_length)])
+        else:
+            local = self.vertices
+        return local @ rot.T + self.pos
+
     def lowest_point(self) -> float:
         """Lowest z of the piece in the object frame (exact for every piece type)."""
         rot = quat_to_matrix(self.quat)
@@ -84,6 +98,11 @@ class ObjectSpec:
     def lowest_point(self) -> float:
         """Lowest z over all pieces in the object frame: the object rests at ``table - lowest``."""
         return min(piece.lowest_point() for piece in self.pieces)
+
+    def extents(self) -> np.ndarray:
+        """Axis-aligned bounding-box size (x, y, z) in the object frame."""
+        points = np.vstack([piece.surface_points() for piece in self.pieces])
+        return points.max(axis=0) - points.min(axis=0)
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:

@@ -16,7 +16,10 @@ the activation is the integrated position setpoint, as on the real robot's veloc
 interface); the gripper is one motor on a fixed tendon coupling the two fingers, so a
 positive control squeezes both fingers with equal force while letting the pair centre
 itself on the object. Ranges: base 0.22 m/s, 1.0 rad/s yaw, arm_lift 0.2 m/s,
-arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 20 N per finger.
+arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 20 N per finger. The servos' setpoints
+(activations) may run 0.1 m / 0.2 rad past the joint limits, like a naive velocity
+interface: without the safety filter a command that keeps pushing drives the joint into
+its hard stop (a measurable limit violation); the safety filter is what keeps it inside.
 -->
 <mujoco model="hsr_like">
   <compiler angle="radian" autolimits="true"/>
@@ -97,9 +100,9 @@ arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 20 N per finger.
     <intvelocity name="base_x_vel" joint="base_x" kp="4000" kv="600" ctrlrange="-0.22 0.22" actrange="-50 50"/>
     <intvelocity name="base_y_vel" joint="base_y" kp="4000" kv="600" ctrlrange="-0.22 0.22" actrange="-50 50"/>
     <intvelocity name="base_yaw_vel" joint="base_yaw" kp="800" kv="100" ctrlrange="-1.0 1.0" actrange="-100 100"/>
-    <intvelocity name="arm_lift_vel" joint="arm_lift_joint" kp="20000" kv="1000" ctrlrange="-0.2 0.2" actrange="0 0.69" forcerange="-1000 1000"/>
-    <intvelocity name="arm_flex_vel" joint="arm_flex_joint" kp="800" kv="40" ctrlrange="-1.2 1.2" actrange="-2.62 0" forcerange="-150 150"/>
-    <intvelocity name="wrist_flex_vel" joint="wrist_flex_joint" kp="200" kv="8" ctrlrange="-1.5 1.5" actrange="-1.92 1.22" forcerange="-40 40"/>
+    <intvelocity name="arm_lift_vel" joint="arm_lift_joint" kp="20000" kv="1000" ctrlrange="-0.2 0.2" actrange="-0.1 0.79" forcerange="-1000 1000"/>
+    <intvelocity name="arm_flex_vel" joint="arm_flex_joint" kp="800" kv="40" ctrlrange="-1.2 1.2" actrange="-2.82 0.2" forcerange="-150 150"/>
+    <intvelocity name="wrist_flex_vel" joint="wrist_flex_joint" kp="200" kv="8" ctrlrange="-1.5 1.5" actrange="-2.12 1.42" forcerange="-40 40"/>
     <motor name="gripper_motor" tendon="gripper_tendon" gear="-20" ctrlrange="-1 1"/>
   </actuator>
 

@@ -1,0 +1,98 @@
+"""Local observations, privileged information and the ternary force signal, computed for a batch.
+
+Robot i's local observation (27-D, the paper's order)::
+
+    [ a_{t-1} (6) | arm joints (3) | fingers closed (2) | goal vector (3) | object pose in ee frame (7) | force (6) ]
+
+* ``a_{t-1}``: the previous action as the controller sent it, in [-1, 1].
+* arm joints: ``arm_lift`` (m), ``arm_flex``, ``wrist_flex`` (rad).
+* fingers closed: 1 where a finger's opening is below ``finger_closed_below``, else 0.
+* goal vector: ``goal - object position``, expressed in the robot's base frame (base yaw), so that
+  the two robots, which face each other, see the task in the same way and can share a policy.
+* object pose: position of the object frame in the end-effector frame, ``R_ee^T (p_obj - p_ee)``, and
+  the relative orientation ``q_ee^{-1} * q_obj`` as a unit quaternion (w, x, y, z) with ``w >= 0``.
+* force: the ternary signal of each fingertip's 3-axis force sensor (left finger, then right), see
+  :func:`ternary_force`.
+
+Privileged information p (for the critic, and the teacher's actor): the object's shape one-hot over
+the training shapes (all zeros for a shape outside them), its mass (kg), friction coefficient and
+bounding-box extents (m).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+OBS_DIM = 27
+OBS_SLICES = {
+    "prev_action": slice(0, 6),
+    "arm_joints": slice(6, 9),
+    "fingers_closed": slice(9, 11),
+    "goal_vector": slice(11, 14),
+    "object_pos_in_ee": slice(14, 17),
+    "object_quat_in_ee": slice(17, 21),
+    "force_ternary": slice(21, 27),
+}
+
+
+def ternary_force(force: np.ndarray, previous: np.ndarray, threshold: float) -> np.ndarray:
+    """Discretize the change of force between consecutive control steps into {-1, 0, +1}.
+
+    ``s = sign(f_t - f_{t-1})`` where ``|f_t - f_{t-1}| > threshold``, else 0, per axis.
+    The force is the one a fingertip's sensor reports: the force the environment exerts on the
+    pad, in the fingertip site's frame (y is the finger's closing axis, pointing to the left
+    finger). Pressing an object onto the left pad therefore raises its y force: +1, then -1 on release.
+    """
+    delta = force - previous
+    return np.where(np.abs(delta) > threshold, np.sign(delta), 0.0)
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    out = q.copy()
+    out[..., 1:] *= -1
+    return out
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched Hamilton product of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Batched rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def relative_pose(ee_pos: np.ndarray, ee_quat: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray) -> np.ndarray:
+    """Object pose in the end-effector frame: position (3) and quaternion (4, w >= 0), batched."""
+    rot = quat_to_matrix(ee_quat)
+    pos = np.einsum("...ji,...j->...i", rot, obj_pos - ee_pos)
+    quat = quat_multiply(quat_conjugate(ee_quat), obj_quat)
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat = np.where(quat[..., :1] < 0, -quat, quat)
+    return np.concatenate([pos, quat], axis=-1)
+
+
+def yaw_rotate_into(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Express world vectors (..., 3) in frames rotated by ``yaw`` about z: ``R_z(yaw)^T v``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    x, y, z = np.moveaxis(vectors, -1, 0)
+    return np.stack([c * x + s * y, -s * x + c * y, z], axis=-1)

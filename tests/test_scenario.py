@@ -1,0 +1,81 @@
+"""Scenario files: the shipped ones load; malformed ones are refused before anything runs, naming the key."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import ScenarioError, load_scenario, parse_scenario
+
+SHIPPED = ["train", "eval_seen", "eval_unseen", "quickstart"]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenarios_load(name):
+    scenario = load_scenario(scenarios_dir() / f"{name}.toml")
+    assert scenario.name == name
+    assert scenario.episode_steps * scenario.sim.control_period == pytest.approx(scenario.task.episode_seconds)
+    assert set(scenario.objects.names) <= set(scenario.catalog)
+
+
+def test_training_scenario_is_the_papers():
+    scenario = load_scenario(scenarios_dir() / "train.toml")
+    assert scenario.objects.names == ("bar", "cylinder", "board")
+    assert scenario.randomization.mass == (0.2, 1.0)
+    assert scenario.randomization.friction == (0.5, 1.0)
+    assert scenario.randomization.table_height == (0.3, 0.6)
+    assert scenario.task.goal[2] == 0.8
+    assert scenario.task.success_radius == 0.1
+
+
+def _quickstart() -> dict:
+    with open(scenarios_dir() / "quickstart.toml", "rb") as handle:
+        return tomllib.load(handle)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(colour="red"), "'colour'"),
+        (lambda d: d["sim"].update(timestp=0.002), "'sim.timestp'"),
+        (lambda d: d["sim"].update(timestep=0.5), "'sim.timestep'"),
+        (lambda d: d["sim"].update(num_envs=0), "'sim.num_envs'"),
+        (lambda d: d["sim"].update(num_envs=2.5), "'sim.num_envs'"),
+        (lambda d: d["sim"].update(control_period=0.0123), "'sim.control_period'"),
+        (lambda d: d["objects"].update(names=["bar", "teapot"]), "teapot"),
+        (lambda d: d.setdefault("randomization", {}).update(mass=[1.0, 0.2]), "'randomization.mass'"),
+        (lambda d: d.setdefault("randomization", {}).update(friction=[0.5, 5.0]), "'randomization.friction'"),
+        (lambda d: d["safety_filter"].update(solver="cplex"), "'safety_filter.solver'"),
+        (lambda d: d["safety_filter"].update(enabled="yes"), "'safety_filter.enabled'"),
+        (lambda d: d["command_filters"]["chain"]["accel"].update(max_accel=-1.0), "'command_filters.chain'"),
+        (lambda d: d["task"].update(goal=[0.0, 0.4]), "'task.goal'"),
+        (lambda d: d["objects"].update(inline={"blob": {"split": "seen", "pieces": []}}), "'blob'"),
+    ],
+)
+def test_malformed_scenario_is_refused_naming_the_key(edit, message):
+    document = _quickstart()
+    edit(document)
+    with pytest.raises(ScenarioError) as error:
+        parse_scenario(document)
+    assert message in str(error.value)
+
+
+def test_inline_object_is_added_to_the_catalog():
+    document = _quickstart()
+    document["objects"]["inline"] = {
+        "wedge": {
+            "split": "unseen",
+            "grasp_points": [[-0.2, 0.0, 0.01], [0.2, 0.0, 0.01]],
+            "pieces": [{"type": "polygon_prism", "length": 0.5, "points": [[-0.03, 0], [0.03, 0], [0, 0.05]]}],
+        }
+    }
+    document["objects"]["names"] = ["wedge", "bar"]
+    scenario = parse_scenario(document)
+    assert scenario.catalog["wedge"].split == "unseen"
+
+
+def test_missing_file_is_refused(tmp_path):
+    with pytest.raises(ScenarioError, match="does not exist"):
+        load_scenario(tmp_path / "nope.toml")
