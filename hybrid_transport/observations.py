@@ -10,7 +10,12 @@ Robot i's local observation (27-D, the paper's order)::
 * goal vector: ``goal - object position``, expressed in the robot's base frame (base yaw), so that
   the two robots, which face each other, see the task in the same way and can share a policy.
 * object pose: position of the object frame in the end-effector frame, ``R_ee^T (p_obj - p_ee)``, and
-  the relative orientation ``q_ee^{-1} * q_obj`` as a unit quaternion (w, x, y, z) with ``w >= 0``.
+  the relative orientation ``q_ee^{-1} * q_obj,i`` as a unit quaternion (w, x, y, z). ``q_obj,i`` is the
+  object frame turned about its z axis by robot i's placement yaw (0 for robot 0, pi for robot 1), so
+  that both robots see their own end of the object the same way. A quaternion and its negative are
+  the same rotation; the sign is chosen in the hemisphere of the relative orientation at the home
+  pose (hand straight down over a level object), which keeps the observation continuous in the
+  whole working range (a flip would need a 90 degree turn away from it).
 * force: the ternary signal of each fingertip's 3-axis force sensor (left finger, then right), see
   :func:`ternary_force`.
 
@@ -48,7 +53,7 @@ def ternary_force(force: np.ndarray, previous: np.ndarray, threshold: float) -> 
 
 
 def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    out = q.copy()
+    out = np.array(q, dtype=float, copy=True)
     out[..., 1:] *= -1
     return out
 
@@ -81,14 +86,26 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def relative_pose(ee_pos: np.ndarray, ee_quat: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray) -> np.ndarray:
-    """Object pose in the end-effector frame: position (3) and quaternion (4, w >= 0), batched."""
+def relative_pose(
+    ee_pos: np.ndarray, ee_quat: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray, hemisphere: np.ndarray
+) -> np.ndarray:
+    """Object pose in the end-effector frame: position (3) and quaternion (4), batched.
+
+    The quaternion's sign is chosen so that its dot product with ``hemisphere`` is >= 0.
+    """
     rot = quat_to_matrix(ee_quat)
     pos = np.einsum("...ji,...j->...i", rot, obj_pos - ee_pos)
     quat = quat_multiply(quat_conjugate(ee_quat), obj_quat)
     quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
-    quat = np.where(quat[..., :1] < 0, -quat, quat)
+    quat = np.where(np.sum(quat * hemisphere, axis=-1, keepdims=True) < 0, -quat, quat)
     return np.concatenate([pos, quat], axis=-1)
+
+
+def yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) of rotations by ``yaw`` about z."""
+    yaw = np.asarray(yaw, dtype=float)
+    zeros = np.zeros_like(yaw)
+    return np.stack([np.cos(yaw / 2), zeros, zeros, np.sin(yaw / 2)], axis=-1)
 
 
 def yaw_rotate_into(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:

@@ -25,10 +25,14 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hybrid_transport.command_filters import CommandFilterChain
+from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
+
+if TYPE_CHECKING:
+    from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
 
 SEEN_SHAPES = ("bar", "cylinder", "board")
 
@@ -111,8 +115,10 @@ class ObservationSection:
 @dataclass(frozen=True)
 class SafetyFilterSection:
     enabled: bool = True
-    solver: str = "daqp"
-    #: extra options passed to the safety filter's configuration
+    solver: str = DEFAULT_SOLVER
+    #: keep the end-effector this far above the episode's table top (m); negative: no half-space limit
+    ee_above_table: float = field(default=0.015, metadata=_range(-1.0, 0.5))
+    #: further SafetyFilterConfig fields (twist_weight, joint_weight, max_acceleration, position_gain, ...)
     options: dict = field(default_factory=dict)
 
 
@@ -169,6 +175,18 @@ class Scenario:
 
     def object_specs(self) -> dict[str, ObjectSpec]:
         return {name: self.catalog[name] for name in self.objects.names}
+
+    def safety_filter_config(self) -> "SafetyFilterConfig":
+        """The kinematic layer's configuration for this scenario's safety filter."""
+        from hybrid_transport.kinematics.safety_filter import HalfSpaceConfig, SafetyFilterConfig
+
+        section = self.safety_filter
+        options = dict(section.options)
+        for key, value in options.items():
+            if isinstance(value, list):
+                options[key] = tuple(value)
+        half_space = HalfSpaceConfig() if section.ee_above_table >= 0 else None
+        return SafetyFilterConfig(solver=section.solver, half_space=half_space, **options)
 
     def replace(self, **sections: Any) -> "Scenario":
         """A copy with some sections (or top-level fields) replaced, e.g. ``replace(sim=...)``."""
@@ -268,7 +286,7 @@ _SECTIONS = {
     "output": OutputSection,
 }
 _TOP_LEVEL = {"name": str, "description": str}
-SAFETY_SOLVERS = ("daqp", "quadprog", "proxqp", "osqp", "osqp_persistent")
+SAFETY_SOLVERS = SOLVERS
 
 
 def parse_scenario(document: dict[str, Any], source: str = "<memory>") -> Scenario:
@@ -317,6 +335,10 @@ def _resolve(scenario: Scenario) -> Scenario:
         raise ScenarioError(
             f"scenario key 'safety_filter.solver' = {scenario.safety_filter.solver!r}; allowed: {', '.join(SAFETY_SOLVERS)}"
         )
+    try:
+        scenario.safety_filter_config()
+    except (TypeError, ValueError) as error:
+        raise ScenarioError(f"scenario key 'safety_filter.options': {error}") from error
     if scenario.command_filters.enabled:
         try:
             CommandFilterChain.from_config(scenario.command_filters.chain, dt=sim.control_period)

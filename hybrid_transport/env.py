@@ -1,0 +1,418 @@
+"""The cooperative transport task as a batched, seeded Dec-POMDP environment.
+
+``TransportEnv`` runs N episodes in lock step (N from the scenario). One control step:
+
+1. actions (N, 2, 6) in [-1, 1]; a row with a non-finite entry is refused for that environment
+   only: its robots get a safe stop (zero velocity, gripper command held), counted in
+   ``info["invalid_actions"]``; the other environments are untouched;
+2. the base/arm part is scaled to velocity references (base 0.22 m/s, arm_lift 0.2 m/s, arm_flex
+   1.2 rad/s, wrist_flex 1.5 rad/s), goes through the command filters (when the scenario enables
+   them) and then the safety-filter QP, which returns the joint velocities for the actuators;
+   the gripper torque bypasses both;
+3. physics for ``control_period / timestep`` substeps through ``mujoco.rollout`` (C++ threads,
+   one ``MjModel`` per environment so that every episode has its own shape, mass, friction and
+   table height, see :mod:`hybrid_transport.scene`);
+4. observations, privileged information, rewards (:mod:`hybrid_transport.observations`,
+   :mod:`hybrid_transport.rewards`), episode bookkeeping and automatic reset.
+
+An environment whose physics diverges (non-finite state, exploding velocity, or MuJoCo's own
+reset after a bad acceleration, seen as a jump of the simulation clock) ends its episode with
+``info["diverged"]`` set; the rest of the batch is unaffected. The same seed gives bit-identical
+observations and rewards: every environment draws its episodes from its own generator, seeded
+from ``(seed, env index)``.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from hybrid_transport.command_filters import CommandFilterChain
+from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, EnvOutput
+from hybrid_transport.kinematics.robot_model import RobotModel
+from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
+from hybrid_transport.observations import (
+    OBS_DIM,
+    quat_multiply,
+    quat_to_matrix,
+    relative_pose,
+    ternary_force,
+    yaw_quat,
+    yaw_rotate_into,
+)
+from hybrid_transport.rewards import OUTCOME_CODE, OutcomeTracker, RewardParameters, compute_rewards, grasping
+from hybrid_transport.scenario import Scenario
+from hybrid_transport.scene import (
+    EE_SITE,
+    HOME_QPOS,
+    EpisodeParams,
+    RandomizationRanges,
+    SceneConfig,
+    build_scene,
+    sample_episode_params,
+)
+
+ACT_DIM = 6
+NUM_AGENTS = 2
+#: velocity reference scale of the five base/arm action components
+VELOCITY_SCALE = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
+MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
+_STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class TransportEnv:
+    """N parallel two-robot transport episodes; see the module docstring for one step."""
+
+    num_agents = NUM_AGENTS
+    obs_dim = OBS_DIM
+    act_dim = ACT_DIM
+
+    def __init__(self, scenario: Scenario, *, safety_filter: bool | None = None, num_envs: int | None = None) -> None:
+        self.scenario = scenario
+        self.num_envs = num_envs if num_envs is not None else scenario.sim.num_envs
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        sim = scenario.sim
+        self.substeps = sim.substeps
+        self.control_period = sim.control_period
+        self.episode_steps = scenario.episode_steps
+        self.scene = build_scene(
+            SceneConfig(
+                objects=tuple(dict.fromkeys(scenario.objects.names)),
+                robot_standoff=scenario.robots.standoff,
+                goal=scenario.task.goal,
+                timestep=sim.timestep,
+            ),
+            catalog=scenario.catalog,
+        )
+        self.models = [self.scene.make_model() for _ in range(self.num_envs)]
+        self._scratch = mujoco.MjData(self.scene.model)
+        self._thread_data = [mujoco.MjData(self.scene.model) for _ in range(sim.threads)]
+        self._rollout = rollout.Rollout(nthread=sim.threads)
+        model = self.scene.model
+        self._nstate = mujoco.mj_stateSize(model, _STATE_SPEC)
+        self._qpos_offset = 1  # state = [time, qpos, qvel, act]
+        self._qvel_offset = 1 + model.nq
+        self._state = np.zeros((self.num_envs, self._nstate))
+        self._ctrl = np.zeros((self.num_envs, model.nu))
+        self._sensors = np.zeros((self.num_envs, model.nsensordata))
+        self._rollout_control = np.zeros((self.num_envs, self.substeps, model.nu))
+        self._rollout_state = np.zeros((self.num_envs, self.substeps, self._nstate))
+        self._rollout_sensors = np.zeros((self.num_envs, self.substeps, model.nsensordata))
+
+        # Kinematics: one Pinocchio model of the robot, from the same MJCF MuJoCo compiled.
+        self.robot_model = RobotModel()
+        self._ee_frame = self.robot_model.frame_id(EE_SITE)
+        self._placement = [robot.world_from_robot() for robot in self.scene.robots]
+        self._placement_yaw = np.array([robot.base_yaw for robot in self.scene.robots])
+        self._object_turn = yaw_quat(self._placement_yaw)  # (2, 4): the object frame as each robot sees it
+        self._quat_hemisphere = self._home_relative_quat()
+        enabled = scenario.safety_filter.enabled if safety_filter is None else safety_filter
+        self.safety_filter_enabled = enabled
+        self.safety = SafetyFilter(
+            self.robot_model, enabled=enabled, dt=self.control_period, config=scenario.safety_filter_config()
+        )
+        self._ee_clearance = scenario.safety_filter.ee_above_table
+        self._prev_command = np.zeros((self.num_envs * NUM_AGENTS, 5))
+        self.command_filters = (
+            CommandFilterChain.from_config(scenario.command_filters.chain, dt=self.control_period)
+            if scenario.command_filters.enabled
+            else None
+        )
+
+        # Privileged information: shape one-hot, mass, friction, bounding-box extents.
+        self.one_hot_shapes = scenario.objects.one_hot_shapes
+        self.priv_dim = len(self.one_hot_shapes) + 5
+        self.reward_params = RewardParameters()
+        self.randomization = RandomizationRanges(
+            table_height=scenario.randomization.table_height,
+            mass=scenario.randomization.mass,
+            friction=scenario.randomization.friction,
+        )
+        self.goal = np.asarray(scenario.task.goal, dtype=float)
+        self._robot_qpos_adr = np.stack([robot.qpos_adr for robot in self.scene.robots])  # (2, 8)
+        self._force_adr = np.stack(
+            [np.concatenate([adr + np.arange(3) for adr in robot.force_sensor_adr]) for robot in self.scene.robots]
+        )  # (2, 6)
+        self._velocity_actuators = np.stack([robot.velocity_actuators for robot in self.scene.robots])
+        self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
+        self._obj_adr = self.scene.object_qpos_adr
+
+        n = self.num_envs
+        self._rngs: list[np.random.Generator] = []
+        self.episode_params: list[EpisodeParams | None] = [None] * n
+        self._grasp_local = np.zeros((n, 2, 3))
+        self._priv = np.zeros((n, self.priv_dim), dtype=np.float32)
+        self._rest_height = np.zeros(n)
+        self._table_height = np.zeros(n)
+        self._prev_action = np.zeros((n, 2, ACT_DIM))
+        self._prev_force = np.zeros((n, 2, 6))
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._outcomes = OutcomeTracker(n)
+        self._episode_return = np.zeros((n, 2))
+        self._episode_interventions = np.zeros(n, dtype=np.int64)
+        self._episode_limit_violations = np.zeros(n, dtype=np.int64)
+        self._obs_noise_rng = np.random.default_rng(0)
+        self._seeded = False
+
+    # ------------------------------------------------------------------------------ public API
+    def reset(self, seed: int | None = None) -> EnvOutput:
+        """Start a new episode everywhere; ``seed`` (default 0 on the first call) seeds every environment."""
+        if seed is not None or not self._seeded:
+            base = 0 if seed is None else int(seed)
+            self._rngs = [np.random.default_rng([base, k]) for k in range(self.num_envs)]
+            self._obs_noise_rng = np.random.default_rng([base, self.num_envs])
+            self._seeded = True
+        everything = np.ones(self.num_envs, dtype=bool)
+        self._reset_envs(everything)
+        obs = self._observe(self._kinematics())
+        return EnvOutput(obs=obs, priv=self._priv.copy(), critic_obs=self._critic_obs(obs))
+
+    def step(self, actions: np.ndarray) -> EnvOutput:
+        """Advance every environment by one control period (see the module docstring)."""
+        actions = np.asarray(actions, dtype=float)
+        if actions.shape != (self.num_envs, NUM_AGENTS, ACT_DIM):
+            raise ValueError(
+                f"actions must have shape (num_envs, 2, 6) = {(self.num_envs, NUM_AGENTS, ACT_DIM)}, got {actions.shape}"
+            )
+        if not self._seeded:
+            raise RuntimeError("call reset() before step()")
+        valid = np.isfinite(actions).all(axis=(1, 2))
+        actions = np.clip(np.where(valid[:, None, None], actions, 0.0), -1.0, 1.0)
+        actions[~valid, :, 5] = self._prev_action[~valid, :, 5]  # safe stop keeps the grip
+
+        reference = actions[..., :5] * VELOCITY_SCALE
+        if self.command_filters is not None:
+            reference = self.command_filters(reference, fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)))
+        q = self._robot_q()  # (N, 2, 8)
+        offsets = None
+        if self._ee_clearance is not None:
+            offsets = np.repeat(self._table_height + self._ee_clearance, NUM_AGENTS)
+        result = self.safety.filter_batch(
+            q.reshape(-1, 8), reference.reshape(-1, 5), self._prev_command, half_space_offsets=offsets
+        )
+        command = result.u.reshape(self.num_envs, NUM_AGENTS, 5)
+        command[~valid] = 0.0
+        self._prev_command = command.reshape(-1, 5).copy()
+        self._write_controls(q, command, actions[..., 5])
+
+        self._rollout_control[:] = self._ctrl[:, None, :]
+        self._rollout.rollout(
+            self.models,
+            self._thread_data,
+            self._state,
+            self._rollout_control,
+            nstep=self.substeps,
+            control_spec=mujoco.mjtState.mjSTATE_CTRL,
+            skip_checks=True,
+            state=self._rollout_state,
+            sensordata=self._rollout_sensors,
+        )
+        expected_time = self._state[:, 0] + self.substeps * self.scene.model.opt.timestep
+        self._state = self._rollout_state[:, -1].copy()
+        self._sensors = self._rollout_sensors[:, -1].copy()
+        diverged = self._diverged(expected_time)
+
+        self._prev_action = actions
+        kin = self._kinematics()
+        obs = self._observe(kin)
+        reward, terms = self._reward(kin)
+        self._steps += 1
+        self._episode_return += reward
+        interventions = result.intervened.reshape(self.num_envs, NUM_AGENTS)
+        self._episode_interventions += interventions.sum(axis=1)
+        limit_violations = self._limit_violations(self._robot_q())
+        self._episode_limit_violations += limit_violations
+
+        truncated = (self._steps >= self.episode_steps) & ~diverged
+        done = truncated | diverged
+        outcome = self._outcomes.outcome(kin["goal_distance"], self.scenario.task.success_radius)
+        info: dict[str, np.ndarray] = {
+            "invalid_actions": ~valid,
+            "interventions": interventions,
+            "solver_failures": np.isin(result.status, (FilterStatus.INFEASIBLE, FilterStatus.SOLVER_FAILED)).reshape(
+                self.num_envs, NUM_AGENTS
+            ),
+            "limit_violations": limit_violations,
+            "diverged": diverged,
+            "goal_distance": kin["goal_distance"],
+            "team_grasp": kin["grasp"].all(axis=1),
+            "success": done & (outcome == OUTCOME_CODE["success"]),
+            "outcome": np.where(done, outcome, -1),
+            "episode_return": np.where(done[:, None], self._episode_return, 0.0),
+            "episode_interventions": np.where(done, self._episode_interventions, 0),
+            "episode_limit_violations": np.where(done, self._episode_limit_violations, 0),
+            "reward_track": terms["track"][:, 0].copy(),
+        }
+        critic_obs = self._critic_obs(obs)
+        if done.any():
+            info[FINAL_CRITIC_OBS_KEY] = critic_obs.copy()
+            info["final_obs"] = obs.copy()
+            self._reset_envs(done)
+            fresh = self._observe(self._kinematics())
+            obs[done] = fresh[done]
+            critic_obs = self._critic_obs(obs)
+        return EnvOutput(
+            obs=obs,
+            priv=self._priv.copy(),
+            critic_obs=critic_obs,
+            reward=reward.astype(np.float32),
+            done=done,
+            truncated=truncated,
+            info=info,
+        )
+
+    def close(self) -> None:
+        self._rollout.close()
+
+    def __enter__(self) -> "TransportEnv":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------ internals
+    def _reset_envs(self, mask: np.ndarray) -> None:
+        scratch = self._scratch
+        for k in np.flatnonzero(mask):
+            params = sample_episode_params(self._rngs[k], self.scenario.objects.names, self.randomization)
+            model = self.models[k]
+            self.scene.apply_episode(model, scratch, params)
+            mujoco.mj_getState(model, scratch, self._state[k], _STATE_SPEC)
+            self._sensors[k] = scratch.sensordata
+            self.episode_params[k] = params
+            spec = self.scene.shapes[params.object_name].spec
+            self._grasp_local[k] = spec.grasp_points
+            self._rest_height[k] = scratch.xpos[self.scene.object_body][2]
+            self._table_height[k] = params.table_height
+            one_hot = np.array([name == params.object_name for name in self.one_hot_shapes], dtype=float)
+            self._priv[k] = np.concatenate([one_hot, [params.mass, params.friction], spec.extents()])
+        self._prev_force[mask] = self._fingertip_forces(self._sensors[mask])
+        self._prev_action[mask] = 0.0
+        self._steps[mask] = 0
+        self._outcomes.reset(mask)
+        self._episode_return[mask] = 0.0
+        self._episode_interventions[mask] = 0
+        self._episode_limit_violations[mask] = 0
+        self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
+        if self.command_filters is not None and self.command_filters.command_shape is not None:
+            self.command_filters.reset(mask=mask)
+
+    def _home_relative_quat(self) -> np.ndarray:
+        """Relative orientation (ee to object) at the home pose over a level object: the sign reference."""
+        self.robot_model.update(HOME_QPOS)
+        rot = self.robot_model.frame_placement(self._ee_frame).rotation
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).ravel())
+        reference = quat_multiply(np.array([quat[0], -quat[1], -quat[2], -quat[3]]), np.array([1.0, 0, 0, 0]))
+        return reference / np.linalg.norm(reference)
+
+    def _robot_q(self) -> np.ndarray:
+        qpos = self._state[:, self._qpos_offset :]
+        return qpos[:, self._robot_qpos_adr]  # (N, 2, 8)
+
+    def _write_controls(self, q: np.ndarray, command: np.ndarray, gripper: np.ndarray) -> None:
+        """Base-frame (vx, vy) -> the base's slide joints (robot origin frame), arm rates as they are."""
+        yaw = q[..., 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        joint_rates = np.zeros((self.num_envs, NUM_AGENTS, 6))
+        joint_rates[..., 0] = c * command[..., 0] - s * command[..., 1]
+        joint_rates[..., 1] = s * command[..., 0] + c * command[..., 1]
+        joint_rates[..., 3:] = command[..., 2:]
+        for r in range(NUM_AGENTS):
+            self._ctrl[:, self._velocity_actuators[r]] = joint_rates[:, r]
+            self._ctrl[:, self._gripper_actuators[r]] = gripper[:, r]
+
+    def _fingertip_forces(self, sensors: np.ndarray) -> np.ndarray:
+        """(..., 2, 6): per robot, the left then right fingertip force on the pad, in the fingertip frame.
+
+        MuJoCo's force sensor reports what the finger exerts on the pad; the pad is nearly massless,
+        so the force the environment exerts on it (what a fingertip sensor measures) is its negative.
+        """
+        return -np.nan_to_num(sensors[..., self._force_adr])
+
+    def _diverged(self, expected_time: np.ndarray) -> np.ndarray:
+        state = self._state
+        finite = np.isfinite(state).all(axis=1)
+        qvel = state[:, self._qvel_offset : self._qvel_offset + self.scene.model.nv]
+        fast = np.abs(np.nan_to_num(qvel, nan=np.inf)).max(axis=1) > MAX_JOINT_SPEED
+        clock = np.abs(state[:, 0] - expected_time) > 1e-6
+        return ~finite | fast | clock
+
+    def _kinematics(self) -> dict[str, np.ndarray]:
+        """World poses and derived quantities the observations and rewards share."""
+        n = self.num_envs
+        q = self._robot_q()
+        q = np.nan_to_num(q)  # a diverged env is reset right after; keep the arithmetic finite
+        ee_pos = np.zeros((n, 2, 3))
+        ee_quat = np.zeros((n, 2, 4))
+        quat = np.zeros(4)
+        for r, (rot, trans) in enumerate(self._placement):
+            for k in range(n):
+                self.robot_model.update(q[k, r])
+                placement = self.robot_model.frame_placement(self._ee_frame)
+                world_rot = rot @ placement.rotation
+                ee_pos[k, r] = rot @ placement.translation + trans
+                mujoco.mju_mat2Quat(quat, world_rot.ravel())
+                ee_quat[k, r] = quat
+        qpos = np.nan_to_num(self._state[:, self._qpos_offset :])
+        obj_pos = qpos[:, self._obj_adr : self._obj_adr + 3]
+        obj_quat = qpos[:, self._obj_adr + 3 : self._obj_adr + 7]
+        obj_quat = obj_quat / np.linalg.norm(obj_quat, axis=1, keepdims=True)
+        obj_rot = quat_to_matrix(obj_quat)
+        grasp_world = obj_pos[:, None, :] + np.einsum("nij,nkj->nki", obj_rot, self._grasp_local)
+        force = self._fingertip_forces(self._sensors)  # (N, 2, 6)
+        reach = np.linalg.norm(ee_pos - grasp_world, axis=-1)
+        grasp = grasping(force.reshape(n, 2, 2, 3), reach, self.reward_params)
+        goal_distance = np.linalg.norm(obj_pos - self.goal, axis=1)
+        self._outcomes.update(obj_pos[:, 2] - self._rest_height, grasp.all(axis=1), self.scenario.task.lift_height)
+        return {
+            "q": q,
+            "ee_pos": ee_pos,
+            "ee_quat": ee_quat,
+            "obj_pos": obj_pos,
+            "obj_quat": obj_quat,
+            "obj_up_z": obj_rot[:, 2, 2],
+            "force": force,
+            "reach": reach,
+            "grasp": grasp,
+            "goal_distance": goal_distance,
+        }
+
+    def _observe(self, kin: dict[str, np.ndarray]) -> np.ndarray:
+        n = self.num_envs
+        obs = np.zeros((n, 2, OBS_DIM))
+        q = kin["q"]
+        observed_obj = kin["obj_pos"]
+        noise = self.scenario.observation.object_position_noise
+        if noise > 0:
+            observed_obj = observed_obj[:, None, :] + self._obs_noise_rng.normal(0.0, noise, size=(n, 2, 3))
+        else:
+            observed_obj = np.broadcast_to(observed_obj[:, None, :], (n, 2, 3))
+        obj_quat = quat_multiply(kin["obj_quat"][:, None, :], self._object_turn[None])
+        yaw = self._placement_yaw[None, :] + q[..., 2]
+        obs[..., 0:6] = self._prev_action
+        obs[..., 6:9] = q[..., 3:6]
+        obs[..., 9:11] = q[..., 6:8] < self.scenario.observation.finger_closed_below
+        obs[..., 11:14] = yaw_rotate_into(self.goal - observed_obj, yaw)
+        obs[..., 14:21] = relative_pose(kin["ee_pos"], kin["ee_quat"], observed_obj, obj_quat, self._quat_hemisphere)
+        obs[..., 21:27] = ternary_force(kin["force"], self._prev_force, self.scenario.observation.force_threshold)
+        self._prev_force = kin["force"].copy()
+        return obs.astype(np.float32)
+
+    def _critic_obs(self, obs: np.ndarray) -> np.ndarray:
+        """concat(o_i, o_j, p) for each agent i."""
+        priv = np.broadcast_to(self._priv[:, None, :], (self.num_envs, 2, self.priv_dim))
+        return np.concatenate([obs, obs[:, ::-1], priv], axis=-1).astype(np.float32)
+
+    def _reward(self, kin: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        return compute_rewards(kin["reach"], kin["grasp"], kin["goal_distance"], kin["obj_up_z"], self.reward_params)
+
+    def _limit_violations(self, q: np.ndarray, tolerance: float = 1e-3) -> np.ndarray:
+        """Per env: joints (arm, both robots) beyond their position limits by more than ``tolerance``."""
+        lower = self.robot_model.q_lower[3:6]
+        upper = self.robot_model.q_upper[3:6]
+        arm = q[..., 3:6]
+        return ((arm < lower - tolerance) | (arm > upper + tolerance)).sum(axis=(1, 2))
+

@@ -1,0 +1,203 @@
+"""The batched transport environment: observations, force signals, determinism, isolation of bad envs."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.observations import OBS_SLICES
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
+
+STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(scenarios_dir() / "train.toml")
+
+
+def _mujoco_data(env: TransportEnv, k: int) -> mujoco.MjData:
+    """An independent MjData holding env k's current physics state, with kinematics computed."""
+    data = mujoco.MjData(env.models[k])
+    mujoco.mj_setState(env.models[k], data, env._state[k], STATE)
+    mujoco.mj_forward(env.models[k], data)
+    return data
+
+
+def _quat_of(matrix: np.ndarray) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, matrix.ravel())
+    return quat
+
+
+def _rotation_angle_between(q1: np.ndarray, q2: np.ndarray) -> float:
+    return 2 * np.arccos(min(1.0, abs(float(np.dot(q1, q2)))))
+
+
+def test_observation_slices_match_mujoco_state(scenario):
+    env = TransportEnv(scenario, num_envs=3)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        out = env.step(rng.uniform(-1, 1, (3, 2, 6)))
+    for k in range(3):
+        data = _mujoco_data(env, k)
+        obj_pos, obj_rot = data.xpos[env.scene.object_body], data.xmat[env.scene.object_body].reshape(3, 3)
+        for r, robot in enumerate(env.scene.robots):
+            o = out.obs[k, r].astype(float)
+            np.testing.assert_allclose(o[OBS_SLICES["arm_joints"]], data.qpos[robot.qpos_adr[3:6]], atol=1e-6)
+            fingers = data.qpos[robot.qpos_adr[6:8]] < scenario.observation.finger_closed_below
+            np.testing.assert_array_equal(o[OBS_SLICES["fingers_closed"]], fingers.astype(float))
+            ee_pos = data.site_xpos[robot.ee_site]
+            ee_rot = data.site_xmat[robot.ee_site].reshape(3, 3)
+            np.testing.assert_allclose(o[OBS_SLICES["object_pos_in_ee"]], ee_rot.T @ (obj_pos - ee_pos), atol=1e-5)
+            # Orientation: the object frame turned by the robot's placement yaw, relative to the ee frame.
+            yaw = robot.base_yaw
+            turn = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+            expected = _quat_of(ee_rot.T @ obj_rot @ turn)
+            got = o[OBS_SLICES["object_quat_in_ee"]]
+            assert np.linalg.norm(got) == pytest.approx(1.0, abs=1e-5)
+            assert _rotation_angle_between(got, expected) < 1e-3
+            base_yaw = yaw + data.qpos[robot.qpos_adr[2]]
+            c, s = np.cos(base_yaw), np.sin(base_yaw)
+            goal = np.array(scenario.task.goal) - obj_pos
+            np.testing.assert_allclose(
+                o[OBS_SLICES["goal_vector"]], [c * goal[0] + s * goal[1], -s * goal[0] + c * goal[1], goal[2]], atol=1e-5
+            )
+    # The critic input is (o_i, o_j, p) for each agent.
+    np.testing.assert_array_equal(out.critic_obs[:, 0, :27], out.obs[:, 0])
+    np.testing.assert_array_equal(out.critic_obs[:, 0, 27:54], out.obs[:, 1])
+    np.testing.assert_array_equal(out.critic_obs[:, 1, 27:54], out.obs[:, 0])
+    np.testing.assert_array_equal(out.critic_obs[:, 1, 54:], out.priv)
+    env.close()
+
+
+def test_previous_action_is_observed(scenario):
+    env = TransportEnv(scenario, num_envs=2)
+    env.reset(seed=0)
+    action = np.random.default_rng(1).uniform(-1, 1, (2, 2, 6))
+    out = env.step(action)
+    np.testing.assert_allclose(out.obs[..., OBS_SLICES["prev_action"]], action, atol=1e-6)
+    env.close()
+
+
+def test_privileged_information(scenario):
+    env = TransportEnv(scenario, num_envs=4)
+    out = env.reset(seed=5)
+    for k, params in enumerate(env.episode_params):
+        one_hot = out.priv[k, :3]
+        assert one_hot.sum() == 1 and scenario.objects.one_hot_shapes[int(one_hot.argmax())] == params.object_name
+        assert out.priv[k, 3] == pytest.approx(params.mass, rel=1e-6)
+        assert out.priv[k, 4] == pytest.approx(params.friction, rel=1e-6)
+        assert env.models[k].body_mass[env.scene.object_body] == pytest.approx(params.mass)
+    env.close()
+
+
+def test_press_and_release_gives_plus_then_minus_one(scenario):
+    """Close robot 0's gripper on the object, then open it: +1 then -1 on the left pad's y axis."""
+    env = TransportEnv(scenario, num_envs=1)
+    env.reset(seed=0)
+    data = _mujoco_data(env, 0)
+    robot = env.scene.robots[0]
+    # Put the object's grasp point into robot 0's open gripper (object level, long axis along x).
+    grasp = env.scene.shapes[env.episode_params[0].object_name].spec.grasp_points[0]
+    adr = env.scene.object_qpos_adr
+    data.qpos[adr : adr + 3] = data.site_xpos[robot.ee_site] - grasp
+    data.qvel[:] = 0
+    mujoco.mj_getState(env.models[0], data, env._state[0], STATE)
+    env._prev_force[:] = 0.0  # the sensors read zero before the squeeze
+    squeeze = np.zeros((1, 2, 6))
+    squeeze[0, 0, 5] = 1.0
+    left_y = OBS_SLICES["force_ternary"].start + 1
+    right_y = left_y + 3
+    out = env.step(squeeze)
+    assert out.obs[0, 0, left_y] == 1.0 and out.obs[0, 0, right_y] == -1.0
+    for _ in range(3):
+        out = env.step(squeeze)
+    assert out.obs[0, 0, left_y] == 0.0  # a steady grip reads no change
+    release = squeeze.copy()
+    release[0, 0, 5] = -1.0
+    out = env.step(release)
+    assert out.obs[0, 0, left_y] == -1.0 and out.obs[0, 0, right_y] == 1.0
+    env.close()
+
+
+def _run(scenario, actions: np.ndarray, seed: int):
+    env = TransportEnv(scenario, num_envs=actions.shape[1])
+    out = env.reset(seed=seed)
+    observations, rewards, infos = [out.obs], [], []
+    for step in actions:
+        out = env.step(step)
+        observations.append(out.obs)
+        rewards.append(out.reward)
+        infos.append(out.info)
+    env.close()
+    return np.array(observations), np.array(rewards), infos
+
+
+def test_same_seed_gives_bit_identical_rollouts(scenario):
+    actions = np.random.default_rng(2).uniform(-1, 1, (25, 3, 2, 6))
+    obs_a, rew_a, _ = _run(scenario, actions, seed=11)
+    obs_b, rew_b, _ = _run(scenario, actions, seed=11)
+    assert np.array_equal(obs_a, obs_b) and np.array_equal(rew_a, rew_b)
+    obs_c, _, _ = _run(scenario, actions, seed=12)
+    assert not np.array_equal(obs_a, obs_c)
+
+
+def test_nan_action_in_one_env_is_a_safe_stop_and_leaves_the_others_alone(scenario):
+    actions = np.random.default_rng(3).uniform(-1, 1, (10, 3, 2, 6))
+    poisoned = actions.copy()
+    poisoned[4:, 1, 0, 2] = np.nan
+    obs_a, rew_a, _ = _run(scenario, actions, seed=4)
+    obs_b, rew_b, infos = _run(scenario, poisoned, seed=4)
+    others = [0, 2]
+    assert np.array_equal(obs_a[:, others], obs_b[:, others])
+    assert np.array_equal(rew_a[:, others], rew_b[:, others])
+    assert all(info["invalid_actions"][1] for info in infos[4:])
+    assert not any(info["invalid_actions"][others].any() for info in infos)
+    assert np.isfinite(obs_b).all()
+
+
+def test_diverging_env_ends_with_a_flag_and_the_rest_continue(scenario):
+    env = TransportEnv(scenario, num_envs=3)
+    env.reset(seed=8)
+    zero = np.zeros((3, 2, 6))
+    env.step(zero)
+    reference = env._state[[0, 2]].copy()
+    env._state[1, env._qvel_offset] = np.nan  # poison env 1's physics
+    out = env.step(zero)
+    assert out.info["diverged"].tolist() == [False, True, False]
+    assert out.done.tolist() == [False, True, False] and not out.truncated.any()
+    assert np.isfinite(out.obs).all()
+    # The healthy environments stepped on as if nothing happened.
+    healthy = TransportEnv(scenario, num_envs=3)
+    healthy.reset(seed=8)
+    healthy.step(zero)
+    healthy.step(zero)
+    np.testing.assert_array_equal(env._state[[0, 2]], healthy._state[[0, 2]])
+    assert not np.array_equal(reference, env._state[[0, 2]])
+    env.close()
+    healthy.close()
+
+
+def test_time_limit_truncates_and_resets(scenario):
+    short = scenario.replace(task=scenario.task.__class__(episode_seconds=0.2))
+    env = TransportEnv(short, num_envs=2)
+    env.reset(seed=0)
+    outs = [env.step(np.zeros((2, 2, 6))) for _ in range(4)]
+    assert [o.done.all() for o in outs] == [False, False, False, True]
+    assert outs[-1].truncated.all()
+    assert outs[-1].info["final_critic_obs"].shape == (2, 2, 2 * 27 + env.priv_dim)
+    assert (outs[-1].info["outcome"] == 1).all()  # never lifted: a grasp-and-lift failure
+    env.close()
+
+
+def test_wrong_action_shape_is_refused(scenario):
+    env = TransportEnv(scenario, num_envs=2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"\(num_envs, 2, 6\)"):
+        env.step(np.zeros((2, 6)))
+    env.close()
