@@ -15,6 +15,12 @@
 4. observations, privileged information, rewards (:mod:`hybrid_transport.observations`,
    :mod:`hybrid_transport.rewards`), episode bookkeeping and automatic reset.
 
+Observations are read at the *measured state*: the state at the start of the last physics
+substep, which is the state MuJoCo evaluated the step's sensors at (fingertip forces, the
+end-effector's world pose). They are therefore one physics step (5 ms by default) old, like a
+real sensor's reading, and consistent with each other. The end-effector pose comes from
+``framepos``/``framequat`` sensors, so no per-environment Python runs to read it.
+
 An environment whose physics diverges (non-finite state, exploding velocity, or MuJoCo's own
 reset after a bad acceleration, seen as a jump of the simulation clock) ends its episode with
 ``info["diverged"]`` set; the rest of the batch is unaffected. The same seed gives bit-identical
@@ -97,6 +103,7 @@ class TransportEnv:
         self._state = np.zeros((self.num_envs, self._nstate))
         self._ctrl = np.zeros((self.num_envs, model.nu))
         self._sensors = np.zeros((self.num_envs, model.nsensordata))
+        self._measured = np.zeros((self.num_envs, self._nstate))
         self._rollout_control = np.zeros((self.num_envs, self.substeps, model.nu))
         self._rollout_state = np.zeros((self.num_envs, self.substeps, self._nstate))
         self._rollout_sensors = np.zeros((self.num_envs, self.substeps, model.nsensordata))
@@ -104,7 +111,6 @@ class TransportEnv:
         # Kinematics: one Pinocchio model of the robot, from the same MJCF MuJoCo compiled.
         self.robot_model = RobotModel()
         self._ee_frame = self.robot_model.frame_id(EE_SITE)
-        self._placement = [robot.world_from_robot() for robot in self.scene.robots]
         self._placement_yaw = np.array([robot.base_yaw for robot in self.scene.robots])
         self._object_turn = yaw_quat(self._placement_yaw)  # (2, 4): the object frame as each robot sees it
         self._quat_hemisphere = self._home_relative_quat()
@@ -135,6 +141,8 @@ class TransportEnv:
         self._force_adr = np.stack(
             [np.concatenate([adr + np.arange(3) for adr in robot.force_sensor_adr]) for robot in self.scene.robots]
         )  # (2, 6)
+        self._ee_pos_adr = np.stack([robot.ee_pose_sensor_adr[0] + np.arange(3) for robot in self.scene.robots])
+        self._ee_quat_adr = np.stack([robot.ee_pose_sensor_adr[1] + np.arange(4) for robot in self.scene.robots])
         self._velocity_actuators = np.stack([robot.velocity_actuators for robot in self.scene.robots])
         self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
         self._obj_adr = self.scene.object_qpos_adr
@@ -210,6 +218,9 @@ class TransportEnv:
             sensordata=self._rollout_sensors,
         )
         expected_time = self._state[:, 0] + self.substeps * self.scene.model.opt.timestep
+        # MuJoCo evaluates sensors before integrating a substep, so the last substep's readings belong
+        # to the state one substep before the end: that state is what the robots measure this step.
+        self._measured = self._rollout_state[:, -2].copy() if self.substeps > 1 else self._state.copy()
         self._state = self._rollout_state[:, -1].copy()
         self._sensors = self._rollout_sensors[:, -1].copy()
         diverged = self._diverged(expected_time)
@@ -281,6 +292,7 @@ class TransportEnv:
             self.scene.apply_episode(model, scratch, params)
             mujoco.mj_getState(model, scratch, self._state[k], _STATE_SPEC)
             self._sensors[k] = scratch.sensordata
+            self._measured[k] = self._state[k]
             self.episode_params[k] = params
             spec = self.scene.shapes[params.object_name].spec
             self._grasp_local[k] = spec.grasp_points
@@ -308,9 +320,10 @@ class TransportEnv:
         reference = quat_multiply(np.array([quat[0], -quat[1], -quat[2], -quat[3]]), np.array([1.0, 0, 0, 0]))
         return reference / np.linalg.norm(reference)
 
-    def _robot_q(self) -> np.ndarray:
-        qpos = self._state[:, self._qpos_offset :]
-        return qpos[:, self._robot_qpos_adr]  # (N, 2, 8)
+    def _robot_q(self, state: np.ndarray | None = None) -> np.ndarray:
+        """(N, 2, 8) joint configurations of both robots in ``state`` (default: the current state)."""
+        qpos = (self._state if state is None else state)[:, self._qpos_offset :]
+        return qpos[:, self._robot_qpos_adr]
 
     def _write_controls(self, q: np.ndarray, command: np.ndarray, gripper: np.ndarray) -> None:
         """Base-frame (vx, vy) -> the base's slide joints (robot origin frame), arm rates as they are."""
@@ -343,20 +356,13 @@ class TransportEnv:
     def _kinematics(self) -> dict[str, np.ndarray]:
         """World poses and derived quantities the observations and rewards share."""
         n = self.num_envs
-        q = self._robot_q()
-        q = np.nan_to_num(q)  # a diverged env is reset right after; keep the arithmetic finite
-        ee_pos = np.zeros((n, 2, 3))
-        ee_quat = np.zeros((n, 2, 4))
-        quat = np.zeros(4)
-        for r, (rot, trans) in enumerate(self._placement):
-            for k in range(n):
-                self.robot_model.update(q[k, r])
-                placement = self.robot_model.frame_placement(self._ee_frame)
-                world_rot = rot @ placement.rotation
-                ee_pos[k, r] = rot @ placement.translation + trans
-                mujoco.mju_mat2Quat(quat, world_rot.ravel())
-                ee_quat[k, r] = quat
-        qpos = np.nan_to_num(self._state[:, self._qpos_offset :])
+        # Everything is read at the measured state (see step); a diverged env is reset right after,
+        # so non-finite values are zeroed only to keep the arithmetic quiet.
+        q = np.nan_to_num(self._robot_q(self._measured))
+        sensors = np.nan_to_num(self._sensors)
+        ee_pos = sensors[:, self._ee_pos_adr]  # (N, 2, 3), world frame, from the framepos sensors
+        ee_quat = sensors[:, self._ee_quat_adr]  # (N, 2, 4)
+        qpos = np.nan_to_num(self._measured[:, self._qpos_offset :])
         obj_pos = qpos[:, self._obj_adr : self._obj_adr + 3]
         obj_quat = qpos[:, self._obj_adr + 3 : self._obj_adr + 7]
         obj_quat = obj_quat / np.linalg.norm(obj_quat, axis=1, keepdims=True)

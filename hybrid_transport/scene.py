@@ -54,6 +54,7 @@ VELOCITY_ACTUATORS = ("base_x_vel", "base_y_vel", "base_yaw_vel", "arm_lift_vel"
 GRIPPER_ACTUATOR = "gripper_motor"
 FINGERTIP_SITES = ("hand_l_fingertip_site", "hand_r_fingertip_site")
 FINGERTIP_SENSORS = ("hand_l_fingertip_force", "hand_r_fingertip_force")
+EE_POSE_SENSORS = ("ee_pos", "ee_quat")
 EE_SITE = "ee_site"
 
 #: Home configuration of one robot (joint order ROBOT_JOINTS): arm forward and raised,
@@ -131,6 +132,7 @@ class RobotHandles:
     ee_site: int
     fingertip_sites: np.ndarray  # (2,)
     force_sensor_adr: np.ndarray  # (2,) start of each 3-axis force sensor in sensordata
+    ee_pose_sensor_adr: np.ndarray  # (2,) start of the ee world position (3) and quaternion (4) sensors
 
     def world_from_robot(self) -> tuple[np.ndarray, np.ndarray]:
         """Rotation and translation mapping the robot's origin frame (Pinocchio's world) to the scene's world."""
@@ -411,6 +413,7 @@ def _robot_handles(model: mujoco.MjModel, prefix: str, pos: np.ndarray, yaw: flo
 
     joints = [ident(mujoco.mjtObj.mjOBJ_JOINT, j) for j in ROBOT_JOINTS]
     sensors = [ident(mujoco.mjtObj.mjOBJ_SENSOR, s) for s in FINGERTIP_SENSORS]
+    pose_sensors = [ident(mujoco.mjtObj.mjOBJ_SENSOR, s) for s in EE_POSE_SENSORS]
     return RobotHandles(
         prefix=prefix,
         base_pos=pos,
@@ -422,4 +425,5 @@ def _robot_handles(model: mujoco.MjModel, prefix: str, pos: np.ndarray, yaw: flo
         ee_site=ident(mujoco.mjtObj.mjOBJ_SITE, EE_SITE),
         fingertip_sites=np.array([ident(mujoco.mjtObj.mjOBJ_SITE, s) for s in FINGERTIP_SITES]),
         force_sensor_adr=model.sensor_adr[sensors].copy(),
+        ee_pose_sensor_adr=model.sensor_adr[pose_sensors].copy(),
     )

@@ -19,10 +19,10 @@ def scenario():
     return load_scenario(scenarios_dir() / "train.toml")
 
 
-def _mujoco_data(env: TransportEnv, k: int) -> mujoco.MjData:
-    """An independent MjData holding env k's current physics state, with kinematics computed."""
+def _mujoco_data(env: TransportEnv, k: int, measured: bool = False) -> mujoco.MjData:
+    """An independent MjData holding env k's current (or measured) physics state, kinematics computed."""
     data = mujoco.MjData(env.models[k])
-    mujoco.mj_setState(env.models[k], data, env._state[k], STATE)
+    mujoco.mj_setState(env.models[k], data, (env._measured if measured else env._state)[k], STATE)
     mujoco.mj_forward(env.models[k], data)
     return data
 
@@ -44,7 +44,7 @@ def test_observation_slices_match_mujoco_state(scenario):
     for _ in range(8):
         out = env.step(rng.uniform(-1, 1, (3, 2, 6)))
     for k in range(3):
-        data = _mujoco_data(env, k)
+        data = _mujoco_data(env, k, measured=True)
         obj_pos, obj_rot = data.xpos[env.scene.object_body], data.xmat[env.scene.object_body].reshape(3, 3)
         for r, robot in enumerate(env.scene.robots):
             o = out.obs[k, r].astype(float)

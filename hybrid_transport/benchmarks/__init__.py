@@ -8,4 +8,5 @@ project's 2-vCPU machine kind (see DESIGN.md) are reported side by side as ``ref
 BENCHMARKS = {
     "physics": "hybrid_transport.benchmarks.physics",
     "ik": "hybrid_transport.benchmarks.ik",
+    "env": "hybrid_transport.benchmarks.env",
 }

@@ -109,5 +109,8 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
   <sensor>
     <force name="hand_l_fingertip_force" site="hand_l_fingertip_site"/>
     <force name="hand_r_fingertip_force" site="hand_r_fingertip_site"/>
+    <!-- End-effector pose in the world frame: the motion-capture reading of the paper's setup. -->
+    <framepos name="ee_pos" objtype="site" objname="ee_site"/>
+    <framequat name="ee_quat" objtype="site" objname="ee_site"/>
   </sensor>
 </mujoco>

@@ -1,0 +1,85 @@
+"""Throughput of the full environment step against mujoco.rollout alone on the same batch."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
+
+NAME = "env"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
+    parser.add_argument("--batch", type=int, default=None, help="parallel envs (default: the scenario's)")
+    parser.add_argument("--steps", type=int, default=100, help="control steps timed")
+    parser.add_argument("--no-safety-filter", action="store_true")
+
+
+def _raw_rollout_steps_per_s(env: TransportEnv, steps: int) -> float:
+    """mujoco.rollout alone: same models, batch, substeps and threads, zero controls."""
+    model = env.scene.model
+    control = np.zeros((env.num_envs, env.substeps, model.nu))
+    state = np.zeros((env.num_envs, env.substeps, env._nstate))
+    sensors = np.zeros((env.num_envs, env.substeps, model.nsensordata))
+    initial = env._state.copy()
+    datas = [mujoco.MjData(model) for _ in range(len(env._thread_data))]
+    with rollout.Rollout(nthread=len(datas)) as runner:
+        def once(start):
+            runner.rollout(env.models, datas, start, control, nstep=env.substeps,
+                           control_spec=mujoco.mjtState.mjSTATE_CTRL, skip_checks=True,
+                           state=state, sensordata=sensors)
+            return state[:, -1].copy()
+
+        current = once(initial)
+        begin = time.perf_counter()
+        for _ in range(steps):
+            current = once(current)
+        elapsed = time.perf_counter() - begin
+    return env.num_envs * steps / elapsed
+
+
+def run(args: argparse.Namespace) -> dict:
+    scenario = load_scenario(args.scenario)
+    env = TransportEnv(scenario, num_envs=args.batch, safety_filter=False if args.no_safety_filter else None)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    action = np.zeros((env.num_envs, 2, 6))
+    actions = []
+    for _ in range(args.steps + 10):
+        action = 0.9 * action + 0.1 * rng.uniform(-1, 1, action.shape)  # smooth random exploration
+        actions.append(action.copy())
+    for a in actions[:10]:
+        env.step(a)
+    begin = time.perf_counter()
+    interventions = 0
+    for a in actions[10:]:
+        out = env.step(a)
+        interventions += int(out.info["interventions"].sum())
+    elapsed = time.perf_counter() - begin
+    env_rate = env.num_envs * args.steps / elapsed
+    raw_rate = _raw_rollout_steps_per_s(env, args.steps)
+    result = {
+        "benchmark": NAME,
+        "scenario": scenario.name,
+        "batch": env.num_envs,
+        "substeps": env.substeps,
+        "threads": scenario.sim.threads,
+        "timestep_s": scenario.sim.timestep,
+        "safety_filter": env.safety_filter_enabled,
+        "env_steps_per_s": env_rate,
+        "raw_env_steps_per_s": raw_rate,
+        "ratio": env_rate / raw_rate,
+        "physics_steps_per_s": env_rate * env.substeps,
+        "safety_filter_interventions_per_robot_step": interventions / (args.steps * env.num_envs * 2),
+        "target_ratio": 0.7,
+    }
+    env.close()
+    return result
