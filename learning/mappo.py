@@ -1,0 +1,361 @@
+"""MAPPO trainer: collect a rollout, compute GAE advantages, run clipped-PPO minibatch epochs (paper, Preliminary).
+
+One iteration, top to bottom:
+
+1. ``collect_rollout``: T steps of N environments. Each (env, agent) pair is a row of the batch for the shared
+   actor; actions a ~ N(mu(o, p), sigma^2) are sampled, stored unclipped (their log-probabilities are those of
+   the Gaussian) and sent to the environment clipped to [-1, 1]. With ``team_reward`` (default, the paper's
+   R_hat = (1/n) sum_i R^i) each agent's reward is replaced by the agents' mean. Values V(o_i, o_j, p) are
+   computed for the whole rollout at once afterwards, as are the bootstrap values of truncated episodes (from
+   ``info["final_critic_obs"]``); then GAE gives advantages and returns (see :mod:`learning.returns`).
+2. ``update``: the value normalizer absorbs the returns (once per iteration) and advantages are normalized
+   over the rollout. For ``ppo_epochs`` epochs the rollout is shuffled into ``num_minibatches`` minibatches of
+   chunks (chunk length 1 for a feed-forward actor; ``chunk_length`` for a recurrent one: truncated BPTT from
+   the stored state at each chunk start, resets at episode starts), and actor and critic take one Adam step
+   each, their gradients clipped to ``max_grad_norm`` separately (as the reference implementation does).
+   The critic regresses normalize(R); its clip window is centred on its own output at collection time, in
+   output space, so that renormalizing the targets cannot put the window far from the current prediction
+   (where the clipped term would bind everywhere and freeze the critic).
+
+Recurrent state: the actor state of every row persists across steps and iterations; a row's state is reset to
+zero when its episode starts (the encoder does this from the ``episode_starts`` mask).
+
+Stage 3: ``freeze_actor_encoder`` sets requires_grad False on the actor's encoder before the optimizer is built,
+so the encoder is excluded from the optimizer and stays bit-identical while the rest of the actor trains.
+
+Checkpoints: :meth:`MAPPOTrainer.state_dict` holds only tensors, dicts, lists, numbers and strings, so
+``torch.save`` / ``torch.load(weights_only=True)`` round-trip it. The in-flight rollout (environment state,
+recurrent states) is not part of it: after loading, the next rollout starts with
+``env.reset(seed=config.seed + iteration)``.
+
+Statistics: ``info`` entries of shape (N,) (e.g. a success flag) are averaged over the episodes that ended during
+the rollout and reported as ``episode_<key>``.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from learning.env_protocol import (
+    FINAL_CRITIC_OBS_KEY,
+    EnvOutput,
+    MultiAgentVecEnv,
+    critic_obs_dim,
+    validate_env_output,
+)
+from learning.networks import Actor, Critic
+from learning.ppo_losses import clipped_surrogate_loss, clipped_value_loss, policy_update_diagnostics
+from learning.returns import compute_gae
+from learning.rollout_buffer import Minibatch, RolloutBuffer, shuffled_minibatches
+from learning.value_norm import ValueNorm
+
+_ADVANTAGE_EPS = 1e-8
+
+
+@dataclass(frozen=True)
+class MAPPOConfig:
+    """Hyper-parameters; defaults are the MAPPO reference implementation's (marlbenchmark/on-policy)."""
+
+    rollout_length: int = 200  # steps per environment per iteration ("episode_length")
+    ppo_epochs: int = 15
+    num_minibatches: int = 1
+    chunk_length: int = 10  # BPTT chunk length L of recurrent actors ("data_chunk_length")
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
+    adam_eps: float = 1e-5
+    clip_eps: float = 0.2  # ratio clip and value clip
+    use_clipped_value_loss: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    entropy_coef: float = 0.01
+    value_loss_coef: float = 1.0
+    max_grad_norm: float = 10.0
+    use_huber_loss: bool = True
+    huber_delta: float = 10.0
+    use_value_norm: bool = True
+    normalize_advantages: bool = True
+    team_reward: bool = True  # critic target R_hat = mean over agents (paper); False: each agent's own reward
+    freeze_actor_encoder: bool = False  # stage 3
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        positive_ints = ("rollout_length", "ppo_epochs", "num_minibatches", "chunk_length")
+        for name in positive_ints:
+            if getattr(self, name) <= 0:
+                raise ValueError(f"MAPPOConfig.{name} must be positive, got {getattr(self, name)}")
+        positive_floats = ("actor_lr", "critic_lr", "adam_eps", "clip_eps", "max_grad_norm", "huber_delta")
+        for name in positive_floats:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"MAPPOConfig.{name} must be positive, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"MAPPOConfig.{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("entropy_coef", "value_loss_coef"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"MAPPOConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+
+class MAPPOTrainer:
+    """Trains a shared ``actor`` and ``critic`` on ``env`` (see the module doc for one iteration)."""
+
+    def __init__(self, env: MultiAgentVecEnv, actor: Actor, critic: Critic, config: MAPPOConfig) -> None:
+        if actor.obs_dim != env.obs_dim or actor.act_dim != env.act_dim:
+            raise ValueError(f"actor has obs_dim {actor.obs_dim}, act_dim {actor.act_dim}; the environment "
+                             f"has {env.obs_dim}, {env.act_dim}")
+        if critic.input_dim != critic_obs_dim(env):
+            raise ValueError(f"critic input has {critic.input_dim} features, the environment's critic_obs has "
+                             f"{critic_obs_dim(env)}")
+        self.chunk_length = config.chunk_length if actor.is_recurrent else 1
+        if config.rollout_length % self.chunk_length != 0:
+            raise ValueError(f"MAPPOConfig.chunk_length {config.chunk_length} must divide rollout_length "
+                             f"{config.rollout_length} for a recurrent actor")
+        self.env = env
+        self.actor = actor
+        self.critic = critic
+        self.config = config
+        if config.freeze_actor_encoder:
+            actor.freeze_encoder()
+        self.actor_optimizer = torch.optim.Adam(actor.trainable_parameters(), lr=config.actor_lr, eps=config.adam_eps)
+        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, eps=config.adam_eps)
+        self.value_norm = ValueNorm() if config.use_value_norm else None
+        self.generator = torch.Generator().manual_seed(config.seed)
+        self.num_rows = env.num_envs * env.num_agents
+        self.buffer = RolloutBuffer(config.rollout_length, self.num_rows, env.obs_dim, env.priv_dim,
+                                    critic_obs_dim(env), env.act_dim, actor.state_dim)
+        self.iteration = 0
+        self.env_steps = 0
+        self._output: EnvOutput | None = None
+        self._episode_starts = torch.ones(self.num_rows, dtype=torch.bool)
+        self._actor_state = actor.initial_state(self.num_rows)
+        self._episode_return = np.zeros(env.num_envs)
+        self._episode_length = np.zeros(env.num_envs, dtype=np.int64)
+
+    # ----------------------------------------------------------------------------------------------- helpers
+
+    def _rows(self, array: np.ndarray) -> torch.Tensor:
+        """(N, A, ...) -> (M, ...) float32 rows."""
+        return torch.as_tensor(array, dtype=torch.float32).reshape(self.num_rows, *array.shape[2:])
+
+    def _per_env_to_rows(self, array: np.ndarray) -> torch.Tensor:
+        """(N, ...) -> (M, ...) by repeating each environment's entry for its agents."""
+        return torch.as_tensor(array).repeat_interleave(self.env.num_agents, dim=0)
+
+    def _denormalized(self, outputs: torch.Tensor) -> torch.Tensor:
+        """Critic outputs in return units."""
+        return self.value_norm.denormalize(outputs) if self.value_norm is not None else outputs
+
+    def _values(self, critic_obs: torch.Tensor) -> torch.Tensor:
+        """Critic values in return units."""
+        return self._denormalized(self.critic(critic_obs))
+
+    def _start(self) -> EnvOutput:
+        output = self.env.reset(seed=self.config.seed + self.iteration)
+        validate_env_output(output, self.env, after_step=False)
+        self._episode_starts.fill_(True)
+        self._actor_state = self.actor.initial_state(self.num_rows)
+        self._episode_return[:] = 0.0
+        self._episode_length[:] = 0
+        return output
+
+    # ---------------------------------------------------------------------------------------------- rollout
+
+    @torch.no_grad()
+    def collect_rollout(self) -> dict[str, float]:
+        """Fill the buffer with T steps, then compute values, advantages and returns; return rollout statistics."""
+        env, buf = self.env, self.buffer
+        output = self._output if self._output is not None else self._start()
+        truncated_steps: list[tuple[int, torch.Tensor, torch.Tensor]] = []
+        raw_rewards = np.zeros(self.config.rollout_length)
+        finished_returns: list[np.ndarray] = []
+        finished_lengths: list[np.ndarray] = []
+        finished_info: dict[str, list[np.ndarray]] = {}
+        for t in range(self.config.rollout_length):
+            obs, priv = self._rows(output.obs), self._per_env_to_rows(output.priv).float()
+            buf.obs[t] = obs
+            buf.priv[t] = priv
+            buf.critic_obs[t] = self._rows(output.critic_obs)
+            buf.episode_starts[t] = self._episode_starts
+            buf.actor_states[t] = self._actor_state
+            mean, self._actor_state = self.actor(obs[None], priv[None], self._actor_state,
+                                                 self._episode_starts[None])
+            mean = mean[0]
+            actions = mean + torch.exp(self.actor.log_std) * torch.randn(mean.shape, generator=self.generator)
+            buf.actions[t] = actions
+            buf.log_probs[t] = self.actor.log_prob(actions, mean)
+
+            env_actions = actions.clamp(-1.0, 1.0).reshape(env.num_envs, env.num_agents, env.act_dim).numpy()
+            output = env.step(env_actions)
+            validate_env_output(output, env, after_step=True)
+            assert output.reward is not None and output.done is not None and output.truncated is not None
+            reward = output.reward.astype(np.float64)
+            raw_rewards[t] = reward.mean()
+            if self.config.team_reward:
+                reward = np.repeat(reward.mean(axis=1, keepdims=True), env.num_agents, axis=1)
+            buf.rewards[t] = self._rows(reward)
+            done, truncated = output.done, output.truncated
+            buf.terminated[t] = self._per_env_to_rows(done & ~truncated)
+            buf.truncated[t] = self._per_env_to_rows(truncated)
+            if truncated.any():
+                rows = self._per_env_to_rows(truncated).nonzero().flatten()
+                final_obs = self._rows(output.info[FINAL_CRITIC_OBS_KEY])[rows]
+                truncated_steps.append((t, rows, final_obs))
+            self._episode_starts = self._per_env_to_rows(done)
+
+            self._episode_return += output.reward.mean(axis=1)
+            self._episode_length += 1
+            if done.any():
+                finished_returns.append(self._episode_return[done].copy())
+                finished_lengths.append(self._episode_length[done].copy())
+                for key, value in output.info.items():
+                    if isinstance(value, np.ndarray) and value.shape == (env.num_envs,):
+                        finished_info.setdefault(key, []).append(value[done].astype(np.float64))
+                self._episode_return[done] = 0.0
+                self._episode_length[done] = 0
+        self._output = output
+
+        steps, rows = self.config.rollout_length, self.num_rows
+        buf.value_outputs.copy_(self.critic(buf.critic_obs.reshape(steps * rows, -1)).reshape(steps, rows))
+        buf.values.copy_(self._denormalized(buf.value_outputs))
+        buf.final_values.zero_()
+        if truncated_steps:
+            final_values = self._values(torch.cat([obs for _, _, obs in truncated_steps]))
+            offset = 0
+            for t, truncated_rows, _ in truncated_steps:
+                buf.final_values[t, truncated_rows] = final_values[offset : offset + len(truncated_rows)]
+                offset += len(truncated_rows)
+        last_values = self._values(self._rows(output.critic_obs))
+        advantages, returns = compute_gae(buf.rewards, buf.values, last_values, buf.terminated, buf.truncated,
+                                          buf.final_values, self.config.gamma, self.config.gae_lambda)
+        buf.advantages.copy_(advantages)
+        buf.returns.copy_(returns)
+
+        stats = {
+            "mean_reward": float(raw_rewards.mean()),
+            "episodes": float(sum(len(r) for r in finished_returns)),
+            "episode_return_mean": _mean_or_nan(finished_returns),
+            "episode_length_mean": _mean_or_nan(finished_lengths),
+        }
+        for key, values in finished_info.items():
+            stats[f"episode_{key}"] = _mean_or_nan(values)
+        return stats
+
+    # ----------------------------------------------------------------------------------------------- update
+
+    def policy_log_probs(self, batch: Minibatch) -> torch.Tensor:
+        """log pi(a | history) of the batch's actions under the current actor, replayed from the chunk states."""
+        mean, _ = self.actor(batch.obs, batch.priv, batch.actor_states, batch.episode_starts)
+        return self.actor.log_prob(batch.actions, mean)
+
+    def update(self) -> dict[str, float]:
+        """PPO epochs over the collected rollout; returns the mean losses and diagnostics over all minibatches."""
+        config = self.config
+        if self.value_norm is not None:
+            self.value_norm.update(self.buffer.returns)
+        data = self.buffer.as_chunks(self.chunk_length)
+        if config.normalize_advantages:
+            advantages = data.advantages
+            normalized = (advantages - advantages.mean()) / (advantages.std() + _ADVANTAGE_EPS)
+            data = dataclasses.replace(data, advantages=normalized)
+        totals = {key: 0.0 for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
+                                       "actor_grad_norm", "critic_grad_norm")}
+        updates = 0
+        value_clip = config.clip_eps if config.use_clipped_value_loss else None
+        huber_delta = config.huber_delta if config.use_huber_loss else None
+        for _ in range(config.ppo_epochs):
+            for batch in shuffled_minibatches(data, config.num_minibatches, self.generator):
+                log_probs = self.policy_log_probs(batch)
+                policy_loss = clipped_surrogate_loss(log_probs, batch.old_log_probs, batch.advantages, config.clip_eps)
+                entropy = self.actor.entropy()
+                self.actor_optimizer.zero_grad()
+                (policy_loss - config.entropy_coef * entropy).backward()
+                actor_grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.trainable_parameters(),
+                                                                 config.max_grad_norm)
+                self.actor_optimizer.step()
+
+                outputs = self.critic(batch.critic_obs)
+                targets = self.value_norm.normalize(batch.returns) if self.value_norm is not None else batch.returns
+                value_loss = clipped_value_loss(outputs, batch.old_value_outputs, targets, value_clip, huber_delta)
+                self.critic_optimizer.zero_grad()
+                (config.value_loss_coef * value_loss).backward()
+                critic_grad_norm = torch.nn.utils.clip_grad_norm_(self.critic.parameters(), config.max_grad_norm)
+                self.critic_optimizer.step()
+
+                approx_kl, clip_fraction = policy_update_diagnostics(log_probs.detach(), batch.old_log_probs,
+                                                                     config.clip_eps)
+                totals["policy_loss"] += policy_loss.item()
+                totals["value_loss"] += value_loss.item()
+                totals["entropy"] += entropy.item()
+                totals["approx_kl"] += approx_kl
+                totals["clip_fraction"] += clip_fraction
+                totals["actor_grad_norm"] += actor_grad_norm.item()
+                totals["critic_grad_norm"] += critic_grad_norm.item()
+                updates += 1
+        return {key: total / updates for key, total in totals.items()}
+
+    def train_iteration(self) -> dict[str, float]:
+        """collect_rollout + update; statistics of both plus timing, iteration and env-step counters."""
+        start = time.perf_counter()
+        stats = self.collect_rollout()
+        collected = time.perf_counter()
+        stats.update(self.update())
+        finished = time.perf_counter()
+        steps = self.env.num_envs * self.config.rollout_length
+        self.iteration += 1
+        self.env_steps += steps
+        stats.update({
+            "iteration": float(self.iteration),
+            "env_steps": float(self.env_steps),
+            "env_steps_per_s": steps / (finished - start),
+            "rollout_env_steps_per_s": steps / (collected - start),
+            "rollout_time_s": collected - start,
+            "update_time_s": finished - collected,
+        })
+        return stats
+
+    # ---------------------------------------------------------------------------------------------- checkpoint
+
+    def state_dict(self) -> dict[str, Any]:
+        """Networks, optimizers, value normalizer, counters, RNG state and config (weights_only-loadable)."""
+        state: dict[str, Any] = {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "generator": self.generator.get_state(),
+            "config": dataclasses.asdict(self.config),
+        }
+        if self.value_norm is not None:
+            state["value_norm"] = self.value_norm.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`; the next rollout restarts the environments."""
+        if ("value_norm" in state) != (self.value_norm is not None):
+            raise ValueError("checkpoint and trainer disagree on value normalization (use_value_norm)")
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        # Deep copies: Optimizer.load_state_dict may keep the given moment tensors, which must not be shared.
+        self.actor_optimizer.load_state_dict(copy.deepcopy(state["actor_optimizer"]))
+        self.critic_optimizer.load_state_dict(copy.deepcopy(state["critic_optimizer"]))
+        if self.value_norm is not None:
+            self.value_norm.load_state_dict(state["value_norm"])
+        self.iteration = int(state["iteration"])
+        self.env_steps = int(state["env_steps"])
+        self.generator.set_state(state["generator"])
+        self._output = None
+
+
+def _mean_or_nan(chunks: list[np.ndarray]) -> float:
+    if not chunks:
+        return math.nan
+    return float(np.concatenate(chunks).mean())
