@@ -34,7 +34,8 @@ def test_two_robot_grip_holds_heavy_low_friction_object(full_scene, object_name)
             other = contact.geom2 if contact.geom1 in geoms else contact.geom1
             touching.add(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, other))
     assert touching == {"r0/hand_l_pad", "r0/hand_r_pad", "r1/hand_l_pad", "r1/hand_r_pad"}
-    assert model.neq == 0
+    # No equality constraint (weld, connect) involves the object: only the fingers' mirror links.
+    assert all(model.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT for e in range(model.neq))
 
     relative_start = data.xpos[scene.object_body] - _ee_midpoint(scene, data)
     hold = [data.act[model.actuator_actadr[r.velocity_actuators]].copy() for r in scene.robots]

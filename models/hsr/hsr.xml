@@ -13,9 +13,9 @@ hand points straight down. The fingers slide along the hand's y axis.
 
 Actuators: base and arm joints use integrated-velocity servos (ctrl is a velocity,
 the activation is the integrated position setpoint, as on the real robot's velocity
-interface); the gripper is one motor on a fixed tendon coupling the two fingers, so a
-positive control squeezes both fingers with equal force while letting the pair centre
-itself on the object. Ranges: base 0.22 m/s, 1.0 rad/s yaw, arm_lift 0.2 m/s,
+interface); the gripper is one motor on a fixed tendon over the two fingers, which an equality
+constraint links to move symmetrically like a parallel gripper's mechanism, so a positive
+control squeezes both fingers with equal force and the grip resists sideways loads. Ranges: base 0.22 m/s, 1.0 rad/s yaw, arm_lift 0.2 m/s,
 arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 20 N per finger. The servos' setpoints
 (activations) may run 0.1 m / 0.2 rad past the joint limits, like a naive velocity
 interface: without the safety filter a command that keeps pushing drives the joint into
@@ -58,7 +58,7 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
                       contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
                 <site name="ee_site" pos="0 0 0.19" size="0.008" rgba="1 0 0 1"/>
                 <body name="hand_l_finger_link" pos="0 0 0.14" gravcomp="1">
-                  <joint name="hand_l_finger_joint" type="slide" axis="0 1 0" range="0 0.065" damping="5"/>
+                  <joint name="hand_l_finger_joint" type="slide" axis="0 1 0" range="0 0.065" damping="5" solreflimit="0.005 1"/>
                   <inertial pos="0 0.01 0.04" mass="0.05" diaginertia="2e-5 2e-5 1e-5"/>
                   <geom name="hand_l_finger" type="box" size="0.012 0.004 0.035" pos="0 0.016 0.035"
                         contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
@@ -70,7 +70,7 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
                   </body>
                 </body>
                 <body name="hand_r_finger_link" pos="0 0 0.14" gravcomp="1">
-                  <joint name="hand_r_finger_joint" type="slide" axis="0 -1 0" range="0 0.065" damping="5"/>
+                  <joint name="hand_r_finger_joint" type="slide" axis="0 -1 0" range="0 0.065" damping="5" solreflimit="0.005 1"/>
                   <inertial pos="0 -0.01 0.04" mass="0.05" diaginertia="2e-5 2e-5 1e-5"/>
                   <geom name="hand_r_finger" type="box" size="0.012 0.004 0.035" pos="0 -0.016 0.035"
                         contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
@@ -95,6 +95,12 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
       <joint joint="hand_r_finger_joint" coef="1"/>
     </fixed>
   </tendon>
+
+  <equality>
+    <!-- The two fingers are mechanically linked (a parallel gripper): they move symmetrically. -->
+    <joint name="finger_mirror" joint1="hand_l_finger_joint" joint2="hand_r_finger_joint" polycoef="0 1 0 0 0"
+           solref="0.005 1"/>
+  </equality>
 
   <actuator>
     <intvelocity name="base_x_vel" joint="base_x" kp="4000" kv="600" ctrlrange="-0.22 0.22" actrange="-50 50"/>

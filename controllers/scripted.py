@@ -1,0 +1,120 @@
+"""Scripted whole-body controller: the grasp-and-carry plan tracked by the differential-IK QP.
+
+Each robot tracks its plan's end-effector target with the kinematic layer's whole-body QP
+(:class:`~hybrid_transport.kinematics.qp.DifferentialIK`): a pose task (position target, hand
+pointing down), a light posture task that keeps the arm near its working pose so the base takes
+up the long motions, and the joint position, velocity and acceleration limits. The QP's command
+``u`` (base vx, vy, arm rates) is divided by the action scale to give the action.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from controllers.base import DecentralizedController, RobotController
+from controllers.local_view import local_view
+from controllers.transport_plan import GraspAndCarryPlan, PlanParameters
+from hybrid_transport.env import VELOCITY_SCALE
+from hybrid_transport.kinematics import (
+    AccelerationLimit,
+    BaseFrameCommand,
+    DifferentialIK,
+    FramePoseTask,
+    JointPositionLimit,
+    JointVelocityLimit,
+    PostureTask,
+    QPStatus,
+    RobotModel,
+)
+from hybrid_transport.kinematics.robot_model import EE_FRAME
+from hybrid_transport.scene import HOME_QPOS
+
+#: arm_flex angle the posture task pulls towards (arm near horizontal, good reach and lift range)
+WORKING_ARM_FLEX = -1.4
+
+
+def hand_down_rotation(robot: RobotModel) -> np.ndarray:
+    """End-effector orientation with the hand pointing straight down (the home pose's)."""
+    robot.update(HOME_QPOS)
+    return robot.frame_placement(robot.frame_id(EE_FRAME)).rotation.copy()
+
+
+class ScriptedRobot(RobotController):
+    """One robot: plan -> end-effector target -> whole-body IK QP -> action.
+
+    The pose task converges to approach and grasp targets with ``gain`` per control period (low
+    enough that the base, under its acceleration limit, never overshoots); the carry phase's
+    one-period displacements are scaled by ``1 / gain`` so they are achieved in one period
+    (velocity feedforward) while orientation errors are still corrected gently.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        dt: float,
+        plan: PlanParameters,
+        *,
+        gain: float = 0.12,
+        orientation_weight: float = 0.3,
+        posture_weight: float = 1e-3,
+        max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0),
+        solver: str | None = None,
+    ) -> None:
+        self.robot = robot
+        self.gain = gain
+        self.plan = GraspAndCarryPlan(plan, dt)
+        self.command = BaseFrameCommand(robot)
+        self.pose_task = FramePoseTask(robot, EE_FRAME, position_weight=1.0, orientation_weight=orientation_weight, gain=gain)
+        posture_weights = np.zeros(robot.nv)
+        posture_weights[robot.joint_index("arm_flex_joint")] = posture_weight
+        posture_target = HOME_QPOS.copy()
+        posture_target[robot.joint_index("arm_flex_joint")] = WORKING_ARM_FLEX
+        posture = PostureTask(robot, weight=posture_weights, gain=0.2, target=posture_target)
+        limits = [
+            JointPositionLimit(robot, self.command),
+            JointVelocityLimit(robot, self.command),
+            AccelerationLimit(self.command, np.asarray(max_acceleration)),
+        ]
+        kwargs = {} if solver is None else {"solver": solver}
+        self.ik = DifferentialIK(robot, self.command, [self.pose_task, posture], limits, dt, **kwargs)
+        self.hand_down = hand_down_rotation(robot)
+        self.failures = 0
+
+    def reset(self) -> None:
+        self.plan.reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        view = local_view(self.robot, obs)
+        step = self.plan.step(view)
+        target = step.target
+        if step.feedforward:
+            # The pose task moves the frame by gain * (target - p) per period: scale the displacement
+            # so that it is achieved in one period while orientation errors keep the gentle gain.
+            ee = view.ee.translation
+            target = ee + (target - ee) / self.gain
+        self.pose_task.set_target(pin.SE3(self.hand_down, target))
+        u_prev = view.prev_action[:5] * VELOCITY_SCALE
+        result = self.ik.solve(view.q, u_prev)
+        if result.status != QPStatus.SOLVED:
+            self.failures += 1
+        action = np.zeros(6)
+        action[:5] = result.u / VELOCITY_SCALE
+        action[5] = step.grip
+        return action
+
+
+class ScriptedController(DecentralizedController):
+    """Scripted whole-body IK for both robots of every environment."""
+
+    name = "scripted"
+
+    def __init__(self, dt: float, plan: PlanParameters | None = None, **robot_options) -> None:
+        super().__init__()
+        self.dt = dt
+        self.plan = plan if plan is not None else PlanParameters()
+        self.robot_options = robot_options
+        self.robot_model = RobotModel()
+
+    def make_robot_controller(self, agent: int) -> RobotController:
+        return ScriptedRobot(self.robot_model, self.dt, self.plan, **self.robot_options)

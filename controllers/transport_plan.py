@@ -1,0 +1,117 @@
+"""The grasp-and-carry plan both model-based controllers follow, from one robot's local view.
+
+Phases (per robot, no communication):
+
+1. ``approach``: end-effector to ``approach_height`` above the grasp point, gripper open;
+2. ``descend``: down to the grasp point;
+3. ``close``: squeeze for ``close_time``, then wait ``settle_time`` for the partner, who follows
+   the same script from a symmetric start and so closes at about the same time;
+4. ``carry``: move the end-effector with the desired object velocity: first straight up by
+   ``lift_height``, then towards the goal, at most ``carry_speed``. Both robots observe the same
+   object and goal, so they command the same world-frame motion of their grasp points and the
+   object moves as one rigid body;
+5. ``hold`` once the object is within ``hold_tolerance`` of the goal.
+
+The grasp point is the robot's own end of the object: ``grasp_offset`` in the object frame turned
+to face the robot (see :mod:`hybrid_transport.observations`), i.e. 0.25 m from the centre along
+the long axis. The controllers get no catalog knowledge of the object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.local_view import LocalView
+
+PHASES = ("approach", "descend", "close", "carry", "hold")
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """This control step's end-effector position target (base frame) and gripper command.
+
+    ``feedforward`` marks a target that is one period's desired displacement away (carry, hold):
+    the tracking layer should reach it within the period rather than converge to it gradually.
+    """
+
+    target: np.ndarray
+    grip: float
+    feedforward: bool
+
+@dataclass(frozen=True)
+class PlanParameters:
+    grasp_offset: tuple[float, float, float] = (-0.25, 0.0, 0.008)
+    approach_height: float = 0.10
+    approach_tolerance: float = 0.015
+    descend_tolerance: float = 0.006
+    descend_timeout: float = 3.0
+    close_time: float = 0.6
+    settle_time: float = 0.6
+    lift_height: float = 0.08
+    carry_speed: float = 0.12
+    hold_tolerance: float = 0.01
+    grip: float = 0.75
+    open_grip: float = -0.5
+
+
+class GraspAndCarryPlan:
+    """Phase machine producing an end-effector position target and a gripper command each step."""
+
+    def __init__(self, params: PlanParameters, dt: float) -> None:
+        self.params = params
+        self.dt = dt
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase = "approach"
+        self._timer = 0.0
+        self._lift_start_z = 0.0
+
+    def _enter(self, phase: str) -> None:
+        self.phase = phase
+        self._timer = 0.0
+
+    def step(self, view: LocalView) -> PlanStep:
+        """This control step's target and gripper command."""
+        p = self.params
+        self._timer += self.dt
+        ee = view.ee.translation
+        grasp = view.object_point(np.asarray(p.grasp_offset))
+        above = grasp + np.array([0.0, 0.0, p.approach_height])
+
+        if self.phase == "approach":
+            if np.linalg.norm(ee - above) < p.approach_tolerance:
+                self._enter("descend")
+            else:
+                return PlanStep(above, p.open_grip, feedforward=False)
+        if self.phase == "descend":
+            if np.linalg.norm(ee - grasp) < p.descend_tolerance or self._timer > p.descend_timeout:
+                self._enter("close")
+            else:
+                return PlanStep(grasp, p.open_grip, feedforward=False)
+        if self.phase == "close":
+            if self._timer >= p.close_time + p.settle_time:
+                self._enter("carry")
+                self._lift_start_z = view.object_pos[2]
+            else:
+                # Hold still while squeezing: moving now would drag the object out of the fingers.
+                return PlanStep(ee.copy(), p.grip, feedforward=True)
+        goal = view.goal_vector
+        if self.phase == "carry" and np.linalg.norm(goal) < p.hold_tolerance:
+            self._enter("hold")
+        if self.phase == "hold":
+            return PlanStep(ee + goal, p.grip, feedforward=False)
+        return PlanStep(ee + self._carry_step(view), p.grip, feedforward=True)
+
+    def _carry_step(self, view: LocalView) -> np.ndarray:
+        """Desired object displacement over one control period."""
+        p = self.params
+        max_step = p.carry_speed * self.dt
+        goal = view.goal_vector
+        lifted = view.object_pos[2] - self._lift_start_z
+        if lifted < p.lift_height and goal[2] > 0:
+            return np.array([0.0, 0.0, min(max_step, goal[2])])
+        distance = np.linalg.norm(goal)
+        return goal if distance <= max_step else goal * (max_step / distance)

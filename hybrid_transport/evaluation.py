@@ -1,0 +1,214 @@
+"""Evaluate a controller on a scenario: per-object success, failure types, errors, filter activity.
+
+Protocol: for each object of the scenario, ``trials`` episodes with the mass, friction and table
+height randomized over the scenario's ranges. The environments are seeded from
+``evaluation.seed`` and the object's index, so two controllers evaluated on the same scenario meet
+exactly the same episodes (paired seeds): episode parameters are drawn from per-environment
+generators that the controllers never touch, and episodes have a fixed length.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.rewards import OUTCOMES
+from hybrid_transport.scenario import Scenario
+
+FAILURES = OUTCOMES[1:]
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    object_name: str
+    mass: float
+    friction: float
+    table_height: float
+    outcome: str
+    final_error_m: float
+    interventions: int
+    limit_violations: int
+    episode_return: float
+
+
+class ControllerLike(Protocol):
+    """What evaluation needs of a controller (``controllers.base.Controller`` is one)."""
+
+    def reset(self, num_envs: int, mask: np.ndarray | None = None) -> None: ...
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+def _object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Scenario:
+    objects = dataclasses.replace(scenario.objects, names=(object_name,))
+    sim = dataclasses.replace(scenario.sim, num_envs=num_envs)
+    return scenario.replace(objects=objects, sim=sim)
+
+
+class _EpisodeVideo:
+    """Renders environment 0 of a batch during its first episode."""
+
+    def __init__(self, env: TransportEnv, path: Path, width: int = 480, height: int = 360) -> None:
+        from hybrid_transport.rendering import FrameRenderer
+
+        self.env = env
+        self.path = path
+        self.data = mujoco.MjData(env.models[0])
+        self.renderer = FrameRenderer(env.models[0], width=width, height=height)
+        self.frames: list[np.ndarray] = []
+        self.active = True
+
+    def capture(self) -> None:
+        if not self.active:
+            return
+        mujoco.mj_setState(self.env.models[0], self.data, self.env._state[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        mujoco.mj_forward(self.env.models[0], self.data)
+        self.frames.append(self.renderer.render(self.data))
+
+    def finish(self) -> Path | None:
+        from hybrid_transport.rendering import save_video
+
+        self.active = False
+        self.renderer.close()
+        if not self.frames:
+            return None
+        fps = max(1, int(round(1.0 / self.env.control_period)))
+        return save_video(self.frames, self.path, fps=fps)
+
+
+def run_episodes(
+    scenario: Scenario,
+    make_controller: Callable[[], ControllerLike],
+    object_name: str,
+    trials: int,
+    seed: int,
+    *,
+    safety_filter: bool | None = None,
+    video_path: Path | None = None,
+    progress: tqdm | None = None,
+) -> tuple[list[EpisodeRecord], Path | None]:
+    """Run ``trials`` episodes of one object; returns their records and the video path (if any)."""
+    num_envs = max(1, min(scenario.sim.num_envs, trials))
+    env = TransportEnv(_object_scenario(scenario, object_name, num_envs), safety_filter=safety_filter)
+    controller = make_controller()
+    records: list[EpisodeRecord] = []
+    video = _EpisodeVideo(env, video_path) if video_path is not None else None
+    try:
+        out = env.reset(seed=seed)
+        controller.reset(num_envs)
+        params = list(env.episode_params)
+        if video is not None:
+            video.capture()
+        while len(records) < trials:
+            out = env.step(controller.act(out.obs))
+            if video is not None:
+                if out.done[0]:
+                    video.active = False
+                video.capture()
+            if out.done.any():
+                for k in np.flatnonzero(out.done):
+                    p = params[k]
+                    records.append(
+                        EpisodeRecord(
+                            object_name=object_name,
+                            mass=p.mass,
+                            friction=p.friction,
+                            table_height=p.table_height,
+                            outcome=OUTCOMES[int(out.info["outcome"][k])],
+                            final_error_m=float(out.info["goal_distance"][k]),
+                            interventions=int(out.info["episode_interventions"][k]),
+                            limit_violations=int(out.info["episode_limit_violations"][k]),
+                            episode_return=float(out.info["episode_return"][k].mean()),
+                        )
+                    )
+                    params[k] = env.episode_params[k]
+                    if progress is not None:
+                        progress.update(1)
+                controller.reset(num_envs, out.done)
+    finally:
+        video_file = video.finish() if video is not None else None
+        env.close()
+    return records[:trials], video_file
+
+
+def summarize(records: list[EpisodeRecord], split: str) -> dict:
+    """Per-object summary in the JSON shape of ``run`` and ``compare``."""
+    n = len(records)
+    outcomes = [r.outcome for r in records]
+    return {
+        "split": split,
+        "trials": n,
+        "success_rate": outcomes.count("success") / n,
+        "failures": {name: outcomes.count(name) / n for name in FAILURES},
+        "final_error_m": float(np.mean([r.final_error_m for r in records])),
+        "interventions_per_episode": float(np.mean([r.interventions for r in records])),
+        "limit_violations_per_episode": float(np.mean([r.limit_violations for r in records])),
+        "mean_return": float(np.mean([r.episode_return for r in records])),
+    }
+
+
+def evaluate(
+    scenario: Scenario,
+    make_controller: Callable[[], ControllerLike],
+    *,
+    trials: int | None = None,
+    safety_filter: bool | None = None,
+    video_path: Path | None = None,
+    description: str = "evaluate",
+) -> dict:
+    """Evaluate over every object of the scenario; returns the per-object summaries and split averages."""
+    trials = trials if trials is not None else scenario.evaluation.trials
+    names = scenario.objects.names
+    objects: dict[str, dict] = {}
+    with tqdm(total=trials * len(names), desc=description, unit="episode") as progress:
+        for index, name in enumerate(names):
+            seed = scenario.evaluation.seed + 1009 * index
+            records, _ = run_episodes(
+                scenario,
+                make_controller,
+                name,
+                trials,
+                seed,
+                safety_filter=safety_filter,
+                video_path=video_path if index == 0 else None,
+                progress=progress,
+            )
+            objects[name] = summarize(records, scenario.catalog[name].split)
+    result: dict = {"objects": objects}
+    for split in ("seen", "unseen", "real"):
+        rates = [o["success_rate"] for o in objects.values() if o["split"] == split]
+        result[f"{split}_avg"] = float(np.mean(rates)) if rates else None
+    result["limit_violations_per_episode"] = float(
+        np.mean([o["limit_violations_per_episode"] for o in objects.values()])
+    )
+    result["interventions_per_episode"] = float(np.mean([o["interventions_per_episode"] for o in objects.values()]))
+    return result
+
+
+def format_table(results: dict) -> str:
+    """A plain-text per-object table of one or more controllers' results."""
+    lines = []
+    header = f"{'controller':<22} {'object':<14} {'success':>7} {'grasp':>6} {'drop':>6} {'transp':>6} {'err[m]':>7} {'interv':>7} {'limviol':>7}"
+    lines.append(header)
+    lines.append("-" * len(header))
+    for controller, result in results["controllers"].items():
+        for name, o in result["objects"].items():
+            f = o["failures"]
+            lines.append(
+                f"{controller:<22} {name:<14} {o['success_rate']:>7.2f} {f['grasp_lift']:>6.2f} {f['drop']:>6.2f} "
+                f"{f['transport']:>6.2f} {o['final_error_m']:>7.3f} {o['interventions_per_episode']:>7.1f} "
+                f"{o['limit_violations_per_episode']:>7.1f}"
+            )
+        for split in ("seen", "unseen"):
+            if result.get(f"{split}_avg") is not None:
+                lines.append(f"{controller:<22} {split + ' avg':<14} {result[f'{split}_avg']:>7.2f}")
+    return "\n".join(lines)
+
