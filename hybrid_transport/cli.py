@@ -65,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--out", default="results/demo")
     demo.add_argument("--no-video", action="store_true")
     demo.set_defaults(func=_cmd_demo)
+
+    from hybrid_transport.run_commands import add_run_commands
+
+    add_run_commands(sub)
     return parser
 
 

@@ -116,8 +116,12 @@ class ObservationSection:
 class SafetyFilterSection:
     enabled: bool = True
     solver: str = DEFAULT_SOLVER
-    #: keep the end-effector this far above the episode's table top (m); negative: no half-space limit
-    ee_above_table: float = field(default=0.015, metadata=_range(-1.0, 0.5))
+    #: keep the end-effector this far above the episode's table top (m); negative: no half-space limit.
+    #: 0.026 keeps the 5 cm finger pads (centred 0.025 below it) clear of the table top
+    ee_above_table: float = field(default=0.026, metadata=_range(-1.0, 0.5))
+    #: distance (m or rad) the filter keeps the joints' commanded motion from their limits, so that the
+    #: servos' overshoot (measured up to 0.01 rad at full speed) stays inside the limits
+    position_margin: float = field(default=0.02, metadata=_range(0.0, 0.2))
     #: further SafetyFilterConfig fields (twist_weight, joint_weight, max_acceleration, position_gain, ...)
     options: dict = field(default_factory=dict)
 
@@ -186,6 +190,7 @@ class Scenario:
             if isinstance(value, list):
                 options[key] = tuple(value)
         half_space = HalfSpaceConfig() if section.ee_above_table >= 0 else None
+        options.setdefault("position_margin", section.position_margin)
         return SafetyFilterConfig(solver=section.solver, half_space=half_space, **options)
 
     def replace(self, **sections: Any) -> "Scenario":

@@ -9,4 +9,5 @@ BENCHMARKS = {
     "physics": "hybrid_transport.benchmarks.physics",
     "ik": "hybrid_transport.benchmarks.ik",
     "env": "hybrid_transport.benchmarks.env",
+    "mpc": "hybrid_transport.benchmarks.mpc",
 }

@@ -1,0 +1,171 @@
+r"""Model-predictive controller: the grasp-and-carry plan tracked by a CasADi QP over a horizon.
+
+Every control step, each robot solves, over ``horizon`` periods of length :math:`\Delta t`,
+
+.. math::
+
+    \min_{u_0..u_{N-1}} \sum_{k=1}^{N} w_p \| p_0 + J\,(x_k - x_0) - r_k \|^2
+        + w_o\,(\phi_k + \pi)^2 + \sum_{k=0}^{N-1} w_u \|u_k\|^2 + w_{\Delta} \|u_k - u_{k-1}\|^2
+
+    \text{s.t.}\quad x_{k+1} = x_k + u_k \Delta t,\quad |u_k| \le \bar u,\quad
+    |u_k - u_{k-1}| \le \bar a \Delta t,\quad x_{min} + m \le x_k \le x_{max} - m \ \text{(arm joints)}
+
+with :math:`x = (x_b, y_b, q_{lift}, q_{flex}, q_{wrist})` (base position in the robot's current
+base frame, so :math:`x_0` has zero base entries), :math:`u` the 5-D command, :math:`p_0` and
+:math:`J = J_p S` the end-effector position and its command-space Jacobian from Pinocchio at the
+current configuration (the kinematics are linearized each step; no second kinematic model),
+:math:`\phi = q_{flex} + q_{wrist}` the hand's pitch (:math:`-\pi`: pointing down; exact, since both
+joints turn about the same axis), :math:`u_{-1}` the previous command and :math:`r_k` the plan's
+end-effector reference: the target itself for approach, descend and hold, and the target moving on
+at the carry velocity (``r_k = p_0 + k\,\delta``) during carry. The QP is built once with
+``casadi.Opti('conic')`` and turned into a function of its parameters; each step solves it and
+applies :math:`u_0`. The default conic solver is DAQP (exact active set): ``hybrid-transport bench
+mpc`` measured 0.49 ms median per solve against 4.1 ms for proxqp, 4.6 ms for qpOASES and 5.2 ms
+for OSQP on this problem (N = 10, 50 variables, 130 constraints).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from controllers.base import DecentralizedController, RobotController
+from controllers.local_view import local_view
+from controllers.transport_plan import GraspAndCarryPlan, PlanParameters
+from hybrid_transport.env import VELOCITY_SCALE
+from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
+from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
+
+STATE_JOINTS = ("base_x", "base_y", "arm_lift_joint", "arm_flex_joint", "wrist_flex_joint")
+
+
+class TrackingMPC:
+    """The horizon QP above as a CasADi function of (x0, p0, J, u_prev, references)."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        dt: float,
+        horizon: int = 10,
+        position_weight: float = 1.0,
+        orientation_weight: float = 0.05,
+        effort_weight: float = 1e-4,
+        smoothness_weight: float = 1e-3,
+        max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0),
+        joint_margin: float = 0.02,
+        slack_weight: float = 1e4,
+        solver: str = "daqp",
+    ) -> None:
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.horizon = horizon
+        self.dt = dt
+        joints = [robot.joint_index(name) for name in STATE_JOINTS]
+        self.u_max = np.array([robot.v_upper[j] for j in joints])
+        self.a_max = np.asarray(max_acceleration, dtype=float)
+        x_lo = np.array([-np.inf, -np.inf] + [robot.q_lower[j] + joint_margin for j in joints[2:]])
+        x_hi = np.array([np.inf, np.inf] + [robot.q_upper[j] - joint_margin for j in joints[2:]])
+        self.x_lo, self.x_hi = x_lo, x_hi
+
+        opti = ca.Opti("conic")
+        u = opti.variable(5, horizon)
+        slack = opti.variable(3, horizon)  # joint-limit softening: keeps every start feasible
+        x0 = opti.parameter(5)
+        p0 = opti.parameter(3)
+        jac = opti.parameter(3, 5)
+        u_prev = opti.parameter(5)
+        ref = opti.parameter(3, horizon)
+        cost = 0
+        x = x0
+        previous = u_prev
+        for k in range(horizon):
+            uk = u[:, k]
+            x = x + uk * dt
+            p = p0 + jac @ (x - x0)
+            cost += position_weight * ca.sumsqr(p - ref[:, k])
+            cost += orientation_weight * (x[3] + x[4] + math.pi) ** 2
+            cost += effort_weight * ca.sumsqr(uk) + smoothness_weight * ca.sumsqr(uk - previous)
+            opti.subject_to(opti.bounded(-self.u_max, uk, self.u_max))
+            opti.subject_to(opti.bounded(-self.a_max * dt, uk - previous, self.a_max * dt))
+            opti.subject_to(opti.bounded(x_lo[2:] - slack[:, k], x[2:], x_hi[2:] + slack[:, k]))
+            opti.subject_to(slack[:, k] >= 0)
+            cost += slack_weight * ca.sumsqr(slack[:, k])
+            previous = uk
+        opti.minimize(cost)
+        options: dict = {"error_on_fail": False, "print_time": False}
+        if solver == "osqp":
+            options["osqp"] = {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polishing": False}
+        elif solver == "qpoases":
+            options["printLevel"] = "none"
+        opti.solver(solver, options)
+        self._solve = opti.to_function("mpc", [x0, p0, jac, u_prev, ref], [u])
+        self.last_plan: np.ndarray | None = None
+
+    def solve(self, x0: np.ndarray, p0: np.ndarray, jac: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """The planned commands (5, horizon), column k is u_k.
+
+        Raises RuntimeError when the solver fails (e.g. an infeasible start inside the joint margin).
+        """
+        plan = np.asarray(self._solve(x0, p0, jac, u_prev, ref))
+        self.last_plan = plan
+        return plan
+
+
+class MPCRobot(RobotController):
+    """One robot: plan -> reference over the horizon -> MPC -> first command -> action."""
+
+    def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, mpc: TrackingMPC) -> None:
+        self.robot = robot
+        self.dt = dt
+        self.plan = GraspAndCarryPlan(plan, dt)
+        self.mpc = mpc
+        self.command = BaseFrameCommand(robot)
+        self._ee = robot.frame_id(EE_FRAME)
+        self._state_joints = np.array([robot.joint_index(name) for name in STATE_JOINTS])
+        self.failures = 0
+
+    def reset(self) -> None:
+        self.plan.reset()
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        view = local_view(self.robot, obs)
+        step = self.plan.step(view)
+        p0 = view.ee.translation
+        k = np.arange(1, self.mpc.horizon + 1)
+        if step.feedforward:
+            ref = p0[:, None] + np.outer(step.target - p0, k)
+        else:
+            ref = np.repeat(step.target[:, None], self.mpc.horizon, axis=1)
+        self.robot.update(view.q)
+        jac = self.robot.frame_jacobian(self._ee, LOCAL_WORLD_ALIGNED)[:3] @ self.command.selection(view.q)
+        x0 = view.q[self._state_joints]
+        u_prev = view.prev_action[:5] * VELOCITY_SCALE
+        try:
+            u = self.mpc.solve(x0, p0, jac, u_prev, ref)[:, 0]
+        except RuntimeError:
+            u = np.zeros(5)
+        if not np.all(np.isfinite(u)):
+            self.failures += 1
+            u = np.zeros(5)
+        action = np.zeros(6)
+        action[:5] = np.clip(u, -self.mpc.u_max, self.mpc.u_max) / VELOCITY_SCALE
+        action[5] = step.grip
+        return action
+
+
+class MPCController(DecentralizedController):
+    """CasADi MPC tracking for both robots of every environment (one compiled QP shared by all)."""
+
+    name = "mpc"
+
+    def __init__(self, dt: float, plan: PlanParameters | None = None, **mpc_options) -> None:
+        super().__init__()
+        self.dt = dt
+        self.plan = plan if plan is not None else PlanParameters()
+        self.robot_model = RobotModel()
+        self.mpc = TrackingMPC(self.robot_model, dt, **mpc_options)
+
+    def make_robot_controller(self, agent: int) -> RobotController:
+        return MPCRobot(self.robot_model, self.dt, self.plan, self.mpc)

@@ -1,0 +1,224 @@
+"""Safety-filter QP solve time per robot, per solver, against mink's solve_ik on the same task.
+
+States come from a rollout: random piecewise-constant references (each held for a random
+0.1 to 1 s, uniform over the actuator ranges) go through the filter, and the robot's
+configuration integrates the filtered command (``q += S(q) u dt``), so every recorded
+``(q, u_ref, u_prev)`` is one the filter meets in operation: joint limits, velocity limits
+and acceleration limits are active in a good share of them. Each timed call is one
+``SafetyFilter.filter`` (validation, constraints, feasibility check of the reference, and the
+QP solve where the reference is not feasible).
+
+mink solves the same task on the same states: the MuJoCo model of the same MJCF, decision
+variable the 8-D joint velocity with base yaw and fingers frozen (equality constraints), a
+custom task with the filter's cost ``w_twist |J (v - v_ref)|^2 + w_joint |v - v_ref|^2``
+(Jacobian from ``mj_jacSite``), mink's ``ConfigurationLimit`` (gain 0.95) and
+``VelocityLimit`` (actuator ranges), and a custom acceleration limit written in the
+filter's base-frame command, solver ``"daqp"``. The one difference is the position limit's
+form (mink's ``gain * gap``; the filter's braking-aware bound): same rows, same cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import mink
+import mujoco
+import numpy as np
+
+from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
+from hybrid_transport.kinematics.robot_model import BASE_JOINTS, FINGER_JOINTS, RobotModel
+from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter, SafetyFilterConfig
+
+NAME = "ik"
+REFERENCE_MINK_US = 87.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--iterations", type=int, default=2000, help="timed states per solver")
+    parser.add_argument("--batch-size", type=int, default=64, help="robots per filter_batch call")
+    parser.add_argument("--dt", type=float, default=0.05, help="control period (s)")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _rollout_states(
+    robot: RobotModel, sf: SafetyFilter, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` consistent ``(q, u_ref, u_prev)`` states from a random-reference rollout."""
+    u_max = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
+    q = robot.random_configuration(rng, margin=0.01)
+    u_prev = np.zeros(5)
+    u_ref = rng.uniform(-u_max, u_max)
+    hold = 0
+    qs, refs, prevs = np.empty((n, robot.nq)), np.empty((n, 5)), np.empty((n, 5))
+    for i in range(n):
+        if hold == 0:
+            u_ref = rng.uniform(-u_max, u_max)
+            hold = int(rng.integers(2, 21))
+        hold -= 1
+        qs[i], refs[i], prevs[i] = q, u_ref, u_prev
+        u = sf.filter(q, u_ref, u_prev).u
+        q = q + sf.command.joint_velocity(q, u) * sf.dt
+        u_prev = u
+    return qs, refs, prevs
+
+
+def _percentiles_us(seconds: list[float]) -> tuple[float, float]:
+    values = np.asarray(seconds) * 1e6
+    return float(np.median(values)), float(np.percentile(values, 99))
+
+
+def _time_filter(
+    sf: SafetyFilter, qs: np.ndarray, refs: np.ndarray, prevs: np.ndarray
+) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
+    """Per-call times, outputs, statuses and intervention flags of ``sf.filter`` over the states."""
+    clock = time.perf_counter
+    times, outputs = [], np.empty_like(refs)
+    statuses = np.empty(len(qs), dtype=int)
+    intervened = np.empty(len(qs), dtype=bool)
+    for i in range(len(qs)):
+        t0 = clock()
+        result = sf.filter(qs[i], refs[i], prevs[i])
+        times.append(clock() - t0)
+        outputs[i] = result.u
+        statuses[i] = result.status
+        intervened[i] = result.intervened
+    return times, outputs, statuses, intervened
+
+
+class _MinkReferenceTask(mink.Task):
+    r"""The filter's cost as a mink task: residual ``W^{1/2} [J_site; I] (dq - v_ref dt)``."""
+
+    def __init__(self, model: mujoco.MjModel, site: str, twist_weight: np.ndarray, joint_weight: float) -> None:
+        nv = model.nv
+        super().__init__(cost=np.concatenate([np.sqrt(twist_weight), np.full(nv, np.sqrt(joint_weight))]), gain=1.0)
+        self.site_id = model.site(site).id
+        self.model = model
+        self.v_ref = np.zeros(nv)
+        self.dt = 1.0
+        self._jacobian = np.zeros((6 + nv, nv))
+        self._jacobian[6:] = np.eye(nv)
+
+    def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
+        mujoco.mj_jacSite(self.model, configuration.data, self._jacobian[:3], self._jacobian[3:6], self.site_id)
+        return self._jacobian
+
+    def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
+        return -self.compute_jacobian(configuration) @ (self.v_ref * self.dt)
+
+    def compute_qp_residual(self, configuration: mink.Configuration) -> tuple[np.ndarray, np.ndarray, float]:
+        jacobian = self.compute_jacobian(configuration)
+        return self._weighted_residual(-jacobian @ (self.v_ref * self.dt), jacobian)
+
+
+class _MinkAccelerationLimit(mink.Limit):
+    r"""``|S^T dq / dt - u_prev| <= a dt``: the filter's acceleration limit in mink's variable."""
+
+    def __init__(self, max_acceleration: np.ndarray) -> None:
+        self.max_acceleration = max_acceleration
+        self.S = np.zeros((8, 5))
+        self.u_prev = np.zeros(5)
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.limits.Constraint:
+        St = self.S.T
+        step = self.max_acceleration * dt * dt
+        center = self.u_prev * dt
+        return mink.limits.Constraint(G=np.vstack([St, -St]), h=np.concatenate([center + step, step - center]))
+
+
+def _time_mink(
+    robot: RobotModel, sf: SafetyFilter, qs: np.ndarray, refs: np.ndarray, prevs: np.ndarray
+) -> tuple[list[float], int]:
+    model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
+    configuration = mink.Configuration(model)
+    cfg = sf.config
+    task = _MinkReferenceTask(model, cfg.frame, np.asarray(cfg.twist_weight), float(cfg.joint_weight))
+    task.dt = sf.dt
+    velocities = {
+        name: float(robot.v_upper[robot.joint_index(name)])
+        for name in robot.joint_names
+        if np.isfinite(robot.v_upper[robot.joint_index(name)])
+    }
+    accel = _MinkAccelerationLimit(sf.max_acceleration)
+    limits = [mink.ConfigurationLimit(model, gain=cfg.position_gain), mink.VelocityLimit(model, velocities), accel]
+    frozen = [int(model.joint(name).dofadr[0]) for name in (BASE_JOINTS[2], *FINGER_JOINTS)]
+    freeze = mink.DofFreezingTask(model, dof_indices=frozen)
+    clock = time.perf_counter
+    times: list[float] = []
+    failures = 0
+    for i in range(len(qs)):
+        S = sf.command.selection(qs[i])
+        v_ref = S @ refs[i]
+        accel.S[:] = S
+        accel.u_prev[:] = prevs[i]
+        t0 = clock()
+        configuration.update(qs[i])
+        task.v_ref[:] = v_ref
+        try:
+            mink.solve_ik(configuration, [task], sf.dt, "daqp", limits=limits, constraints=[freeze])
+        except mink.exceptions.NoSolutionFound:
+            failures += 1
+        times.append(clock() - t0)
+    return times, failures
+
+
+def run(args: argparse.Namespace) -> dict:
+    rng = np.random.default_rng(args.seed)
+    robot = RobotModel()
+    default = SafetyFilter(robot, dt=args.dt)
+    qs, refs, prevs = _rollout_states(robot, default, args.iterations, rng)
+
+    # Warm up every code path once, then time the default solver over all states.
+    _time_filter(default, qs[:50], refs[:50], prevs[:50])
+    times, reference_u, statuses, intervened = _time_filter(default, qs, refs, prevs)
+    median_us, p99_us = _percentiles_us(times)
+    # Interventions are the calls that solved a QP; the rest passed the reference through.
+    qp_times = [t for t, flag in zip(times, intervened) if flag]
+    pass_times = [t for t, flag in zip(times, intervened) if not flag]
+
+    solver_median_us: dict[str, float] = {}
+    solver_max_abs_diff: dict[str, float] = {}
+    solved = statuses <= FilterStatus.ACCELERATION_RELAXED
+    for name in SOLVERS:
+        sf = SafetyFilter(robot, dt=args.dt, config=SafetyFilterConfig(solver=name))
+        _time_filter(sf, qs[:20], refs[:20], prevs[:20])
+        rows = intervened
+        solver_times, outputs, solver_statuses, _ = _time_filter(sf, qs[rows], refs[rows], prevs[rows])
+        solver_median_us[name] = _percentiles_us(solver_times)[0]
+        both = solved[rows] & (solver_statuses <= FilterStatus.ACCELERATION_RELAXED)
+        solver_max_abs_diff[name] = float(np.max(np.abs(outputs[both] - reference_u[rows][both]), initial=0.0))
+
+    M = args.batch_size
+    batches = len(qs) // M
+    clock = time.perf_counter
+    t0 = clock()
+    for b in range(batches):
+        rows = slice(b * M, (b + 1) * M)
+        default.filter_batch(qs[rows], refs[rows], prevs[rows])
+    batch_us_per_robot = (clock() - t0) / max(batches * M, 1) * 1e6
+
+    _time_mink(robot, default, qs[:50], refs[:50], prevs[:50])
+    mink_times, mink_failures = _time_mink(robot, default, qs, refs, prevs)
+    mink_median_us, mink_p99_us = _percentiles_us(mink_times)
+
+    return {
+        "solver": DEFAULT_SOLVER,
+        "iterations": len(qs),
+        "dt": args.dt,
+        "median_us": median_us,
+        "p99_us": p99_us,
+        "intervention_fraction": float(np.mean(intervened)),
+        "median_us_interventions": _percentiles_us(qp_times)[0] if qp_times else None,
+        "median_us_passthrough": _percentiles_us(pass_times)[0] if pass_times else None,
+        "status_counts": {s.name: int(np.count_nonzero(statuses == s)) for s in FilterStatus},
+        "batch_size": M,
+        "batch_us_per_robot": batch_us_per_robot,
+        "solver_median_us": solver_median_us,
+        "solver_max_abs_diff_vs_default": solver_max_abs_diff,
+        "mink_median_us": mink_median_us,
+        "mink_p99_us": mink_p99_us,
+        "mink_failures": mink_failures,
+        "speedup_vs_mink": mink_median_us / median_us,
+        "speedup_vs_mink_interventions": mink_median_us / _percentiles_us(qp_times)[0] if qp_times else None,
+        "reference_mink_us": REFERENCE_MINK_US,
+    }

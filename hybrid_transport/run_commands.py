@@ -1,0 +1,125 @@
+"""``hybrid-transport run`` and ``compare``: scenario-driven evaluation of controllers.
+
+``run SCENARIO`` evaluates the scenario's controller (or ``--controller``) over its trials and
+writes ``results.json``, ``results.png`` and, with ``--video`` or ``output.video``, an MP4 of the
+first episode into the scenario's results directory. ``compare SCENARIO --controllers A,B``
+evaluates several controllers on the same paired trials, each with the safety filter on and off.
+Both print a per-object table, or the JSON with ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from hybrid_transport.evaluation import evaluate, format_table
+from hybrid_transport.plots import plot_results
+from hybrid_transport.scenario import Scenario, ScenarioError, load_scenario
+
+FILTER_OFF_SUFFIX = " (filter off)"
+
+
+def add_run_commands(subparsers: argparse._SubParsersAction) -> None:
+    run = subparsers.add_parser("run", help="evaluate a scenario's controller over its trials")
+    run.add_argument("scenario", help="scenario TOML file")
+    run.add_argument("--controller", help="controller name (default: the scenario's)")
+    _common_options(run)
+    run.set_defaults(func=_cmd_run)
+
+    compare = subparsers.add_parser("compare", help="compare controllers (safety filter on and off) on paired trials")
+    compare.add_argument("scenario", help="scenario TOML file")
+    compare.add_argument("--controllers", required=True, help="comma-separated controller names, e.g. scripted,mpc")
+    compare.add_argument("--filter-on-only", action="store_true", help="skip the safety-filter-off runs")
+    _common_options(compare)
+    compare.set_defaults(func=_cmd_compare)
+
+
+def _common_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trials", type=int, help="episodes per object (default: the scenario's)")
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    parser.add_argument("--out", help="results directory (default: the scenario's output.results_dir)")
+    parser.add_argument("--video", action="store_true", help="record the first episode as MP4")
+    parser.add_argument("--no-safety-filter", action="store_true", help="run with the safety filter off")
+    parser.add_argument("--checkpoint", help="trained policy for the 'policy' controller")
+
+
+def _load(args: argparse.Namespace) -> Scenario:
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as error:
+        raise SystemExit(f"error: {error}") from error
+    if args.trials is not None and args.trials < 1:
+        raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
+    return scenario
+
+
+def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict:
+    options = dict(scenario.controller.options) if name == scenario.controller.name else {}
+    if name == "policy" and args.checkpoint:
+        options["checkpoint"] = args.checkpoint
+    return options
+
+
+def _evaluate_named(
+    scenario: Scenario, name: str, args: argparse.Namespace, safety_filter: bool | None, video: Path | None
+) -> dict:
+    from controllers.registry import controller_factory
+
+    try:
+        make = controller_factory(name, scenario, _options(scenario, name, args))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from error
+    started = time.perf_counter()
+    result = evaluate(
+        scenario, make, trials=args.trials, safety_filter=safety_filter, video_path=video, description=name
+    )
+    result["safety_filter"] = scenario.safety_filter.enabled if safety_filter is None else safety_filter
+    result["wall_s"] = time.perf_counter() - started
+    return result
+
+
+def _finish(scenario: Scenario, results: dict, args: argparse.Namespace, out: Path) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    plot_results(results, out / "results.png")
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(format_table(results))
+        print(f"\nwrote {out / 'results.json'} and {out / 'results.png'}", file=sys.stderr)
+    return 0
+
+
+def _out_dir(scenario: Scenario, args: argparse.Namespace) -> Path:
+    return Path(args.out or scenario.output.results_dir)
+
+
+def _video_path(scenario: Scenario, args: argparse.Namespace, out: Path, name: str) -> Path | None:
+    wanted = args.video or (scenario.output.video and scenario.output.video_episodes > 0)
+    return out / f"{name.replace(' ', '_')}_episode.mp4" if wanted else None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    scenario = _load(args)
+    name = args.controller or scenario.controller.name
+    out = _out_dir(scenario, args)
+    safety = False if args.no_safety_filter else None
+    result = _evaluate_named(scenario, name, args, safety, _video_path(scenario, args, out, name))
+    return _finish(scenario, {"scenario": scenario.name, "controllers": {name: result}}, args, out)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    scenario = _load(args)
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    if not names:
+        raise SystemExit("error: --controllers needs at least one name")
+    out = _out_dir(scenario, args)
+    controllers: dict[str, dict] = {}
+    for name in names:
+        controllers[name] = _evaluate_named(scenario, name, args, True, _video_path(scenario, args, out, name))
+        if not args.filter_on_only:
+            controllers[name + FILTER_OFF_SUFFIX] = _evaluate_named(scenario, name, args, False, None)
+    return _finish(scenario, {"scenario": scenario.name, "controllers": controllers}, args, out)
