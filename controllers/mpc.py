@@ -91,7 +91,8 @@ class TrackingMPC:
             opti.subject_to(opti.bounded(-self.a_max * dt, uk - previous, self.a_max * dt))
             opti.subject_to(opti.bounded(x_lo[2:] - slack[:, k], x[2:], x_hi[2:] + slack[:, k]))
             opti.subject_to(slack[:, k] >= 0)
-            cost += slack_weight * ca.sumsqr(slack[:, k])
+            # An exact (L1) penalty plus a quadratic one: no slack is used unless the limits cannot hold.
+            cost += slack_weight * (ca.sum1(slack[:, k]) + ca.sumsqr(slack[:, k]))
             previous = uk
         opti.minimize(cost)
         options: dict = {"error_on_fail": False, "print_time": False}

@@ -42,10 +42,10 @@ def controller_factory(name: str, scenario: Scenario, options: dict | None = Non
 
         make = lambda: RandomController(**options)  # noqa: E731
     elif name == "policy":
-        from learning.policy_controller import PolicyController
-
         if "checkpoint" not in options:
             raise ValueError("controller 'policy' needs the option 'checkpoint' (path to a trained policy)")
+        from learning.policy_controller import PolicyController
+
         make = lambda: PolicyController.from_checkpoint(scenario=scenario, **options)  # noqa: E731
     else:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
