@@ -56,6 +56,7 @@ class TrackingMPC:
         max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0),
         joint_margin: float = 0.02,
         slack_weight: float = 1e4,
+        respect_joint_limits: bool = True,
         solver: str = "daqp",
     ) -> None:
         if horizon < 1:
@@ -67,6 +68,8 @@ class TrackingMPC:
         self.a_max = np.asarray(max_acceleration, dtype=float)
         x_lo = np.array([-np.inf, -np.inf] + [robot.q_lower[j] + joint_margin for j in joints[2:]])
         x_hi = np.array([np.inf, np.inf] + [robot.q_upper[j] - joint_margin for j in joints[2:]])
+        if not respect_joint_limits:  # rely on the safety filter for them, as a learned policy does
+            x_lo[2:], x_hi[2:] = -1e3, 1e3
         self.x_lo, self.x_hi = x_lo, x_hi
 
         opti = ca.Opti("conic")

@@ -43,6 +43,9 @@ def hand_down_rotation(robot: RobotModel) -> np.ndarray:
 class ScriptedRobot(RobotController):
     """One robot: plan -> end-effector target -> whole-body IK QP -> action.
 
+    With ``respect_joint_limits=False`` the controller's own QP drops the joint position limits
+    and relies on the safety filter for them, as a learned policy does.
+
     The pose task converges to approach and grasp targets with ``gain`` per control period (low
     enough that the base, under its acceleration limit, never overshoots); the carry phase's
     one-period displacements are scaled by ``1 / gain`` so they are achieved in one period
@@ -59,6 +62,7 @@ class ScriptedRobot(RobotController):
         orientation_weight: float = 0.3,
         posture_weight: float = 1e-3,
         max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0),
+        respect_joint_limits: bool = True,
         solver: str | None = None,
     ) -> None:
         self.robot = robot
@@ -72,10 +76,11 @@ class ScriptedRobot(RobotController):
         posture_target[robot.joint_index("arm_flex_joint")] = WORKING_ARM_FLEX
         posture = PostureTask(robot, weight=posture_weights, gain=0.2, target=posture_target)
         limits = [
-            JointPositionLimit(robot, self.command),
             JointVelocityLimit(robot, self.command),
             AccelerationLimit(self.command, np.asarray(max_acceleration)),
         ]
+        if respect_joint_limits:
+            limits.insert(0, JointPositionLimit(robot, self.command))
         kwargs = {} if solver is None else {"solver": solver}
         self.ik = DifferentialIK(robot, self.command, [self.pose_task, posture], limits, dt, **kwargs)
         self.hand_down = hand_down_rotation(robot)

@@ -108,7 +108,7 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
     <intvelocity name="base_yaw_vel" joint="base_yaw" kp="800" kv="100" ctrlrange="-1.0 1.0" actrange="-100 100"/>
     <intvelocity name="arm_lift_vel" joint="arm_lift_joint" kp="20000" kv="1000" ctrlrange="-0.2 0.2" actrange="-0.1 0.79" forcerange="-1000 1000"/>
     <intvelocity name="arm_flex_vel" joint="arm_flex_joint" kp="800" kv="40" ctrlrange="-1.2 1.2" actrange="-2.82 0.2" forcerange="-150 150"/>
-    <intvelocity name="wrist_flex_vel" joint="wrist_flex_joint" kp="200" kv="8" ctrlrange="-1.5 1.5" actrange="-2.12 1.42" forcerange="-40 40"/>
+    <intvelocity name="wrist_flex_vel" joint="wrist_flex_joint" kp="400" kv="12" ctrlrange="-1.5 1.5" actrange="-2.12 1.42" forcerange="-40 40"/>
     <motor name="gripper_motor" tendon="gripper_tendon" gear="-20" ctrlrange="-1 1"/>
   </actuator>
 
