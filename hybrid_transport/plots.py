@@ -31,11 +31,13 @@ def plot_results(results: dict, path: str | Path, title: str | None = None) -> P
                        label=failure if i == 0 else None)
             base += values
     top.set_ylabel("success rate")
-    top.set_ylim(0, 1.05)
-    top.legend(fontsize=8, ncol=min(3, len(controllers)))
+    top.set_ylim(0, 1.3)
+    top.set_yticks(np.linspace(0, 1, 6))
+    top.legend(fontsize=8, ncol=min(4, len(controllers)), loc="upper center")
     bottom.set_ylabel("failure rate (stacked by type)")
-    bottom.set_ylim(0, 1.05)
-    bottom.legend(fontsize=8, ncol=3)
+    bottom.set_ylim(0, 1.3)
+    bottom.set_yticks(np.linspace(0, 1, 6))
+    bottom.legend(fontsize=8, ncol=3, loc="upper center")
     for axis in (top, bottom):
         axis.set_xticks(x, objects, rotation=20)
         axis.grid(axis="y", alpha=0.3)
