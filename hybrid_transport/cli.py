@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     from hybrid_transport.run_commands import add_run_commands
 
     add_run_commands(sub)
+    from learning.cli_commands import add_learning_commands
+
+    add_learning_commands(sub)
     return parser
 
 

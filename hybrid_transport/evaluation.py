@@ -20,6 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_transport.env import TransportEnv
+from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -45,6 +46,15 @@ class ControllerLike(Protocol):
     def reset(self, num_envs: int, mask: np.ndarray | None = None) -> None: ...
 
     def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+def _act(controller: ControllerLike, out: EnvOutput) -> np.ndarray:
+    """The controller's commands for ``out``. A controller that declares ``uses_priv = True`` (a trained policy
+    whose actor reads privileged information, e.g. MAPPO w PI) is called as ``act(obs, priv=priv)`` with the
+    environment's privileged information (N, P); every other controller as ``act(obs)``."""
+    if getattr(controller, "uses_priv", False):
+        return controller.act(out.obs, priv=out.priv)
+    return controller.act(out.obs)
 
 
 def _object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Scenario:
@@ -108,7 +118,7 @@ def run_episodes(
         if video is not None:
             video.capture()
         while len(records) < trials:
-            out = env.step(controller.act(out.obs))
+            out = env.step(_act(controller, out))
             if video is not None:
                 if out.done[0]:
                     video.active = False
@@ -130,7 +140,7 @@ def run_episodes(
                         )
                     )
                     params[k] = env.episode_params[k]
-                    if progress is not None:
+                    if progress is not None and len(records) <= trials:
                         progress.update(1)
                 controller.reset(num_envs, out.done)
     finally:

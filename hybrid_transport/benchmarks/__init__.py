@@ -10,4 +10,5 @@ BENCHMARKS = {
     "ik": "hybrid_transport.benchmarks.ik",
     "env": "hybrid_transport.benchmarks.env",
     "mpc": "hybrid_transport.benchmarks.mpc",
+    "train": "hybrid_transport.benchmarks.train",
 }

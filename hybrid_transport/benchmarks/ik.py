@@ -4,7 +4,8 @@ States come from a rollout: random piecewise-constant references (each held for 
 0.1 to 1 s, uniform over the actuator ranges) go through the filter, and the robot's
 configuration integrates the filtered command (``q += S(q) u dt``), so every recorded
 ``(q, u_ref, u_prev)`` is one the filter meets in operation: joint limits, velocity limits
-and acceleration limits are active in a good share of them. Each timed call is one
+and acceleration limits are active in a good share of them. Every solver's filter and mink
+are timed on the same states, block by block in a rotating order (the machine is shared). Each timed call is one
 ``SafetyFilter.filter`` (validation, constraints, feasibility check of the reference, and the
 QP solve where the reference is not feasible).
 
@@ -63,27 +64,9 @@ def _rollout_states(
     return qs, refs, prevs
 
 
-def _percentiles_us(seconds: list[float]) -> tuple[float, float]:
+def _percentiles_us(seconds: np.ndarray) -> tuple[float, float]:
     values = np.asarray(seconds) * 1e6
     return float(np.median(values)), float(np.percentile(values, 99))
-
-
-def _time_filter(
-    sf: SafetyFilter, qs: np.ndarray, refs: np.ndarray, prevs: np.ndarray
-) -> tuple[list[float], np.ndarray, np.ndarray, np.ndarray]:
-    """Per-call times, outputs, statuses and intervention flags of ``sf.filter`` over the states."""
-    clock = time.perf_counter
-    times, outputs = [], np.empty_like(refs)
-    statuses = np.empty(len(qs), dtype=int)
-    intervened = np.empty(len(qs), dtype=bool)
-    for i in range(len(qs)):
-        t0 = clock()
-        result = sf.filter(qs[i], refs[i], prevs[i])
-        times.append(clock() - t0)
-        outputs[i] = result.u
-        statuses[i] = result.status
-        intervened[i] = result.intervened
-    return times, outputs, statuses, intervened
 
 
 class _MinkReferenceTask(mink.Task):
@@ -126,40 +109,48 @@ class _MinkAccelerationLimit(mink.Limit):
         return mink.limits.Constraint(G=np.vstack([St, -St]), h=np.concatenate([center + step, step - center]))
 
 
-def _time_mink(
-    robot: RobotModel, sf: SafetyFilter, qs: np.ndarray, refs: np.ndarray, prevs: np.ndarray
-) -> tuple[list[float], int]:
-    model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
-    configuration = mink.Configuration(model)
-    cfg = sf.config
-    task = _MinkReferenceTask(model, cfg.frame, np.asarray(cfg.twist_weight), float(cfg.joint_weight))
-    task.dt = sf.dt
-    velocities = {
-        name: float(robot.v_upper[robot.joint_index(name)])
-        for name in robot.joint_names
-        if np.isfinite(robot.v_upper[robot.joint_index(name)])
-    }
-    accel = _MinkAccelerationLimit(sf.max_acceleration)
-    limits = [mink.ConfigurationLimit(model, gain=cfg.position_gain), mink.VelocityLimit(model, velocities), accel]
-    frozen = [int(model.joint(name).dofadr[0]) for name in (BASE_JOINTS[2], *FINGER_JOINTS)]
-    freeze = mink.DofFreezingTask(model, dof_indices=frozen)
-    clock = time.perf_counter
-    times: list[float] = []
-    failures = 0
-    for i in range(len(qs)):
-        S = sf.command.selection(qs[i])
-        v_ref = S @ refs[i]
-        accel.S[:] = S
-        accel.u_prev[:] = prevs[i]
-        t0 = clock()
-        configuration.update(qs[i])
-        task.v_ref[:] = v_ref
+class _MinkProblem:
+    """mink's solve_ik on the filter's task (see the module docstring), one state at a time."""
+
+    def __init__(self, robot: RobotModel, sf: SafetyFilter) -> None:
+        self.sf = sf
+        model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
+        self.configuration = mink.Configuration(model)
+        cfg = sf.config
+        self.task = _MinkReferenceTask(model, cfg.frame, np.asarray(cfg.twist_weight), float(cfg.joint_weight))
+        self.task.dt = sf.dt
+        velocities = {
+            name: float(robot.v_upper[robot.joint_index(name)])
+            for name in robot.joint_names
+            if np.isfinite(robot.v_upper[robot.joint_index(name)])
+        }
+        self.acceleration = _MinkAccelerationLimit(sf.max_acceleration)
+        self.limits = [
+            mink.ConfigurationLimit(model, gain=cfg.position_gain),
+            mink.VelocityLimit(model, velocities),
+            self.acceleration,
+        ]
+        frozen = [int(model.joint(name).dofadr[0]) for name in (BASE_JOINTS[2], *FINGER_JOINTS)]
+        self.freeze = mink.DofFreezingTask(model, dof_indices=frozen)
+
+    def prepare(self, q: np.ndarray, u_ref: np.ndarray, u_prev: np.ndarray) -> None:
+        """Per-state data that the filter gets as its input (u_ref, u_prev) in mink's variable."""
+        S = self.sf.command.selection(q)
+        self.v_ref = S @ u_ref
+        self.acceleration.S[:] = S
+        self.acceleration.u_prev[:] = u_prev
+
+    def solve(self, q: np.ndarray) -> bool:
+        """One timed step: update the configuration, set the reference, solve. False if mink found no solution."""
+        self.configuration.update(q)
+        self.task.v_ref[:] = self.v_ref
         try:
-            mink.solve_ik(configuration, [task], sf.dt, "daqp", limits=limits, constraints=[freeze])
+            mink.solve_ik(
+                self.configuration, [self.task], self.sf.dt, "daqp", limits=self.limits, constraints=[self.freeze]
+            )
         except mink.exceptions.NoSolutionFound:
-            failures += 1
-        times.append(clock() - t0)
-    return times, failures
+            return False
+        return True
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -167,58 +158,87 @@ def run(args: argparse.Namespace) -> dict:
     robot = RobotModel()
     default = SafetyFilter(robot, dt=args.dt)
     qs, refs, prevs = _rollout_states(robot, default, args.iterations, rng)
+    n = len(qs)
+    filters = {name: SafetyFilter(robot, dt=args.dt, config=SafetyFilterConfig(solver=name)) for name in SOLVERS}
+    mink_problem = _MinkProblem(robot, default)
 
-    # Warm up every code path once, then time the default solver over all states.
-    _time_filter(default, qs[:50], refs[:50], prevs[:50])
-    times, reference_u, statuses, intervened = _time_filter(default, qs, refs, prevs)
-    median_us, p99_us = _percentiles_us(times)
-    # Interventions are the calls that solved a QP; the rest passed the reference through.
-    qp_times = [t for t, flag in zip(times, intervened) if flag]
-    pass_times = [t for t, flag in zip(times, intervened) if not flag]
+    # Timing in blocks of states: every block is timed for each solver's filter and for mink
+    # (in a rotating order), so that load from other processes hits all of them alike while
+    # each keeps its caches warm within a block.
+    names = [*SOLVERS, "mink"]
+    times = {name: np.empty(n) for name in names}
+    outputs = {name: np.empty((n, 5)) for name in SOLVERS}
+    statuses = {name: np.empty(n, dtype=int) for name in SOLVERS}
+    intervened = np.empty(n, dtype=bool)
+    mink_failures = 0
+    clock = time.perf_counter
+    for i in range(min(50, n)):  # warm-up
+        for name in SOLVERS:
+            filters[name].filter(qs[i], refs[i], prevs[i])
+        mink_problem.prepare(qs[i], refs[i], prevs[i])
+        mink_problem.solve(qs[i])
+    block = 100
+    for b, start in enumerate(range(0, n, block)):
+        rows = range(start, min(start + block, n))
+        for name in names[b % len(names) :] + names[: b % len(names)]:
+            if name == "mink":
+                for i in rows:
+                    mink_problem.prepare(qs[i], refs[i], prevs[i])
+                    t0 = clock()
+                    solved = mink_problem.solve(qs[i])
+                    times[name][i] = clock() - t0
+                    mink_failures += not solved
+                continue
+            sf = filters[name]
+            for i in rows:
+                t0 = clock()
+                result = sf.filter(qs[i], refs[i], prevs[i])
+                times[name][i] = clock() - t0
+                outputs[name][i] = result.u
+                statuses[name][i] = result.status
+                if name == DEFAULT_SOLVER:
+                    intervened[i] = result.intervened
 
-    solver_median_us: dict[str, float] = {}
-    solver_max_abs_diff: dict[str, float] = {}
-    solved = statuses <= FilterStatus.ACCELERATION_RELAXED
+    median_us, p99_us = _percentiles_us(times[DEFAULT_SOLVER])
+    mink_median_us, mink_p99_us = _percentiles_us(times["mink"])
+    solved = {name: statuses[name] <= FilterStatus.ACCELERATION_RELAXED for name in SOLVERS}
+    reference = outputs[DEFAULT_SOLVER]
+    solver_max_abs_diff = {}
     for name in SOLVERS:
-        sf = SafetyFilter(robot, dt=args.dt, config=SafetyFilterConfig(solver=name))
-        _time_filter(sf, qs[:20], refs[:20], prevs[:20])
-        rows = intervened
-        solver_times, outputs, solver_statuses, _ = _time_filter(sf, qs[rows], refs[rows], prevs[rows])
-        solver_median_us[name] = _percentiles_us(solver_times)[0]
-        both = solved[rows] & (solver_statuses <= FilterStatus.ACCELERATION_RELAXED)
-        solver_max_abs_diff[name] = float(np.max(np.abs(outputs[both] - reference_u[rows][both]), initial=0.0))
+        both = solved[name] & solved[DEFAULT_SOLVER]
+        solver_max_abs_diff[name] = float(np.max(np.abs(outputs[name][both] - reference[both]), initial=0.0))
 
     M = args.batch_size
-    batches = len(qs) // M
-    clock = time.perf_counter
+    batches = n // M
     t0 = clock()
     for b in range(batches):
         rows = slice(b * M, (b + 1) * M)
         default.filter_batch(qs[rows], refs[rows], prevs[rows])
     batch_us_per_robot = (clock() - t0) / max(batches * M, 1) * 1e6
 
-    _time_mink(robot, default, qs[:50], refs[:50], prevs[:50])
-    mink_times, mink_failures = _time_mink(robot, default, qs, refs, prevs)
-    mink_median_us, mink_p99_us = _percentiles_us(mink_times)
-
+    qp_rows = intervened
+    median_qp = _percentiles_us(times[DEFAULT_SOLVER][qp_rows])[0] if qp_rows.any() else None
     return {
         "solver": DEFAULT_SOLVER,
-        "iterations": len(qs),
+        "iterations": n,
         "dt": args.dt,
         "median_us": median_us,
         "p99_us": p99_us,
         "intervention_fraction": float(np.mean(intervened)),
-        "median_us_interventions": _percentiles_us(qp_times)[0] if qp_times else None,
-        "median_us_passthrough": _percentiles_us(pass_times)[0] if pass_times else None,
-        "status_counts": {s.name: int(np.count_nonzero(statuses == s)) for s in FilterStatus},
+        "median_us_interventions": median_qp,
+        "median_us_passthrough": _percentiles_us(times[DEFAULT_SOLVER][~qp_rows])[0] if (~qp_rows).any() else None,
+        "status_counts": {s.name: int(np.count_nonzero(statuses[DEFAULT_SOLVER] == s)) for s in FilterStatus},
         "batch_size": M,
         "batch_us_per_robot": batch_us_per_robot,
-        "solver_median_us": solver_median_us,
+        "solver_median_us": {name: _percentiles_us(times[name])[0] for name in SOLVERS},
+        "solver_median_us_interventions": {
+            name: _percentiles_us(times[name][qp_rows])[0] if qp_rows.any() else None for name in SOLVERS
+        },
         "solver_max_abs_diff_vs_default": solver_max_abs_diff,
         "mink_median_us": mink_median_us,
         "mink_p99_us": mink_p99_us,
         "mink_failures": mink_failures,
         "speedup_vs_mink": mink_median_us / median_us,
-        "speedup_vs_mink_interventions": mink_median_us / _percentiles_us(qp_times)[0] if qp_times else None,
+        "speedup_vs_mink_interventions": mink_median_us / median_qp if median_qp else None,
         "reference_mink_us": REFERENCE_MINK_US,
     }

@@ -1,0 +1,193 @@
+"""``hybrid-transport train``, ``evaluate`` and ``plot-training``: the learning side of the command line.
+
+``train --method M --scenario S --seed K --steps N [--out DIR]`` trains (or resumes) one method in a run folder
+(default ``runs/<method>_seed<K>``; layout in :mod:`learning.checkpoints`, stages in :mod:`learning.stages`).
+Rerunning the same command after a kill continues from the last checkpoint; for DeReCo, from the last finished
+stage. ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
+success over the scenario's trials, failure types, on evaluation seeds that the command checks are disjoint
+from the checkpoint's training seeds. ``plot-training RUN...`` draws learning curves (and, given evaluation
+JSON files, the success table and the failure-type bars).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from hybrid_transport.scenario import Scenario, ScenarioError, load_scenario
+from learning.methods import METHODS
+
+#: torch intra-op threads of the train command. The environment's physics already runs on 2 MuJoCo threads and
+#: its safety filter in this Python thread; the networks (128 units) are small. Measured on the train scenario
+#: (32 envs) with the machine otherwise idle, 2 torch threads make an update 0.19-0.24 s instead of 0.30-0.39 s
+#: (5-10 % of an iteration) and rollouts no faster (0.94-1.26 s against 1.05-1.07 s per 3200 steps). With other
+#: jobs on the 2 cores, a second thread turns into a loss: fitting a stage-2 encoder took 2.6 s with 2 threads
+#: against 1.1 s with 1, the tiny three-stage run of tests/test_stages.py 14 s against 2 s. One thread it is.
+TRAIN_TORCH_THREADS = 1
+
+
+def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
+    train = subparsers.add_parser("train", help="train a MARL method (DeReCo or a baseline); resumable")
+    train.add_argument("--method", required=True, choices=list(METHODS))
+    train.add_argument("--scenario", required=True, help="training scenario TOML file, e.g. scenarios/train.toml")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--steps", type=int, required=True,
+                       help="environment steps of MAPPO training (DeReCo: stage 1 + stage 3)")
+    train.add_argument("--out", help="run folder (default: runs/<method>_seed<seed>)")
+    train.add_argument("--num-envs", type=int, help="parallel environments (default: the scenario's)")
+    train.add_argument("--rollout-length", type=int, default=None, help="MAPPO steps per env per iteration")
+    train.add_argument("--ppo-epochs", type=int, default=None)
+    train.add_argument("--num-minibatches", type=int, default=None)
+    train.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (default 0, see stages.py)")
+    train.add_argument("--checkpoint-every", type=int, default=1, help="iterations between checkpoints")
+    train.add_argument("--stage3-fraction", type=float, default=None,
+                       help="DeReCo: share of --steps given to stage 3 (the rest to stage 1)")
+    train.add_argument("--stage2-episodes", type=int, default=None, help="DeReCo: episodes collected in stage 2")
+    train.add_argument("--stage2-epochs", type=int, default=None, help="DeReCo: encoder training epochs")
+    train.add_argument("--stage2-batch-size", type=int, default=None, help="DeReCo: robot sequences per step")
+    train.add_argument("--stage2-lr", type=float, default=None, help="DeReCo: encoder learning rate")
+    train.add_argument("--no-progress", action="store_true", help="no progress bars")
+    train.set_defaults(func=_cmd_train)
+
+    evaluate = subparsers.add_parser("evaluate", help="evaluate a trained policy (paper protocol)")
+    evaluate.add_argument("checkpoint", help="policy checkpoint (.pt) or run folder")
+    evaluate.add_argument("--scenario", required=True, help="evaluation scenario, e.g. scenarios/eval_seen.toml")
+    evaluate.add_argument("--trials", type=int, help="episodes per object (default: the scenario's)")
+    evaluate.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    evaluate.add_argument("--name", help="controller name in the results (default: the method's label)")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of the random one-hot for unseen shapes")
+    evaluate.add_argument("--out", help="also write results.json and results.png into this folder")
+    evaluate.add_argument("--no-safety-filter", action="store_true")
+    evaluate.set_defaults(func=_cmd_evaluate)
+
+    plot = subparsers.add_parser("plot-training", help="learning curves, success table and failure bars")
+    plot.add_argument("runs", nargs="+", help="run folders (grouped by method; seeds give the spread)")
+    plot.add_argument("--out", required=True, help="folder for the PNG files")
+    plot.add_argument("--results", nargs="*", default=[], help="evaluate --json outputs for the table and bars")
+    plot.add_argument("--x", default="env_steps", choices=("env_steps", "total_env_steps", "wall_time_s"))
+    plot.add_argument("--smooth", type=int, default=10, help="moving-average window in iterations")
+    plot.set_defaults(func=_cmd_plot)
+
+
+def _scenario(path: str) -> Scenario:
+    try:
+        return load_scenario(path)
+    except ScenarioError as error:
+        raise SystemExit(f"error: {error}") from error
+
+
+def _settings_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    names = ("num_envs", "rollout_length", "ppo_epochs", "num_minibatches", "entropy_coef", "stage3_fraction",
+             "stage2_episodes", "stage2_epochs", "stage2_batch_size", "stage2_lr")
+    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from learning.stages import TrainSettings, train
+
+    torch.set_num_threads(TRAIN_TORCH_THREADS)
+    scenario = _scenario(args.scenario)
+    out = Path(args.out or f"runs/{args.method}_seed{args.seed}")
+    try:
+        settings = TrainSettings(method=args.method, steps=args.steps, seed=args.seed,
+                                 checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
+                                 **_settings_overrides(args))
+        policy = train(scenario, settings, out)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from error
+    print(f"trained policy: {policy}")
+    return 0
+
+
+def seed_overlap(scenario: Scenario, seed_ranges: Sequence[Sequence[int]]) -> list[int]:
+    """The scenario's per-object evaluation seeds (see hybrid_transport.evaluation) inside a training range."""
+    seeds = [scenario.evaluation.seed + 1009 * index for index in range(len(scenario.objects.names))]
+    return [s for s in seeds if any(low <= s < high for low, high in seed_ranges)]
+
+
+def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
+                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None) -> dict:
+    """Evaluate a policy checkpoint on ``scenario``: ``{"scenario", "controllers": {name: results}}``."""
+    from hybrid_transport.evaluation import evaluate
+    from learning.checkpoints import load_checkpoint, resolve_policy_path
+    from learning.policy_controller import PolicyController
+
+    path = resolve_policy_path(checkpoint)
+    state = load_checkpoint(path)
+    overlap = seed_overlap(scenario, state.get("training_seed_ranges", []))
+    if overlap:
+        raise ValueError(f"evaluation seeds {overlap} of scenario '{scenario.name}' were used in training: "
+                         "choose another evaluation.seed")
+    probe = PolicyController(state, seed=seed, name=name)
+    probe.check_scenario(scenario)
+    label = probe.name
+
+    def make() -> PolicyController:
+        return PolicyController(state, seed=seed, name=label)
+
+    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=label)
+    result.update(checkpoint=str(path), method=state["method"], stage=state["stage"],
+                  env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
+                  safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter)
+    return {"scenario": scenario.name, "controllers": {label: result}}
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from hybrid_transport.evaluation import format_table
+
+    scenario = _scenario(args.scenario)
+    if args.trials is not None and args.trials < 1:
+        raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
+    try:
+        results = evaluate_policy(args.checkpoint, scenario, trials=args.trials, name=args.name, seed=args.seed,
+                                  safety_filter=False if args.no_safety_filter else None)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from error
+    if args.out:
+        from hybrid_transport.plots import plot_results
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(results, indent=2))
+        plot_results(results, out / "results.png")
+    if args.json:
+        print(json.dumps(results))
+    else:
+        print(format_table(results))
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from learning.plots import (
+        load_results,
+        plot_failure_bars,
+        plot_learning_curves,
+        plot_success_table,
+        run_curves,
+        success_table_markdown,
+    )
+
+    out = Path(args.out)
+    try:
+        curves = run_curves([Path(r) for r in args.runs], x=args.x)
+        written = [plot_learning_curves(curves, out / "tracking_reward.png", x_label=args.x, smooth=args.smooth)]
+        written.append(plot_learning_curves(run_curves([Path(r) for r in args.runs], x=args.x, y="success"),
+                                            out / "training_success.png", x_label=args.x, y_label="success",
+                                            smooth=args.smooth))
+        if args.results:
+            results = load_results([Path(r) for r in args.results])
+            written.append(plot_success_table(results, out / "success_table.png"))
+            (out / "success_table.md").write_text(success_table_markdown(results) + "\n")
+            written.append(out / "success_table.md")
+            written.append(plot_failure_bars(results, out / "failure_types.png"))
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from error
+    for path in written:
+        print(path, file=sys.stderr)
+    return 0

@@ -1,0 +1,191 @@
+"""Figures of the paper's experiments from training logs and evaluation results (matplotlib Agg, PNG).
+
+- :func:`plot_learning_curves`: per method, the mean over seeds of a logged quantity (the tracking reward by
+  default) against environment steps, with a band of +- one standard deviation over seeds. Each seed's curve is
+  first smoothed by a trailing moving average of ``smooth`` iterations, then interpolated onto a common grid
+  spanning the steps that every seed reached. For DeReCo the stage-3 curve is the method's curve (as in the
+  paper's figure, its stage 1 being MAPPO w PI); the stage-1 curve is drawn beside it when present.
+- :func:`plot_success_table` / :func:`success_table_markdown`: per-object success rates and split averages per
+  controller (the paper's Table), from ``evaluate --json`` outputs, seen and unseen files merged.
+- :func:`plot_failure_bars`: per controller, the rate of each failure type (grasp-and-lift, post-lift drop,
+  transport) per object of a split (the paper's failure analysis on unseen objects).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hybrid_transport.rewards import OUTCOMES  # noqa: E402
+from learning.checkpoints import RUN_SETTINGS  # noqa: E402
+from learning.methods import METHODS  # noqa: E402
+from learning.training_log import column, read_log  # noqa: E402
+
+FAILURE_LABELS = {"grasp_lift": "grasp-and-lift", "drop": "post-lift drop", "transport": "transport"}
+Curve = tuple[np.ndarray, np.ndarray]
+
+
+def _logs_of_run(run_dir: Path) -> list[tuple[str, Path]]:
+    """(label, log file) pairs of one run folder."""
+    settings_file = run_dir / RUN_SETTINGS
+    if not settings_file.is_file():
+        raise ValueError(f"{run_dir} is not a run folder (no {RUN_SETTINGS})")
+    method = json.loads(settings_file.read_text())["method"]
+    if method not in METHODS:
+        raise ValueError(f"{run_dir}: unknown method {method!r}")
+    label = METHODS[method].label
+    if METHODS[method].staged:
+        return [(label, run_dir / "stage3_log.csv"), (f"{label} stage 1 (MAPPO w PI)", run_dir / "stage1_log.csv")]
+    return [(label, run_dir / "mappo_log.csv")]
+
+
+def run_curves(run_dirs: list[Path], *, x: str = "env_steps", y: str = "tracking_reward") -> dict[str, list[Curve]]:
+    """Per label, one (x, y) curve per run folder that has logged at least one iteration of it."""
+    curves: dict[str, list[Curve]] = {}
+    for run_dir in run_dirs:
+        for label, log in _logs_of_run(run_dir):
+            rows = read_log(log) if log.is_file() else []
+            if rows:
+                curves.setdefault(label, []).append((column(rows, x), column(rows, y)))
+    if not curves:
+        raise ValueError(f"no training log rows in {', '.join(map(str, run_dirs))}")
+    return curves
+
+
+def moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean: at i, the mean of the finite values among entries i - window + 1 .. i (NaN if none)."""
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    finite = np.isfinite(values)
+    sums = np.cumsum(np.where(finite, values, 0.0))
+    counts = np.cumsum(finite)
+    shifted_sums = np.concatenate([np.zeros(window), sums[:-window]])[: len(values)]
+    shifted_counts = np.concatenate([np.zeros(window), counts[:-window]])[: len(values)]
+    total = counts - shifted_counts
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 0, (sums - shifted_sums) / np.maximum(total, 1), np.nan)
+
+
+def mean_and_spread(curves: list[Curve], smooth: int, points: int = 200) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(grid, mean, std) over the seeds' smoothed curves on the x range every seed covers."""
+    smoothed = []
+    for x, y in curves:
+        ys = moving_average(y, smooth)
+        keep = np.isfinite(ys) & np.isfinite(x)
+        if keep.any():
+            smoothed.append((x[keep], ys[keep]))
+    if not smoothed:
+        raise ValueError("curves hold no finite values")
+    low = max(x[0] for x, _ in smoothed)
+    high = min(x[-1] for x, _ in smoothed)
+    grid = np.linspace(low, high, points) if high > low else np.array([low])
+    values = np.stack([np.interp(grid, x, y) for x, y in smoothed])
+    return grid, values.mean(axis=0), values.std(axis=0)
+
+
+def plot_learning_curves(curves: dict[str, list[Curve]], path: str | Path, *, x_label: str = "env_steps",
+                         y_label: str = "tracking reward", smooth: int = 10) -> Path:
+    """Mean +- std over seeds per label (see the module doc)."""
+    fig, axis = plt.subplots(figsize=(7, 4.5))
+    for label, seeds in curves.items():
+        grid, mean, std = mean_and_spread(seeds, smooth)
+        (line,) = axis.plot(grid, mean, label=f"{label} ({len(seeds)} seed{'s' if len(seeds) > 1 else ''})")
+        axis.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    axis.set_xlabel(x_label.replace("_", " "))
+    axis.set_ylabel(y_label)
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8)
+    axis.set_title(f"{y_label}: mean and std over seeds, {smooth}-iteration moving average")
+    return _save(fig, path)
+
+
+def load_results(paths: list[Path]) -> dict:
+    """Merge evaluation JSON files ({"scenario", "controllers": {name: {"objects": ...}}}) per controller name."""
+    controllers: dict[str, dict] = {}
+    for path in paths:
+        document = json.loads(Path(path).read_text())
+        if "controllers" not in document:
+            raise ValueError(f"{path} is not an evaluation result (no 'controllers')")
+        for name, result in document["controllers"].items():
+            controllers.setdefault(name, {"objects": {}})["objects"].update(result["objects"])
+    for result in controllers.values():
+        for split in ("seen", "unseen"):
+            rates = [o["success_rate"] for o in result["objects"].values() if o.get("split") == split]
+            result[f"{split}_avg"] = float(np.mean(rates)) if rates else None
+    return {"controllers": controllers}
+
+
+def _table(results: dict) -> tuple[list[str], list[str], list[list[str]]]:
+    objects: list[str] = []
+    for result in results["controllers"].values():
+        objects += [o for o in result["objects"] if o not in objects]
+    splits = {o: r["objects"][o].get("split") for r in results["controllers"].values() for o in r["objects"]}
+    objects = sorted(objects, key=lambda o: splits[o] != "seen")  # stable: seen first, each in its order
+    columns = objects + [f"{s} avg" for s in ("seen", "unseen") if any(v == s for v in splits.values())]
+    cells = []
+    for result in results["controllers"].values():
+        row = [f"{result['objects'][o]['success_rate']:.2f}" if o in result["objects"] else "-" for o in objects]
+        row += [f"{result[f'{s}_avg']:.2f}" if result.get(f"{s}_avg") is not None else "-"
+                for s in ("seen", "unseen") if f"{s} avg" in columns]
+        cells.append(row)
+    return list(results["controllers"]), columns, cells
+
+
+def success_table_markdown(results: dict) -> str:
+    """The success table as Markdown (rows: controllers; columns: objects, then split averages)."""
+    rows, columns, cells = _table(results)
+    lines = ["| method | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
+    lines += [f"| {name} | " + " | ".join(row) + " |" for name, row in zip(rows, cells)]
+    return "\n".join(lines)
+
+
+def plot_success_table(results: dict, path: str | Path) -> Path:
+    """The success table rendered as a figure."""
+    rows, columns, cells = _table(results)
+    fig, axis = plt.subplots(figsize=(1.0 + 0.9 * len(columns) + 1.5, 0.6 + 0.4 * len(rows)))
+    axis.axis("off")
+    table = axis.table(cellText=cells, rowLabels=rows, colLabels=[c.replace("_", " ") for c in columns],
+                       loc="center", cellLoc="center")
+    table.auto_set_font_size(False)
+    table.set_fontsize(8)
+    table.scale(1.0, 1.3)
+    axis.set_title("success rate per object")
+    return _save(fig, path)
+
+
+def plot_failure_bars(results: dict, path: str | Path, split: str = "unseen") -> Path:
+    """Per controller, grouped bars of the failure-type rates per object of ``split`` (all objects if none)."""
+    names = list(results["controllers"])
+    if not names:
+        raise ValueError("no controllers in the results")
+    fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names), 3.4), sharey=True, squeeze=False)
+    for axis, name in zip(axes[0], names):
+        per_object = results["controllers"][name]["objects"]
+        objects = [o for o, v in per_object.items() if v.get("split") == split] or list(per_object)
+        x = np.arange(len(objects))
+        width = 0.8 / len(FAILURE_LABELS)
+        for i, failure in enumerate(OUTCOMES[1:]):
+            axis.bar(x - 0.4 + width * (i + 0.5), [per_object[o]["failures"][failure] for o in objects], width,
+                     label=FAILURE_LABELS[failure])
+        axis.set_xticks(x, [o.replace("_", " ") for o in objects], rotation=35, fontsize=8)
+        axis.set_title(name, fontsize=9)
+        axis.grid(axis="y", alpha=0.3)
+        axis.set_ylim(0, 1.0)
+    axes[0][0].set_ylabel("failure rate")
+    axes[0][0].legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

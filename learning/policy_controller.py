@@ -1,0 +1,121 @@
+"""A trained policy as a :class:`~controllers.base.Controller` (for ``evaluate``, ``run`` and ``compare``).
+
+The controller executes the actor deterministically: the command of robot i is the Gaussian's mean
+``mu = tanh(...)``, in [-1, 1] by construction. The two robots are two rows of one batch through the shared
+actor, each row reading only its own robot's observation (and, for PI actors, the object's privileged
+information), so execution is decentralized as in the paper. A recurrent actor (DeReCo stage 3, the LSTM
+baselines) keeps one state per robot, reset to zero at the start of each of its episodes.
+
+Privileged information (MAPPO w PI, DeReCo's stage 1): the controller declares ``uses_priv = True`` and is
+called as ``act(obs, priv=priv)``. Its one-hot part ranges over the training shapes; the environment gives an
+object outside them an all-zero one-hot. As the paper does ("Because object IDs for unseen objects are not
+defined, we provide a random one-hot vector"), such an episode gets a one-hot drawn uniformly from the training
+shapes at its start (seeded by ``seed``) and kept for the whole episode. Mass, friction and extents are passed on
+as they are.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from controllers.base import ACT_DIM, NUM_AGENTS, Controller
+from hybrid_transport.scenario import Scenario
+from learning.checkpoints import load_checkpoint, resolve_policy_path
+from learning.methods import METHODS, actor_from_spec
+
+
+class PolicyController(Controller):
+    """Deterministic execution of a trained actor (see the module doc)."""
+
+    def __init__(self, checkpoint: dict[str, Any], *, seed: int = 0, name: str | None = None) -> None:
+        for key in ("actor", "actor_spec", "one_hot_shapes", "method", "stage"):
+            if key not in checkpoint:
+                raise ValueError(f"checkpoint lacks '{key}': not a policy checkpoint")
+        self.actor = actor_from_spec(checkpoint["actor_spec"])
+        self.actor.load_state_dict(checkpoint["actor"])
+        self.actor.eval()
+        self.uses_priv = bool(checkpoint["actor_spec"]["uses_priv"])
+        self.priv_dim = int(checkpoint["actor_spec"]["priv_dim"])
+        self.one_hot_shapes = tuple(checkpoint["one_hot_shapes"])
+        self.method = str(checkpoint["method"])
+        self.stage = str(checkpoint["stage"])
+        self.name = name or policy_label(checkpoint)
+        self._rng = np.random.default_rng(seed)
+        self._num_envs = 0
+        self._state = self.actor.initial_state(0)
+        self._episode_one_hot = np.zeros((0, len(self.one_hot_shapes)), dtype=np.float32)
+
+    @classmethod
+    def from_checkpoint(cls, *, checkpoint: str | Path, scenario: Scenario | None = None, seed: int = 0,
+                        name: str | None = None) -> PolicyController:
+        """Load ``checkpoint`` (a file, or a run folder: its policy.pt); with ``scenario``, check that the
+        scenario's privileged one-hot ranges over the shapes the policy was trained with."""
+        controller = cls(load_checkpoint(resolve_policy_path(checkpoint)), seed=seed, name=name)
+        if scenario is not None:
+            controller.check_scenario(scenario)
+        return controller
+
+    def check_scenario(self, scenario: Scenario) -> None:
+        """ValueError if the policy reads a privileged one-hot over other shapes than the scenario's."""
+        shapes = tuple(scenario.objects.one_hot_shapes)
+        if self.uses_priv and shapes != self.one_hot_shapes:
+            raise ValueError(f"scenario '{scenario.name}' has objects.one_hot_shapes {list(shapes)}, the policy "
+                             f"was trained with {list(self.one_hot_shapes)}")
+
+    def reset(self, num_envs: int, mask: np.ndarray | None = None) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if num_envs != self._num_envs or mask is None:
+            self._num_envs = num_envs
+            self._state = self.actor.initial_state(num_envs * NUM_AGENTS)
+            self._episode_one_hot = np.zeros((num_envs, len(self.one_hot_shapes)), dtype=np.float32)
+            envs = np.arange(num_envs)
+        else:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != (num_envs,):
+                raise ValueError(f"mask must have shape ({num_envs},), got {mask.shape}")
+            envs = np.flatnonzero(mask)
+            self._state[torch.as_tensor(np.repeat(mask, NUM_AGENTS))] = 0.0
+        self._episode_one_hot[envs] = 0.0
+        self._episode_one_hot[envs, self._rng.integers(len(self.one_hot_shapes), size=len(envs))] = 1.0
+
+    def policy_priv(self, priv: np.ndarray) -> np.ndarray:
+        """``priv`` with the episode's random one-hot where the object is unseen (all-zero one-hot)."""
+        priv = np.array(priv, dtype=np.float32)
+        if priv.shape != (self._num_envs, self.priv_dim):
+            raise ValueError(f"priv must have shape ({self._num_envs}, {self.priv_dim}), got {priv.shape}")
+        k = len(self.one_hot_shapes)
+        unseen = ~priv[:, :k].any(axis=1)
+        priv[unseen, :k] = self._episode_one_hot[unseen]
+        return priv
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, priv: np.ndarray | None = None) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float32)
+        if self._num_envs == 0:
+            raise RuntimeError("call reset(num_envs) before act()")
+        if obs.shape != (self._num_envs, NUM_AGENTS, self.actor.obs_dim):
+            raise ValueError(f"observations must be ({self._num_envs}, {NUM_AGENTS}, {self.actor.obs_dim}), "
+                             f"got {obs.shape}")
+        rows = self._num_envs * NUM_AGENTS
+        priv_rows = None
+        if self.uses_priv:
+            if priv is None:
+                raise ValueError(f"policy '{self.name}' reads privileged information: call act(obs, priv=priv)")
+            priv_rows = torch.as_tensor(self.policy_priv(priv)).repeat_interleave(NUM_AGENTS, dim=0)[None]
+        starts = torch.zeros(1, rows, dtype=torch.bool)
+        mean, self._state = self.actor(torch.as_tensor(obs).reshape(1, rows, -1), priv_rows, self._state, starts)
+        actions = mean[0].reshape(self._num_envs, NUM_AGENTS, ACT_DIM).double().numpy()
+        return np.clip(actions, -1.0, 1.0)
+
+
+def policy_label(checkpoint: dict[str, Any]) -> str:
+    """A readable name: the method's label, with the stage for DeReCo's intermediate teacher."""
+    label = METHODS[checkpoint["method"]].label if checkpoint["method"] in METHODS else str(checkpoint["method"])
+    if checkpoint.get("stage") == "stage1":
+        return f"{label} stage 1"
+    return label
