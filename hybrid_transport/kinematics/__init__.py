@@ -1,0 +1,101 @@
+"""The kinematic layer: Pinocchio robot model, differential-IK QP (tasks, limits, solvers), safety filter.
+
+``qdot = S(q) u``: every QP here optimises a command ``u`` of a command space
+(:mod:`.command_space`); tasks (:mod:`.tasks`) add cost terms, limits (:mod:`.limits`) add
+bounds and inequality rows, :mod:`.qp` assembles and solves them by solver name, and
+:mod:`.safety_filter` is the QP that sits between controllers and actuators.
+"""
+
+from hybrid_transport.kinematics.command_space import BaseFrameCommand, CommandSpace, JointVelocityCommand
+from hybrid_transport.kinematics.limits import (
+    UNBOUNDED,
+    AccelerationLimit,
+    FrameHalfSpaceLimit,
+    JointPositionLimit,
+    JointVelocityLimit,
+    KeepOutLimit,
+    Limit,
+    braking_velocity_bounds,
+)
+from hybrid_transport.kinematics.osqp_workspace import OSQPWorkspace
+from hybrid_transport.kinematics.qp import (
+    DEFAULT_SOLVER,
+    SOLVERS,
+    DaqpDirect,
+    DifferentialIK,
+    IKResult,
+    QPStatus,
+    QuadraticProgram,
+    make_solver,
+    solve_or_none,
+)
+from hybrid_transport.kinematics.robot_model import (
+    BASE_FRAME,
+    EE_FRAME,
+    LEFT_FINGERTIP_FRAME,
+    RIGHT_FINGERTIP_FRAME,
+    RobotModel,
+)
+from hybrid_transport.kinematics.safety_filter import (
+    BatchFilterResult,
+    FilterCounters,
+    FilterResult,
+    FilterStatus,
+    HalfSpaceConfig,
+    KeepOutConfig,
+    SafetyFilter,
+    SafetyFilterConfig,
+)
+from hybrid_transport.kinematics.state import KinematicState
+from hybrid_transport.kinematics.tasks import (
+    BasePoseTask,
+    FramePoseTask,
+    FramePositionTask,
+    PostureTask,
+    ReferenceTrackingTask,
+    Task,
+)
+
+__all__ = [
+    "BASE_FRAME",
+    "DEFAULT_SOLVER",
+    "EE_FRAME",
+    "LEFT_FINGERTIP_FRAME",
+    "RIGHT_FINGERTIP_FRAME",
+    "SOLVERS",
+    "UNBOUNDED",
+    "AccelerationLimit",
+    "BaseFrameCommand",
+    "BasePoseTask",
+    "BatchFilterResult",
+    "CommandSpace",
+    "DaqpDirect",
+    "DifferentialIK",
+    "FilterCounters",
+    "FilterResult",
+    "FilterStatus",
+    "FrameHalfSpaceLimit",
+    "FramePoseTask",
+    "FramePositionTask",
+    "HalfSpaceConfig",
+    "IKResult",
+    "JointPositionLimit",
+    "JointVelocityCommand",
+    "JointVelocityLimit",
+    "KeepOutConfig",
+    "KeepOutLimit",
+    "KinematicState",
+    "Limit",
+    "OSQPWorkspace",
+    "PostureTask",
+    "QPStatus",
+    "QuadraticProgram",
+    "ReferenceTrackingTask",
+    "RobotModel",
+    "SafetyFilter",
+    "SafetyFilterConfig",
+    "Task",
+    "braking_velocity_bounds",
+    "make_solver",
+    "solve_or_none",
+]
