@@ -201,3 +201,41 @@ def test_wrong_action_shape_is_refused(scenario):
     with pytest.raises(ValueError, match=r"\(num_envs, 2, 6\)"):
         env.step(np.zeros((2, 6)))
     env.close()
+
+
+def test_command_filters_run_before_the_safety_filter(scenario):
+    """controller -> command filters -> safety-filter QP -> actuators.
+
+    A one-step latency in the chain delays the lift command by one step; near the top of the lift's
+    range the QP, which comes after the chain, still brakes the delayed command at the limit.
+    """
+    import dataclasses
+
+    chain = {"latency": {"latency_steps": 1}, "saturation": {"max_velocity": [0.22, 0.22, 0.1, 1.2, 1.5]}}
+    filtered = scenario.replace(command_filters=dataclasses.replace(scenario.command_filters, enabled=True, chain=chain))
+    env = TransportEnv(filtered, num_envs=1)
+    env.reset(seed=0)
+    lift = env._velocity_actuators[0][3]
+    up = np.zeros((1, 2, 6))
+    up[0, :, 2] = 1.0  # full-speed lift: 0.2 m/s, saturated to 0.1 by the chain
+    env.step(up)
+    assert env._ctrl[0, lift] == 0.0  # the latency holds it back one step
+    accel_step = env.safety.config.max_acceleration[2] * env.control_period
+    commands = []
+    margin = filtered.safety_filter.position_margin
+    top = env.robot_model.q_upper[3] - margin
+    for _ in range(80):
+        q_lift = env._robot_q()[0, 0, 3]
+        env.step(up)
+        commands.append(env._ctrl[0, lift])
+        # The QP brakes what reaches the actuator, whatever the chain sent: at the margin-shrunk limit
+        # it commands no further rise, and the joint never passes its real limit.
+        if q_lift >= top:
+            assert env._ctrl[0, lift] <= 1e-9
+        assert env._robot_q()[0, 0, 3] <= env.robot_model.q_upper[3]
+    commands = np.array(commands)
+    assert commands[0] == pytest.approx(accel_step)  # the QP ramps the chain's output at its acceleration limit
+    assert commands.max() == pytest.approx(0.1)  # and never exceeds the chain's saturation
+    assert np.all(np.diff(commands) <= accel_step + 1e-9)
+    assert env._robot_q()[0, 0, 3] > top - 0.01  # the lift got to its margin-shrunk limit and stopped
+    env.close()
