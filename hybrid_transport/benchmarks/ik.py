@@ -5,9 +5,11 @@ States come from a rollout: random piecewise-constant references (each held for 
 configuration integrates the filtered command (``q += S(q) u dt``), so every recorded
 ``(q, u_ref, u_prev)`` is one the filter meets in operation: joint limits, velocity limits
 and acceleration limits are active in a good share of them. Every solver's filter and mink
-are timed on the same states, block by block in a rotating order (the machine is shared). Each timed call is one
-``SafetyFilter.filter`` (validation, constraints, feasibility check of the reference, and the
-QP solve where the reference is not feasible).
+are timed on the same states, block by block in a rotating order (the machine is shared).
+Each timed call is one ``SafetyFilter.filter`` (validation, constraints, feasibility check of
+the reference, and the QP solve where the reference is not feasible). ``batch_us_per_robot``
+is the environment's call, ``filter_batch`` over ``--batch-size`` robots, divided by that
+number (median over batches); compare it with ``mink_mean_us``, a per-call mean as well.
 
 mink solves the same task on the same states: the MuJoCo model of the same MJCF, decision
 variable the 8-D joint velocity with base yaw and fingers frozen (equality constraints), a
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 import mink
 import mujoco
@@ -161,6 +164,8 @@ def run(args: argparse.Namespace) -> dict:
     n = len(qs)
     filters = {name: SafetyFilter(robot, dt=args.dt, config=SafetyFilterConfig(solver=name)) for name in SOLVERS}
     mink_problem = _MinkProblem(robot, default)
+    # qpsolvers' OSQP path warns on every call that it converts dense matrices to sparse.
+    warnings.filterwarnings("ignore", module="qpsolvers")
 
     # Timing in blocks of states: every block is timed for each solver's filter and for mink
     # (in a rotating order), so that load from other processes hits all of them alike while
@@ -208,13 +213,16 @@ def run(args: argparse.Namespace) -> dict:
         both = solved[name] & solved[DEFAULT_SOLVER]
         solver_max_abs_diff[name] = float(np.max(np.abs(outputs[name][both] - reference[both]), initial=0.0))
 
+    # The environment's call: filter_batch over M robots; per-robot time = batch time / M.
     M = args.batch_size
-    batches = n // M
-    t0 = clock()
-    for b in range(batches):
-        rows = slice(b * M, (b + 1) * M)
+    per_robot = []
+    for start in range(0, n - M + 1, M):
+        rows = slice(start, start + M)
+        t0 = clock()
         default.filter_batch(qs[rows], refs[rows], prevs[rows])
-    batch_us_per_robot = (clock() - t0) / max(batches * M, 1) * 1e6
+        per_robot.append((clock() - t0) / M)
+    batch_us_per_robot = _percentiles_us(np.array(per_robot))[0] if per_robot else None
+    mink_mean_us = float(np.mean(times["mink"]) * 1e6)
 
     qp_rows = intervened
     median_qp = _percentiles_us(times[DEFAULT_SOLVER][qp_rows])[0] if qp_rows.any() else None
@@ -228,8 +236,10 @@ def run(args: argparse.Namespace) -> dict:
         "median_us_interventions": median_qp,
         "median_us_passthrough": _percentiles_us(times[DEFAULT_SOLVER][~qp_rows])[0] if (~qp_rows).any() else None,
         "status_counts": {s.name: int(np.count_nonzero(statuses[DEFAULT_SOLVER] == s)) for s in FilterStatus},
+        "mean_us": float(np.mean(times[DEFAULT_SOLVER]) * 1e6),
         "batch_size": M,
         "batch_us_per_robot": batch_us_per_robot,
+        "batch_speedup_vs_mink_mean": mink_mean_us / batch_us_per_robot if batch_us_per_robot else None,
         "solver_median_us": {name: _percentiles_us(times[name])[0] for name in SOLVERS},
         "solver_median_us_interventions": {
             name: _percentiles_us(times[name][qp_rows])[0] if qp_rows.any() else None for name in SOLVERS
@@ -237,6 +247,7 @@ def run(args: argparse.Namespace) -> dict:
         "solver_max_abs_diff_vs_default": solver_max_abs_diff,
         "mink_median_us": mink_median_us,
         "mink_p99_us": mink_p99_us,
+        "mink_mean_us": mink_mean_us,
         "mink_failures": mink_failures,
         "speedup_vs_mink": mink_median_us / median_us,
         "speedup_vs_mink_interventions": mink_median_us / median_qp if median_qp else None,

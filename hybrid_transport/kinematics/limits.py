@@ -55,7 +55,8 @@ def braking_velocity_bounds(
     scale: float,
     return_velocity: float = math.inf,
 ) -> tuple[float, float]:
-    r"""The velocity bounds :math:`(-\beta(q - q_{min}),\ \beta(q_{max} - q))` of :class:`JointPositionLimit`.
+    r"""The velocity bounds :math:`(-\beta(q - q_{min}),\ \beta(q_{max} - q))` of
+    :class:`JointPositionLimit` for one joint (scalar arithmetic: no numpy overhead).
 
     Args:
         q, q_min, q_max: the joint position and its (margin-adjusted) limits.
@@ -65,15 +66,19 @@ def braking_velocity_bounds(
         return_velocity: cap on the return speed demanded past a limit (``inf``: none).
     """
     up = q_max - q
-    down = q - q_min
-    if up >= 0.0:
-        upper = gain_over_dt * up if a_dt == math.inf else a_dt * (math.sqrt(1.0 + scale * up) - 1.0)
-    else:
+    if up < 0.0:
         upper = max(gain_over_dt * up, -return_velocity)
-    if down >= 0.0:
-        lower = -gain_over_dt * down if a_dt == math.inf else a_dt * (1.0 - math.sqrt(1.0 + scale * down))
+    elif a_dt == math.inf:
+        upper = gain_over_dt * up
     else:
+        upper = a_dt * (math.sqrt(1.0 + scale * up) - 1.0)
+    down = q - q_min
+    if down < 0.0:
         lower = min(-gain_over_dt * down, return_velocity)
+    elif a_dt == math.inf:
+        lower = -gain_over_dt * down
+    else:
+        lower = a_dt * (1.0 - math.sqrt(1.0 + scale * down))
     return lower, upper
 
 
@@ -209,20 +214,21 @@ class JointPositionLimit(Limit):
             raise ValueError(f"margin {margin} leaves an empty joint range")
         self._box = _JointSpaceBox(command, limited)
         self.num_rows = self._box.num_rows
-        # Joints this limit handles: direct ones first, then mixed ones; k of them.
+        # The joints this limit handles, direct ones first, then mixed ones; their constants are
+        # Python floats: there are few of them, and scalar math beats numpy's per-call overhead.
         joints = np.concatenate([self._box.direct_joints, self._box.mixed_joints])
         self._joints = _as_index(joints)
         self._n_direct = len(self._box.direct_joints)
         self._direct_commands = _as_index(self._box.direct_commands)
-        self._upper_q = robot.q_upper[joints] - margin
-        self._lower_q = robot.q_lower[joints] + margin
+        self._upper_list = (robot.q_upper[joints] - margin).tolist()
+        self._lower_list = (robot.q_lower[joints] + margin).tolist()
         if max_deceleration is None:
-            self._deceleration: np.ndarray | None = None
+            self._decel_list = [math.inf] * len(joints)
         else:
             decel = np.asarray(max_deceleration, dtype=float)
             if decel.shape != (robot.nv,) or np.any(~(decel > 0.0)):
                 raise ValueError(f"max_deceleration must be ({robot.nv},) and > 0, got {max_deceleration!r}")
-            self._deceleration = decel[joints]
+            self._decel_list = decel[joints].tolist()
         if return_velocity is None:
             self._return_list = [math.inf] * len(joints)
         else:
@@ -232,11 +238,6 @@ class JointPositionLimit(Limit):
             self._return_list = cap[joints].tolist()
         self._bound_lower_u = np.full(command.dim, -UNBOUNDED)
         self._bound_upper_u = np.full(command.dim, UNBOUNDED)
-        # Per-joint constants as Python floats: k is small (3 arm joints), and scalar math
-        # beats numpy's per-call overhead on arrays this short.
-        self._upper_list = self._upper_q.tolist()
-        self._lower_list = self._lower_q.tolist()
-        self._decel_list = None if self._deceleration is None else self._deceleration.tolist()
         self._dt = math.nan
         self._gain_dt = math.nan
         self._a_dt: list[float] = []
@@ -245,9 +246,8 @@ class JointPositionLimit(Limit):
     def _set_dt(self, dt: float) -> None:
         r"""Cache the dt-dependent factors :math:`\alpha/dt`, :math:`a\,dt` and :math:`2\alpha / (a\,dt^2)`."""
         self._gain_dt = self.gain / dt
-        decel = self._decel_list if self._decel_list is not None else [math.inf] * len(self._upper_list)
-        self._a_dt = [a * dt for a in decel]
-        self._scale = [2.0 * self.gain / (a * dt * dt) for a in decel]
+        self._a_dt = [a * dt for a in self._decel_list]
+        self._scale = [2.0 * self.gain / (a * dt * dt) for a in self._decel_list]
         self._dt = dt
 
     def velocity_bounds(self, state: KinematicState) -> tuple[list[float], list[float]]:

@@ -70,7 +70,7 @@ class OSQPWorkspace:
         if float(np.maximum.reduce(qp.lower_all - qp.upper_all)) > 0.0:
             return None
         Px = qp.H[self._p_rows, self._p_cols]
-        Ax = qp.A.ravel(order="F")
+        Ax = qp.A.ravel(order="F")  # G_changed is not trusted here: OSQP's update is cheap next to its solve
         if self._solver is None:
             self._P.data[:] = Px
             self._A.data[:] = Ax
@@ -83,4 +83,4 @@ class OSQPWorkspace:
         result = self._solver.solve(raise_error=False)
         if result.info.status_val != osqp.SolverStatus.OSQP_SOLVED or not np.all(np.isfinite(result.x)):
             return None
-        return np.array(result.x)
+        return np.clip(result.x, qp.lower, qp.upper)  # OSQP meets the bounds only to its tolerance

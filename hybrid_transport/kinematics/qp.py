@@ -19,12 +19,19 @@ Solvers (:data:`SOLVERS`):
   skipping ``qpsolvers``' per-call repacking (same solver, same answer, less overhead);
 * ``"osqp_persistent"``: one warm-started OSQP workspace (:mod:`.osqp_workspace`).
 
-:data:`DEFAULT_SOLVER` is ``"daqp_direct"``, the fastest in ``hybrid-transport bench ik``.
+:data:`DEFAULT_SOLVER` is ``"daqp_direct"``, the fastest in ``hybrid-transport bench ik``
+(median safety-filter call on the 2-vCPU machine: daqp_direct ~17 us, daqp via qpsolvers
+~38, quadprog ~50, osqp_persistent ~68, proxqp ~110, osqp via qpsolvers ~720; all agree
+to 1e-7).
+
+Crossed bounds (``lower > upper``) are reported as infeasible before any solver sees them:
+DAQP may return a "solution" for them and ProxQP iterates to its limit.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import Protocol, Sequence
 
@@ -75,7 +82,8 @@ class QuadraticProgram:
 
     The stacked arrays are what DAQP and OSQP take as is:
     ``A = [I; G]`` ``(n + m, n)``, ``lower_all = [lower; -UNBOUNDED]``, ``upper_all = [upper; h]``;
-    ``G``, ``h``, ``lower`` and ``upper`` are views into them.
+    ``G``, ``h``, ``lower`` and ``upper`` are views into them. ``G_changed`` tells persistent
+    solvers whether ``G`` must be reloaded (writers set it, the solver clears it).
     """
 
     def __init__(self, n: int, m: int) -> None:
@@ -92,6 +100,8 @@ class QuadraticProgram:
         self.upper = self.upper_all[:n]
         self.h = self.upper_all[n:]
         self.H_diagonal = self.H.reshape(-1)[:: n + 1]
+        #: Set by whoever writes ``G``; a persistent solver then reloads it (and clears the flag).
+        self.G_changed = True
 
     def reset_objective(self, damping: float) -> None:
         """``H = damping * I``, ``g = 0``."""
@@ -118,7 +128,9 @@ class QuadraticProgram:
 
 
 class QPSolver(Protocol):
-    """Solves a :class:`QuadraticProgram`; returns a finite solution, or ``None`` on failure."""
+    """Solves a :class:`QuadraticProgram`; returns a finite solution within the bounds
+    ``lower <= u <= upper`` (exactly: approximate solvers clip their tolerance excess), or
+    ``None`` on failure."""
 
     def solve(self, qp: QuadraticProgram) -> np.ndarray | None: ...
 
@@ -131,6 +143,9 @@ class DaqpDirect:
     is retried once cold (``daqp.solve``), so a stale warm start can never cost a solution.
     """
 
+    #: DAQP's feasibility tolerance (its default, 1e-6, would let inactive bounds be exceeded by that much).
+    PRIMAL_TOL = 1e-10
+
     def __init__(self, n: int, m: int) -> None:
         self._sense = np.zeros(n + m, dtype=np.int32)
         self._model: daqp.Model | None = None
@@ -142,17 +157,23 @@ class DaqpDirect:
             model = daqp.Model()
             # setup() fails (and leaves no workspace) on data it cannot start from, e.g. crossed bounds.
             if model.setup(qp.H, qp.g, qp.G, qp.upper_all, qp.lower_all, self._sense)[0] >= 0:
+                model.settings = {"primal_tol": self.PRIMAL_TOL}
                 self._model = model
-        elif qp.m:
+        elif qp.m and qp.G_changed:
             self._model.update(H=qp.H, f=qp.g, A=qp.G, bupper=qp.upper_all, blower=qp.lower_all)
         else:
             self._model.update(H=qp.H, f=qp.g, bupper=qp.upper_all, blower=qp.lower_all)
+        qp.G_changed = False
         if self._model is not None:
             x, _, exitflag, _ = self._model.solve()
         if exitflag <= 0 and exitflag != DAQP_INFEASIBLE:
-            x, _, exitflag, _ = daqp.solve(qp.H, qp.g, qp.G, qp.upper_all, qp.lower_all, self._sense)
+            x, _, exitflag, _ = daqp.solve(
+                qp.H, qp.g, qp.G, qp.upper_all, qp.lower_all, self._sense, primal_tol=self.PRIMAL_TOL
+            )
         self.last_exitflag = int(exitflag)
-        return x if exitflag > 0 else None
+        if exitflag <= 0 or not all(map(math.isfinite, x.tolist())):  # e.g. NaN data from a wild q
+            return None
+        return x
 
 
 class QpsolversSolver:
@@ -171,7 +192,7 @@ class QpsolversSolver:
         solution = qpsolvers.solve_problem(problem, solver=self.name, **self.settings)
         if not solution.found or solution.x is None or not np.all(np.isfinite(solution.x)):
             return None
-        return solution.x
+        return np.clip(solution.x, qp.lower, qp.upper)
 
 
 def solve_or_none(solver: QPSolver, qp: QuadraticProgram) -> np.ndarray | None:
@@ -268,6 +289,7 @@ class DifferentialIK:
             limit.compute_qp_bounds(self.state, qp.lower, qp.upper)
         for limit, G, h in self._row_limits:
             limit.compute_qp_inequalities(self.state, G, h)
+        qp.G_changed = bool(self._row_limits)
 
     def build_objective(self) -> None:
         """Rebuild ``H`` and ``g`` from the tasks at the current state."""
@@ -276,7 +298,7 @@ class DifferentialIK:
             task.compute_qp_objective(self.state, self.qp.H, self.qp.g)
 
     def solve_built(self) -> IKResult:
-        """Solve the QP as built; a solution is clipped to the bounds (removes solver-tolerance excess).
+        """Solve the QP as built.
 
         A failed solve is ``INFEASIBLE`` when the bounds cross or DAQP reports infeasibility,
         ``FAILED`` otherwise; either way ``u = 0``.
@@ -289,8 +311,6 @@ class DifferentialIK:
         if u is None:
             infeasible = isinstance(self.solver, DaqpDirect) and self.solver.last_exitflag == DAQP_INFEASIBLE
             return IKResult(np.zeros(qp.n), QPStatus.INFEASIBLE if infeasible else QPStatus.FAILED)
-        np.maximum(u, qp.lower, out=u)
-        np.minimum(u, qp.upper, out=u)
         return IKResult(u, QPStatus.SOLVED)
 
     def solve(self, q: np.ndarray, u_prev: np.ndarray | None = None) -> IKResult:

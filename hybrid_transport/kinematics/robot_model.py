@@ -181,12 +181,3 @@ class RobotModel:
         if np.any(upper - lower < 2.0 * margin):
             raise ValueError(f"margin {margin} leaves an empty range for some joint")
         return rng.uniform(lower + margin, upper - margin)
-
-    def check_configuration(self, q: np.ndarray) -> np.ndarray:
-        """Return ``q`` as a float array of shape ``(nq,)``; raise ValueError if it is not one."""
-        array = np.asarray(q, dtype=float)
-        if array.shape != (self.nq,):
-            raise ValueError(f"q must have shape ({self.nq},), got {array.shape}")
-        if not np.all(np.isfinite(array)):
-            raise ValueError(f"q must be finite, got {array}")
-        return array

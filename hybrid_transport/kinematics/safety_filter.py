@@ -36,20 +36,22 @@ A safe stop is a velocity jump to zero: it respects position and velocity limits
 the acceleration limit. The position limit brakes within the acceleration limit
 (:class:`~.limits.JointPositionLimit`), so as long as ``q`` follows the commands the
 constraints stay feasible; when ``q`` does not (tracking error), the acceleration limit
-gives way by default (status ``ACCELERATION_RELAXED``) rather than forcing a safe stop. With ``enabled=False`` the reference is only clipped to the
-actuator velocity ranges (in joint space, so each base actuator's world-frame velocity is
-within its ``ctrlrange``).
+gives way by default (status ``ACCELERATION_RELAXED``) rather than forcing a safe stop, and
+a joint found past its limit returns at most at its velocity limit.
+
+With ``enabled=False`` the reference is only clipped to the actuator velocity ranges (in
+joint space, so each base actuator's world-frame velocity is within its ``ctrlrange``).
 """
 
 from __future__ import annotations
 
 import enum
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-
 import pinocchio as pin
 
 from hybrid_transport.kinematics.command_space import BaseFrameCommand
@@ -84,6 +86,7 @@ from hybrid_transport.kinematics.state import KinematicState
 from hybrid_transport.kinematics.tasks import ReferenceTrackingTask
 
 COMMAND_DIM = 5
+_COMMAND_SHAPE = (COMMAND_DIM,)
 _BASE_ROWS = 4  # +-(world x, world y) base velocity rows
 
 #: Slack on the feasibility test of the reference (constraint units: m/s, rad/s).
@@ -99,6 +102,13 @@ class FilterStatus(enum.IntEnum):
     SOLVER_FAILED = 3  # the QP solver returned no solution
     INVALID_REFERENCE = 4  # batch only: non-finite u_ref or u_prev in this row
     INVALID_STATE = 5  # batch only: non-finite q in this row
+
+
+# Module-level aliases: the per-call code compares statuses without enum attribute lookups.
+_OK = FilterStatus.OK
+_ACCELERATION_RELAXED = FilterStatus.ACCELERATION_RELAXED
+_INFEASIBLE = FilterStatus.INFEASIBLE
+_SOLVER_FAILED = FilterStatus.SOLVER_FAILED
 
 
 @dataclass(frozen=True)
@@ -242,6 +252,7 @@ class SafetyFilter:
         v_lo, v_hi = robot.v_lower, robot.v_upper
         self._v_lower = [-UNBOUNDED, -UNBOUNDED] + [finite(v_lo[j]) for j in arm]
         self._v_upper = [UNBOUNDED, UNBOUNDED] + [finite(v_hi[j]) for j in arm]
+        # World-frame base slide ranges: (x_min, x_max, y_min, y_max).
         self._base_v = [finite(v_lo[self._i_x]), finite(v_hi[self._i_x]), finite(v_lo[self._i_y]), finite(v_hi[self._i_y])]
         self._accel_step = (self.max_acceleration * self.dt).tolist()
         margin = cfg.position_margin
@@ -252,8 +263,8 @@ class SafetyFilter:
         if not 0.0 < cfg.position_gain <= 1.0:
             raise ValueError(f"position_gain must be in (0, 1], got {cfg.position_gain}")
         self._gain_dt = cfg.position_gain / self.dt
-        # (command k, joint j, q_min, q_max, a dt, 2 alpha / (a dt^2), return cap) per arm joint;
-        # past a limit, a joint returns at most at its velocity limit.
+        # Per arm joint: (command k, joint j, q_min, q_max, a dt, 2 alpha / (a dt^2), return cap),
+        # the cap past a limit being the joint's velocity limit.
         self._arm_params = [
             (
                 k,
@@ -277,6 +288,17 @@ class SafetyFilter:
         # B = [W_nu^1/2 J_u; W_u^1/2], so that H_t = B^T B in one product.
         self._B = np.zeros((6 + COMMAND_DIM, COMMAND_DIM))
         self._B[6:] = np.diag(np.sqrt(self._joint_weight))
+        # Scale only the twist rows whose weight is not 1 (by default the angular block).
+        sw = self._sqrt_twist_weight[:, 0]
+        rows = np.flatnonzero(sw != 1.0)
+        self._weighted_rows = slice(0, 0)
+        self._row_scale: float | np.ndarray = 1.0
+        if len(rows) and np.all(sw[rows] == sw[rows[0]]) and np.array_equal(rows, np.arange(rows[0], rows[-1] + 1)):
+            self._weighted_rows = slice(int(rows[0]), int(rows[-1]) + 1)
+            self._row_scale = float(sw[rows[0]])
+        elif len(rows):
+            self._weighted_rows = slice(0, 6)
+            self._row_scale = self._sqrt_twist_weight
 
         # Optional rows (generic limits writing into rows 4.. of G).
         self.half_space: FrameHalfSpaceLimit | None = None
@@ -295,6 +317,7 @@ class SafetyFilter:
         self.qp.h[:_BASE_ROWS] = [self._base_v[1], self._base_v[3], -self._base_v[0], -self._base_v[2]]
         self._G_extra = self.qp.G[_BASE_ROWS:]
         self._h_extra = self.qp.h[_BASE_ROWS:]
+        self._S = self.command.selection(np.zeros(robot.nq)).copy()
         self._yaw = math.nan
         self.counters = FilterCounters()
 
@@ -351,9 +374,13 @@ class SafetyFilter:
         Raises:
             ValueError: wrong shape or non-finite ``q``, ``u_ref`` or ``u_prev``.
         """
-        q_arr = _check_shape(q, self.robot.nq, "q")
-        ref = _check_shape(u_ref, COMMAND_DIM, "u_ref")
-        prev = None if u_prev is None else _check_shape(u_prev, COMMAND_DIM, "u_prev")
+        q_arr = np.asarray(q, dtype=float)
+        ref = np.asarray(u_ref, dtype=float)
+        prev = None if u_prev is None else np.asarray(u_prev, dtype=float)
+        if q_arr.shape != (self.robot.nq,) or ref.shape != _COMMAND_SHAPE or (prev is not None and prev.shape != _COMMAND_SHAPE):
+            _check_shape(q_arr, self.robot.nq, "q")
+            _check_shape(ref, COMMAND_DIM, "u_ref")
+            _check_shape(prev, COMMAND_DIM, "u_prev")
         q_list, ref_list = q_arr.tolist(), ref.tolist()
         prev_list = None if prev is None else prev.tolist()
         if not all(map(math.isfinite, q_list + ref_list + (prev_list or []))):
@@ -363,9 +390,7 @@ class SafetyFilter:
         if self._row_limits:
             self._set_row_context(half_space_offset, keep_out_point)
         u, status = self._filter_row(q_arr, q_list, ref, ref_list, prev, prev_list)
-        intervened = status >= FilterStatus.INFEASIBLE or max(
-            abs(a - b) for a, b in zip(u.tolist(), ref_list)
-        ) > self._tol
+        intervened = status >= _INFEASIBLE or max(map(abs, map(operator.sub, u.tolist(), ref_list))) > self._tol
         counters = self.counters
         counters.calls += 1
         counters.interventions += intervened
@@ -455,8 +480,9 @@ class SafetyFilter:
         """Command bounds ``(lower, upper, acceleration_yielded)``: velocity, position (arm), acceleration."""
         lower = self._v_lower[:]
         upper = self._v_upper[:]
+        k_dt = self._gain_dt
         for k, j, q_min, q_max, a_dt, scale, cap in self._arm_params:
-            lo, hi = braking_velocity_bounds(q[j], q_min, q_max, self._gain_dt, a_dt, scale, cap)
+            lo, hi = braking_velocity_bounds(q[j], q_min, q_max, k_dt, a_dt, scale, cap)
             if lo > lower[k]:
                 lower[k] = lo
             if hi < upper[k]:
@@ -495,15 +521,18 @@ class SafetyFilter:
         if not self.enabled:
             return self.command.clip_to_joint_velocity_limits(q, u_ref), FilterStatus.OK
         lower, upper, yielded = self._command_bounds(ql, u_prev_list)
-        success = FilterStatus.ACCELERATION_RELAXED if yielded else FilterStatus.OK
+        success = _ACCELERATION_RELAXED if yielded else _OK
 
         # Base rows: the world-frame slide velocities R(yaw) [vx, vy] within the actuator ranges.
         yaw = ql[self._i_yaw]
         if yaw != self._yaw:
+            # The filter's own copy of S(q) (only the base block depends on q) and the base rows.
             c, s = math.cos(yaw), math.sin(yaw)
-            G = self.qp.G
+            S, G, ix, iy = self._S, self.qp.G, self._i_x, self._i_y
+            S[ix, 0], S[ix, 1], S[iy, 0], S[iy, 1] = c, -s, s, c
             G[0, 0], G[0, 1], G[1, 0], G[1, 1] = c, -s, s, c
             G[2, 0], G[2, 1], G[3, 0], G[3, 1] = -c, s, -s, -c
+            self.qp.G_changed = True
             self._yaw, self._cos, self._sin = yaw, c, s
         c, s = self._cos, self._sin
         vx, vy = c * r[0] - s * r[1], s * r[0] + c * r[1]
@@ -522,37 +551,34 @@ class SafetyFilter:
                 stop = start + limit.num_rows
                 limit.compute_qp_inequalities(self._state, self._G_extra[start:stop], self._h_extra[start:stop])
                 start = stop
+            self.qp.G_changed = True
             if feasible and float(np.maximum.reduce(self._G_extra @ u_ref - self._h_extra)) > tol:
                 feasible = False
         if feasible:
             return u_ref.copy(), success
+        if any(map(operator.gt, lower, upper)):
+            return np.zeros(COMMAND_DIM), _INFEASIBLE
 
         # The QP: H = B^T B, g = -H u_ref; bounds as computed; the base rows' h is constant.
         qp = self.qp
         J = pin.computeFrameJacobian(self.robot.model, self.robot.data, q, self._frame_id, LOCAL_WORLD_ALIGNED)
         B = self._B
         Ju = B[:6]
-        np.dot(J, self.command.selection(q), out=Ju)
-        Ju *= self._sqrt_twist_weight
+        np.dot(J, self._S, out=Ju)
+        Ju[self._weighted_rows] *= self._row_scale
         np.dot(B.T, B, out=qp.H)
         np.dot(qp.H, u_ref, out=qp.g)
         np.negative(qp.g, out=qp.g)
-        if any(lo > hi for lo, hi in zip(lower, upper)):
-            return np.zeros(COMMAND_DIM), FilterStatus.INFEASIBLE
         qp.lower[:] = lower
         qp.upper[:] = upper
         u = solve_or_none(self._solver, qp)
         if u is None:
             daqp_infeasible = isinstance(self._solver, DaqpDirect) and self._solver.last_exitflag == DAQP_INFEASIBLE
-            return np.zeros(COMMAND_DIM), FilterStatus.INFEASIBLE if daqp_infeasible else FilterStatus.SOLVER_FAILED
-        np.maximum(u, qp.lower, out=u)
-        np.minimum(u, qp.upper, out=u)
+            return np.zeros(COMMAND_DIM), _INFEASIBLE if daqp_infeasible else _SOLVER_FAILED
         return u, success
 
 
-def _check_shape(value: npt.ArrayLike, size: int, name: str) -> np.ndarray:
-    """``value`` as a float array of shape ``(size,)``; ValueError if the shape is wrong."""
-    array = np.asarray(value, dtype=float)
-    if array.shape != (size,):
+def _check_shape(array: np.ndarray | None, size: int, name: str) -> None:
+    """ValueError naming ``name`` if ``array`` (when given) does not have shape ``(size,)``."""
+    if array is not None and array.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},), got {array.shape}")
-    return array

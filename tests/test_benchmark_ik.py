@@ -1,0 +1,29 @@
+"""The ik benchmark runs end to end and reports every figure the CLI promises (no timing asserts)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import warnings
+
+from hybrid_transport.benchmarks import ik
+from hybrid_transport.kinematics.qp import SOLVERS
+
+
+def test_ik_benchmark_reports_all_figures() -> None:
+    parser = argparse.ArgumentParser()
+    ik.add_arguments(parser)
+    args = parser.parse_args(["--iterations", "120", "--batch-size", "16"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = ik.run(args)
+    json.dumps(result)  # one JSON object
+    for key in ("solver", "median_us", "p99_us", "mink_median_us", "speedup_vs_mink", "batch_us_per_robot"):
+        assert key in result
+    assert result["reference_mink_us"] == 87
+    assert result["median_us"] > 0 and result["mink_median_us"] > 0
+    assert set(result["solver_median_us"]) == set(SOLVERS)
+    assert result["iterations"] == 120
+    # The default solver's answers are matched by every other solver on these states.
+    assert max(result["solver_max_abs_diff_vs_default"].values()) < 1e-5
+    assert result["mink_failures"] == 0
