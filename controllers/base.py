@@ -19,6 +19,14 @@ NUM_AGENTS = 2
 ACT_DIM = 6
 
 
+def command_to_action(u: np.ndarray, grip: float, velocity_scale: np.ndarray) -> np.ndarray:
+    """The 6-D action for a 5-D base/arm velocity command ``u`` and a gripper command in [-1, 1]."""
+    action = np.empty(ACT_DIM)
+    action[:5] = u / velocity_scale
+    action[5] = grip
+    return action
+
+
 class Controller(abc.ABC):
     """Batched controller: ``reset`` at episode starts, ``act`` every control step."""
 

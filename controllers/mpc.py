@@ -31,7 +31,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from controllers.base import DecentralizedController, RobotController
+from controllers.base import DecentralizedController, RobotController, command_to_action
 from controllers.local_view import local_view
 from controllers.transport_plan import GraspAndCarryPlan, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
@@ -153,10 +153,7 @@ class MPCRobot(RobotController):
         if not np.all(np.isfinite(u)):
             self.failures += 1
             u = np.zeros(5)
-        action = np.zeros(6)
-        action[:5] = np.clip(u, -self.mpc.u_max, self.mpc.u_max) / VELOCITY_SCALE
-        action[5] = step.grip
-        return action
+        return command_to_action(np.clip(u, -self.mpc.u_max, self.mpc.u_max), step.grip, VELOCITY_SCALE)
 
 
 class MPCController(DecentralizedController):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from controllers.base import DecentralizedController, RobotController
+from controllers.base import DecentralizedController, RobotController, command_to_action
 from controllers.local_view import local_view
 from controllers.transport_plan import GraspAndCarryPlan, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
@@ -103,10 +103,7 @@ class ScriptedRobot(RobotController):
         result = self.ik.solve(view.q, u_prev)
         if result.status != QPStatus.SOLVED:
             self.failures += 1
-        action = np.zeros(6)
-        action[:5] = result.u / VELOCITY_SCALE
-        action[5] = step.grip
-        return action
+        return command_to_action(result.u, step.grip, VELOCITY_SCALE)
 
 
 class ScriptedController(DecentralizedController):

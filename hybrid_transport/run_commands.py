@@ -81,15 +81,18 @@ def _evaluate_named(
     return result
 
 
-def _finish(scenario: Scenario, results: dict, args: argparse.Namespace, out: Path) -> int:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2))
-    plot_results(results, out / "results.png")
-    if args.json:
+def report_results(results: dict, out: Path | None, as_json: bool) -> int:
+    """Write ``results.json`` and ``results.png`` into ``out`` (if given); print JSON or the table."""
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "results.json").write_text(json.dumps(results, indent=2))
+        plot_results(results, out / "results.png")
+    if as_json:
         print(json.dumps(results))
     else:
         print(format_table(results))
-        print(f"\nwrote {out / 'results.json'} and {out / 'results.png'}", file=sys.stderr)
+        if out is not None:
+            print(f"\nwrote {out / 'results.json'} and {out / 'results.png'}", file=sys.stderr)
     return 0
 
 
@@ -108,7 +111,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = _out_dir(scenario, args)
     safety = False if args.no_safety_filter else None
     result = _evaluate_named(scenario, name, args, safety, _video_path(scenario, args, out, name))
-    return _finish(scenario, {"scenario": scenario.name, "controllers": {name: result}}, args, out)
+    return report_results({"scenario": scenario.name, "controllers": {name: result}}, out, args.json)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -122,4 +125,4 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         controllers[name] = _evaluate_named(scenario, name, args, True, _video_path(scenario, args, out, name))
         if not args.filter_on_only:
             controllers[name + FILTER_OFF_SUFFIX] = _evaluate_named(scenario, name, args, False, None)
-    return _finish(scenario, {"scenario": scenario.name, "controllers": controllers}, args, out)
+    return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)

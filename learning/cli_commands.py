@@ -139,8 +139,6 @@ def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int |
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from hybrid_transport.evaluation import format_table
-
     scenario = _scenario(args.scenario)
     if args.trials is not None and args.trials < 1:
         raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
@@ -149,18 +147,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                   safety_filter=False if args.no_safety_filter else None)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error
-    if args.out:
-        from hybrid_transport.plots import plot_results
+    from hybrid_transport.run_commands import report_results
 
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "results.json").write_text(json.dumps(results, indent=2))
-        plot_results(results, out / "results.png")
-    if args.json:
-        print(json.dumps(results))
-    else:
-        print(format_table(results))
-    return 0
+    return report_results(results, Path(args.out) if args.out else None, args.json)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
