@@ -12,7 +12,6 @@ JSON files, the success table and the failure-type bars).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path

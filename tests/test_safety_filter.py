@@ -254,7 +254,6 @@ def test_half_space_and_keep_out_take_per_call_parameters(robot: RobotModel) -> 
 
 
 def test_batch_matches_single_calls_and_isolates_bad_rows(robot: RobotModel) -> None:
-    sf = SafetyFilter(robot, dt=DT)
     rng = np.random.default_rng(5)
     M = 12
     q = np.array([robot.random_configuration(rng) for _ in range(M)])
