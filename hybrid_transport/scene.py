@@ -75,7 +75,7 @@ class SceneConfig:
     table_size: tuple[float, float] = (0.7, 0.5)  # table top extents in x and y
     table_height: float = 0.45  # default top height; episodes override it
     goal: tuple[float, float, float] = (0.0, 0.4, 0.8)
-    timestep: float = 0.002
+    timestep: float = 0.005
     impratio: float = 10.0
     object_condim: int = 4
     catalog_path: str | None = None
