@@ -36,8 +36,9 @@ fingers.
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -166,7 +167,6 @@ class Scene:
     table_geom: int
     goal_site: int
     table_half_height: float
-    extra: dict = field(default_factory=dict)
 
     def make_model(self) -> mujoco.MjModel:
         """An independent copy of the compiled model, for one environment of a batch."""
@@ -226,8 +226,6 @@ class Scene:
 
 def copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
     """Deep copy of an ``MjModel`` (its fields can then be changed independently)."""
-    import copy
-
     return copy.deepcopy(model)
 
 
