@@ -57,7 +57,7 @@ def _load(args: argparse.Namespace) -> Scenario:
 
 
 def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict:
-    options = dict(scenario.controller.options) if name == scenario.controller.name else {}
+    options = scenario.controller.options_of(name)
     if name == "policy" and args.checkpoint:
         options["checkpoint"] = args.checkpoint
     return options

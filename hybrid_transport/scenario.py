@@ -136,7 +136,16 @@ class CommandFiltersSection:
 @dataclass(frozen=True)
 class ControllerSection:
     name: str = "random"
+    #: constructor options of the controller ``name``
     options: dict = field(default_factory=dict)
+    #: options of other controllers, by name, for ``compare`` (e.g. ``{ mpc = { horizon = 15 } }``)
+    options_for: dict = field(default_factory=dict)
+
+    def options_of(self, controller: str) -> dict:
+        """The options a run of ``controller`` gets from this scenario."""
+        if controller in self.options_for:
+            return dict(self.options_for[controller])
+        return dict(self.options) if controller == self.name else {}
 
 
 @dataclass(frozen=True)
