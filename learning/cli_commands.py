@@ -165,9 +165,12 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     try:
         curves = run_curves([Path(r) for r in args.runs], x=args.x)
         written = [plot_learning_curves(curves, out / "tracking_reward.png", x_label=args.x, smooth=args.smooth)]
-        written.append(plot_learning_curves(run_curves([Path(r) for r in args.runs], x=args.x, y="success"),
-                                            out / "training_success.png", x_label=args.x, y_label="success",
-                                            smooth=args.smooth))
+        runs = [Path(r) for r in args.runs]
+        for column_name, file_name in (("success", "training_success.png"), ("mean_reward", "mean_reward.png"),
+                                       ("fail_grasp_lift", "never_lifted.png")):
+            written.append(plot_learning_curves(run_curves(runs, x=args.x, y=column_name), out / file_name,
+                                                x_label=args.x, y_label=column_name.replace("_", " "),
+                                                smooth=args.smooth))
         if args.results:
             results = load_results([Path(r) for r in args.results])
             written.append(plot_success_table(results, out / "success_table.png"))
