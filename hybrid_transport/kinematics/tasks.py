@@ -47,6 +47,14 @@ def _weights(value: npt.ArrayLike, size: int, what: str) -> np.ndarray:
     return array
 
 
+def _finite_vector(value: npt.ArrayLike, size: int, what: str) -> np.ndarray:
+    """A copy of ``value`` as a finite ``(size,)`` array, or ValueError saying it must be ``what``."""
+    array = np.array(value, dtype=float)
+    if array.shape != (size,) or not np.all(np.isfinite(array)):
+        raise ValueError(f"target must be {what}, got {value!r}")
+    return array
+
+
 def _gain(value: float) -> float:
     if not 0.0 < value <= 1.0:
         raise ValueError(f"gain must be in (0, 1], got {value}")
@@ -147,10 +155,7 @@ class FramePositionTask(Task):
 
     def set_target(self, target: npt.ArrayLike) -> None:
         """Set the target world position ``(3,)``."""
-        point = np.asarray(target, dtype=float)
-        if point.shape != (3,) or not np.all(np.isfinite(point)):
-            raise ValueError(f"target must be a finite (3,) point, got {target!r}")
-        self.target = point.copy()
+        self.target = _finite_vector(target, 3, "a finite (3,) point")
 
     def compute_qp_objective(self, state: KinematicState, H: np.ndarray, g: np.ndarray) -> None:
         if self.target is None:
@@ -190,10 +195,7 @@ class BasePoseTask(Task):
 
     def set_target(self, target: npt.ArrayLike) -> None:
         """Set the target ``(x, y, yaw)``."""
-        pose = np.asarray(target, dtype=float)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise ValueError(f"target must be a finite (x, y, yaw), got {target!r}")
-        self.target = pose.copy()
+        self.target = _finite_vector(target, 3, "a finite (x, y, yaw)")
 
     def compute_qp_objective(self, state: KinematicState, H: np.ndarray, g: np.ndarray) -> None:
         if self.target is None:
