@@ -31,9 +31,9 @@ import math
 import casadi as ca
 import numpy as np
 
-from controllers.base import DecentralizedController, RobotController, command_to_action
+from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
-from controllers.transport_plan import GraspAndCarryPlan, PlanParameters
+from controllers.transport_plan import GraspAndCarryPlan, PlanFollowingController, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
 from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
@@ -156,16 +156,13 @@ class MPCRobot(RobotController):
         return command_to_action(np.clip(u, -self.mpc.u_max, self.mpc.u_max), step.grip, VELOCITY_SCALE)
 
 
-class MPCController(DecentralizedController):
+class MPCController(PlanFollowingController):
     """CasADi MPC tracking for both robots of every environment (one compiled QP shared by all)."""
 
     name = "mpc"
 
     def __init__(self, dt: float, plan: PlanParameters | None = None, **mpc_options) -> None:
-        super().__init__()
-        self.dt = dt
-        self.plan = plan if plan is not None else PlanParameters()
-        self.robot_model = RobotModel()
+        super().__init__(dt, plan)
         self.mpc = TrackingMPC(self.robot_model, dt, **mpc_options)
 
     def make_robot_controller(self, agent: int) -> RobotController:

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from controllers.base import DecentralizedController, RobotController, command_to_action
+from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
-from controllers.transport_plan import GraspAndCarryPlan, PlanParameters
+from controllers.transport_plan import GraspAndCarryPlan, PlanFollowingController, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import (
     AccelerationLimit,
@@ -106,17 +106,14 @@ class ScriptedRobot(RobotController):
         return command_to_action(result.u, step.grip, VELOCITY_SCALE)
 
 
-class ScriptedController(DecentralizedController):
+class ScriptedController(PlanFollowingController):
     """Scripted whole-body IK for both robots of every environment."""
 
     name = "scripted"
 
     def __init__(self, dt: float, plan: PlanParameters | None = None, **robot_options) -> None:
-        super().__init__()
-        self.dt = dt
-        self.plan = plan if plan is not None else PlanParameters()
+        super().__init__(dt, plan)
         self.robot_options = robot_options
-        self.robot_model = RobotModel()
 
     def make_robot_controller(self, agent: int) -> RobotController:
         return ScriptedRobot(self.robot_model, self.dt, self.plan, **self.robot_options)

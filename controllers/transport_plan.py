@@ -23,7 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.base import DecentralizedController
 from controllers.local_view import LocalView
+from hybrid_transport.kinematics import RobotModel
 
 PHASES = ("approach", "descend", "close", "carry", "hold")
 
@@ -115,3 +117,16 @@ class GraspAndCarryPlan:
             return np.array([0.0, 0.0, min(max_step, goal[2])])
         distance = np.linalg.norm(goal)
         return goal if distance <= max_step else goal * (max_step / distance)
+
+
+class PlanFollowingController(DecentralizedController):
+    """Base of the model-based controllers: every robot follows a :class:`GraspAndCarryPlan`.
+
+    Holds the control period, the plan's parameters and the one Pinocchio model the robots share.
+    """
+
+    def __init__(self, dt: float, plan: PlanParameters | None = None) -> None:
+        super().__init__()
+        self.dt = dt
+        self.plan = plan if plan is not None else PlanParameters()
+        self.robot_model = RobotModel()
