@@ -33,7 +33,7 @@ import numpy as np
 
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
-from controllers.transport_plan import GraspAndCarryPlan, PlanFollowingController, PlanParameters
+from controllers.transport_plan import PlanFollowingController, PlanFollowingRobot, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
 from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
@@ -117,21 +117,15 @@ class TrackingMPC:
         return plan
 
 
-class MPCRobot(RobotController):
+class MPCRobot(PlanFollowingRobot):
     """One robot: plan -> reference over the horizon -> MPC -> first command -> action."""
 
     def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, mpc: TrackingMPC) -> None:
-        self.robot = robot
-        self.dt = dt
-        self.plan = GraspAndCarryPlan(plan, dt)
+        super().__init__(robot, plan, dt)
         self.mpc = mpc
         self.command = BaseFrameCommand(robot)
         self._ee = robot.frame_id(EE_FRAME)
         self._state_joints = np.array([robot.joint_index(name) for name in STATE_JOINTS])
-        self.failures = 0
-
-    def reset(self) -> None:
-        self.plan.reset()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         view = local_view(self.robot, obs)
@@ -149,7 +143,7 @@ class MPCRobot(RobotController):
         try:
             u = self.mpc.solve(x0, p0, jac, u_prev, ref)[:, 0]
         except RuntimeError:
-            u = np.zeros(5)
+            u = np.full(5, np.nan)
         if not np.all(np.isfinite(u)):
             self.failures += 1
             u = np.zeros(5)

@@ -14,7 +14,7 @@ import pinocchio as pin
 
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
-from controllers.transport_plan import GraspAndCarryPlan, PlanFollowingController, PlanParameters
+from controllers.transport_plan import PlanFollowingController, PlanFollowingRobot, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import (
     AccelerationLimit,
@@ -40,7 +40,7 @@ def hand_down_rotation(robot: RobotModel) -> np.ndarray:
     return robot.frame_placement(robot.frame_id(EE_FRAME)).rotation.copy()
 
 
-class ScriptedRobot(RobotController):
+class ScriptedRobot(PlanFollowingRobot):
     """One robot: plan -> end-effector target -> whole-body IK QP -> action.
 
     With ``respect_joint_limits=False`` the controller's own QP drops the joint position limits
@@ -65,9 +65,8 @@ class ScriptedRobot(RobotController):
         respect_joint_limits: bool = True,
         solver: str | None = None,
     ) -> None:
-        self.robot = robot
+        super().__init__(robot, plan, dt)
         self.gain = gain
-        self.plan = GraspAndCarryPlan(plan, dt)
         self.command = BaseFrameCommand(robot)
         self.pose_task = FramePoseTask(robot, EE_FRAME, position_weight=1.0, orientation_weight=orientation_weight, gain=gain)
         posture_weights = np.zeros(robot.nv)
@@ -84,10 +83,6 @@ class ScriptedRobot(RobotController):
         kwargs = {} if solver is None else {"solver": solver}
         self.ik = DifferentialIK(robot, self.command, [self.pose_task, posture], limits, dt, **kwargs)
         self.hand_down = hand_down_rotation(robot)
-        self.failures = 0
-
-    def reset(self) -> None:
-        self.plan.reset()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         view = local_view(self.robot, obs)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import DecentralizedController
+from controllers.base import DecentralizedController, RobotController
 from controllers.local_view import LocalView
 from hybrid_transport.kinematics import RobotModel
 
@@ -130,3 +130,16 @@ class PlanFollowingController(DecentralizedController):
         self.dt = dt
         self.plan = plan if plan is not None else PlanParameters()
         self.robot_model = RobotModel()
+
+
+class PlanFollowingRobot(RobotController):
+    """Base of one robot's model-based controller: its plan, its failure count, reset at episode start."""
+
+    def __init__(self, robot: RobotModel, plan: PlanParameters, dt: float) -> None:
+        self.robot = robot
+        self.dt = dt
+        self.plan = GraspAndCarryPlan(plan, dt)
+        self.failures = 0  # tracking-layer solves that did not succeed (a zero command was sent)
+
+    def reset(self) -> None:
+        self.plan.reset()

@@ -227,6 +227,8 @@ class TransportEnv:
 
         self._prev_action = actions
         kin = self._kinematics()
+        lift = kin["obj_pos"][:, 2] - self._rest_height
+        self._outcomes.update(lift, kin["grasp"].all(axis=1), self.scenario.task.lift_height)
         obs = self._observe(kin)
         reward, terms = self._reward(kin)
         self._steps += 1
@@ -372,7 +374,6 @@ class TransportEnv:
         reach = np.linalg.norm(ee_pos - grasp_world, axis=-1)
         grasp = grasping(force.reshape(n, 2, 2, 3), reach, self.reward_params)
         goal_distance = np.linalg.norm(obj_pos - self.goal, axis=1)
-        self._outcomes.update(obj_pos[:, 2] - self._rest_height, grasp.all(axis=1), self.scenario.task.lift_height)
         return {
             "q": q,
             "ee_pos": ee_pos,
