@@ -26,9 +26,20 @@ reset after a bad acceleration, seen as a jump of the simulation clock) ends its
 ``info["diverged"]`` set; the rest of the batch is unaffected. The same seed gives bit-identical
 observations and rewards: every environment draws its episodes from its own generator, seeded
 from ``(seed, env index)``.
+
+Start states for training (:meth:`TransportEnv.set_start_states`): by default every episode starts
+from the scene's initial state (robots at home, object at rest on the table). Given a bank of
+:class:`EpisodeSnapshot` (an episode captured at some control step, e.g. along a model-based
+controller's run, see :mod:`learning.expert_starts`), a fraction of the episodes instead starts
+from a snapshot drawn uniformly from it: its object, mass, friction and table height, its physics
+state, the previous action and command, the elapsed steps (the episode keeps its 12 s limit) and
+whether the object had been lifted. Evaluation never sets a bank.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -65,6 +76,27 @@ NUM_AGENTS = 2
 VELOCITY_SCALE = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
 MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+@dataclass(frozen=True)
+class EpisodeSnapshot:
+    """One environment's episode at one control step: what another episode needs to start there.
+
+    ``state`` and ``measured`` are MuJoCo full-physics state vectors (now, and the state the sensors saw),
+    ``sensors`` the sensor data; ``prev_action`` (2, 6), ``prev_force`` (2, 6) and ``prev_command`` (2, 5)
+    the per-robot memories the observations and the safety filter keep; ``steps`` the control steps elapsed.
+    """
+
+    params: EpisodeParams
+    state: np.ndarray
+    measured: np.ndarray
+    sensors: np.ndarray
+    prev_action: np.ndarray
+    prev_force: np.ndarray
+    prev_command: np.ndarray
+    steps: int
+    lifted: bool
+    dropped: bool
 
 
 class TransportEnv:
@@ -163,6 +195,9 @@ class TransportEnv:
         self._episode_limit_violations = np.zeros(n, dtype=np.int64)
         self._obs_noise_rng = np.random.default_rng(0)
         self._seeded = False
+        self._start_states: tuple[EpisodeSnapshot, ...] = ()
+        self._start_fraction = 0.0
+        self._from_snapshot = np.zeros(n, dtype=bool)
 
     # ------------------------------------------------------------------------------ public API
     def reset(self, seed: int | None = None) -> EnvOutput:
@@ -257,6 +292,7 @@ class TransportEnv:
             "episode_interventions": np.where(done, self._episode_interventions, 0),
             "episode_limit_violations": np.where(done, self._episode_limit_violations, 0),
             "reward_track": terms["track"][:, 0].copy(),
+            "from_snapshot": done & self._from_snapshot,
         }
         critic_obs = self._critic_obs(obs)
         if done.any():
@@ -276,6 +312,37 @@ class TransportEnv:
             info=info,
         )
 
+    def snapshot(self, k: int) -> EpisodeSnapshot:
+        """Environment ``k``'s episode as it is now (see :class:`EpisodeSnapshot`)."""
+        if not self._seeded:
+            raise RuntimeError("call reset() before snapshot()")
+        if not 0 <= k < self.num_envs:
+            raise ValueError(f"environment index {k} outside [0, {self.num_envs})")
+        params = self.episode_params[k]
+        assert params is not None
+        rows = slice(k * NUM_AGENTS, (k + 1) * NUM_AGENTS)
+        return EpisodeSnapshot(
+            params=params, state=self._state[k].copy(), measured=self._measured[k].copy(),
+            sensors=self._sensors[k].copy(), prev_action=self._prev_action[k].copy(),
+            prev_force=self._prev_force[k].copy(), prev_command=self._prev_command[rows].copy(),
+            steps=int(self._steps[k]), lifted=bool(self._outcomes.lifted[k]), dropped=bool(self._outcomes.dropped[k]),
+        )
+
+    def set_start_states(self, snapshots: Sequence[EpisodeSnapshot], fraction: float) -> None:
+        """From the next reset on, start each episode with probability ``fraction`` from a snapshot drawn
+        uniformly from ``snapshots`` (module doc); ``fraction = 0`` restores the scene's initial state."""
+        if not 0.0 <= fraction <= 1.0:
+            raise ValueError(f"start-state fraction must be in [0, 1], got {fraction}")
+        if fraction > 0.0 and not snapshots:
+            raise ValueError("a positive start-state fraction needs at least one snapshot")
+        for snap in snapshots:
+            if snap.state.shape != (self._nstate,) or snap.params.object_name not in self.scene.shapes:
+                raise ValueError("snapshot does not belong to this scene (state size or object differs)")
+            if snap.steps >= self.episode_steps:
+                raise ValueError(f"snapshot at step {snap.steps} leaves no time in a {self.episode_steps}-step episode")
+        self._start_states = tuple(snapshots)
+        self._start_fraction = float(fraction)
+
     def close(self) -> None:
         self._rollout.close()
 
@@ -288,8 +355,15 @@ class TransportEnv:
     # ------------------------------------------------------------------------------ internals
     def _reset_envs(self, mask: np.ndarray) -> None:
         scratch = self._scratch
+        restored: list[tuple[int, EpisodeSnapshot]] = []
         for k in np.flatnonzero(mask):
-            params = sample_episode_params(self._rngs[k], self.scenario.objects.names, self.randomization)
+            rng = self._rngs[k]
+            if self._start_fraction > 0.0 and rng.random() < self._start_fraction:
+                snap = self._start_states[int(rng.integers(len(self._start_states)))]
+                restored.append((k, snap))
+                params = snap.params
+            else:
+                params = sample_episode_params(rng, self.scenario.objects.names, self.randomization)
             model = self.models[k]
             self.scene.apply_episode(model, scratch, params)
             mujoco.mj_getState(model, scratch, self._state[k], _STATE_SPEC)
@@ -312,6 +386,14 @@ class TransportEnv:
         self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
         if self.command_filters is not None and self.command_filters.command_shape is not None:
             self.command_filters.reset(mask=mask)
+        self._from_snapshot[mask] = False
+        for k, snap in restored:
+            self._from_snapshot[k] = True
+            self._state[k], self._measured[k], self._sensors[k] = snap.state, snap.measured, snap.sensors
+            self._prev_action[k], self._prev_force[k] = snap.prev_action, snap.prev_force
+            self._prev_command[k * NUM_AGENTS : (k + 1) * NUM_AGENTS] = snap.prev_command
+            self._steps[k] = snap.steps
+            self._outcomes.lifted[k], self._outcomes.dropped[k] = snap.lifted, snap.dropped
 
     def _home_relative_quat(self) -> np.ndarray:
         """Relative orientation (ee to object) at the home pose over a level object: the sign reference."""

@@ -49,6 +49,13 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--stage2-epochs", type=int, default=None, help="DeReCo: encoder training epochs")
     train.add_argument("--stage2-batch-size", type=int, default=None, help="DeReCo: robot sequences per step")
     train.add_argument("--stage2-lr", type=float, default=None, help="DeReCo: encoder learning rate")
+    train.add_argument("--init-log-std", type=float, default=None,
+                       help="initial log-std of the actor's Gaussian (default 0, the reference's; see stages.py)")
+    train.add_argument("--expert-starts", type=float, default=None, dest="expert_start_fraction",
+                       help="share of training episodes (end-to-end runs, DeReCo stage 1) started from states along "
+                            "successful scripted-controller episodes (default 0; see learning/expert_starts.py)")
+    train.add_argument("--expert-start-episodes", type=int, default=None,
+                       help="scripted episodes recorded for --expert-starts (default 64)")
     train.add_argument("--no-progress", action="store_true", help="no progress bars")
     train.set_defaults(func=_cmd_train)
 
@@ -81,7 +88,8 @@ def _scenario(path: str) -> Scenario:
 
 def _settings_overrides(args: argparse.Namespace) -> dict[str, Any]:
     names = ("num_envs", "rollout_length", "ppo_epochs", "num_minibatches", "entropy_coef", "stage3_fraction",
-             "stage2_episodes", "stage2_epochs", "stage2_batch_size", "stage2_lr")
+             "stage2_episodes", "stage2_epochs", "stage2_batch_size", "stage2_lr", "init_log_std",
+             "expert_start_fraction", "expert_start_episodes")
     return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
 
 

@@ -74,7 +74,7 @@ def actor_spec(env: MultiAgentVecEnv, *, uses_priv: bool, recurrent: bool) -> di
             "recurrent": recurrent}
 
 
-def actor_from_spec(spec: dict[str, Any]) -> Actor:
+def actor_from_spec(spec: dict[str, Any], *, init_log_std: float = 0.0) -> Actor:
     """A freshly initialised actor of the architecture ``spec`` describes (load weights into it afterwards)."""
     from learning.networks import build_actor
 
@@ -82,11 +82,15 @@ def actor_from_spec(spec: dict[str, Any]) -> Actor:
     if missing:
         raise ValueError(f"actor spec lacks {', '.join(sorted(missing))}")
     return build_actor(int(spec["obs_dim"]), int(spec["priv_dim"]), int(spec["act_dim"]),
-                       uses_priv=bool(spec["uses_priv"]), recurrent=bool(spec["recurrent"]))
+                       uses_priv=bool(spec["uses_priv"]), recurrent=bool(spec["recurrent"]),
+                       init_log_std=init_log_std)
 
 
-def build_networks(method: MethodSpec, env: MultiAgentVecEnv) -> tuple[Actor, Critic, dict[str, Any]]:
-    """Actor, critic and actor spec that one end-to-end MAPPO run of ``method`` trains on ``env``.
+def build_networks(
+    method: MethodSpec, env: MultiAgentVecEnv, *, init_log_std: float = 0.0
+) -> tuple[Actor, Critic, dict[str, Any]]:
+    """Actor (its log-std starting at ``init_log_std``), critic and actor spec that one end-to-end MAPPO run of
+    ``method`` trains on ``env``.
 
     For DeReCo these are the stage-1 networks (those of MAPPO w PI); stage 3 builds its actor from them.
     """
@@ -94,6 +98,6 @@ def build_networks(method: MethodSpec, env: MultiAgentVecEnv) -> tuple[Actor, Cr
 
     trained = get_method(STAGE1_METHOD) if method.staged else method
     spec = actor_spec(env, uses_priv=trained.actor_uses_priv, recurrent=trained.actor_recurrent)
-    actor = actor_from_spec(spec)
+    actor = actor_from_spec(spec, init_log_std=init_log_std)
     critic = build_critic(env.obs_dim, env.priv_dim, uses_priv=trained.critic_uses_priv)
     return actor, critic, spec

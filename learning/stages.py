@@ -86,9 +86,19 @@ TWO_CORE_OVERRIDES: dict[str, int] = {"rollout_length": 100, "ppo_epochs": 5, "n
 # 200-230 was 2.15 against 1.87 with 0.01 (neither run had a success yet: an early reading, not a verdict).
 ENTROPY_COEF = 0.0
 
+# Initial log-std of the actor's Gaussian: 0 (sigma = 1) is the reference implementation's. Measured with
+# `hybrid-transport bench noise --json` (the scripted controller with Gaussian noise added to its executed
+# commands, 32 episodes of the train scenario per configuration): noise-free it succeeds in 1.00; sigma = 0.3 on a
+# single action dimension brings that to 0.09 (base), 0.94 (arm_lift), 0.09 (arm_flex), 0.06 (wrist_flex) and 0.19
+# (gripper), mostly by drops; sigma = 0.1 on all six to 0.75. A policy exploring with sigma = 1 shakes every grasp
+# loose, so it can hardly find out that lifting pays. `--init-log-std` sets a smaller start; the default stays the
+# reference's.
+INIT_LOG_STD = 0.0
+
 TRAINING_SEED_BASE = 1_000_000_000
 SEEDS_PER_RUN = 100_000
 STAGE2_SEED_OFFSET = 50_000
+EXPERT_START_SEED_OFFSET = 55_000
 STAGE3_SEED_OFFSET = 60_000
 MAX_RUN_SEED = (2**31 - 1 - TRAINING_SEED_BASE) // SEEDS_PER_RUN - 1
 ENCODER_MAX_GRAD_NORM = 1.0
@@ -115,6 +125,9 @@ class TrainSettings:
     stage2_batch_size: int = 32  # robot sequences per Adam step
     stage2_lr: float = 1e-3
     stage2_validation_fraction: float = 0.1
+    init_log_std: float = INIT_LOG_STD
+    expert_start_fraction: float = 0.0  # MAPPO stages: share of training episodes started from expert states
+    expert_start_episodes: int = 64
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -135,6 +148,12 @@ class TrainSettings:
             raise ValueError("stage2_episodes must be at least 2 (one training and one validation episode)")
         if self.entropy_coef < 0.0:
             raise ValueError(f"entropy_coef must be >= 0, got {self.entropy_coef}")
+        if not 0.0 <= self.expert_start_fraction <= 1.0:
+            raise ValueError(f"expert_start_fraction must be in [0, 1], got {self.expert_start_fraction}")
+        if self.expert_start_episodes <= 0:
+            raise ValueError(f"expert_start_episodes must be positive, got {self.expert_start_episodes}")
+        if not math.isfinite(self.init_log_std):
+            raise ValueError(f"init_log_std must be finite, got {self.init_log_std}")
         if not self.stage2_lr > 0.0:
             raise ValueError(f"stage2_lr must be positive, got {self.stage2_lr}")
 
@@ -503,9 +522,45 @@ def train(scenario: Scenario, settings: TrainSettings, run_dir: str | Path) -> P
     return policy_path
 
 
+def expert_start_seed_range(settings: TrainSettings) -> tuple[int, int]:
+    """Episode seeds of the expert runs that give the start states (one batch, seeded once)."""
+    seed = settings.seed_base + EXPERT_START_SEED_OFFSET
+    return seed, seed + 1
+
+
+def use_expert_starts(context: StageContext, enabled: bool) -> tuple[tuple[int, int], ...]:
+    """Install (or remove) the expert start states of :mod:`learning.expert_starts` in the training environment.
+
+    Returns the seed ranges used (empty when disabled). The snapshots are not stored in checkpoints: they are
+    recorded again, identically, from their fixed seed when a run resumes.
+    """
+    settings = context.settings
+    env = context.env.env
+    if not isinstance(env, TransportEnv):
+        raise TypeError("expert start states need the TransportEnv itself inside the rollout monitor")
+    if not enabled or settings.expert_start_fraction == 0.0:
+        env.set_start_states((), 0.0)
+        return ()
+    from controllers.scripted import ScriptedController
+    from learning.expert_starts import record_expert_starts
+
+    seed_range = expert_start_seed_range(settings)
+    snapshots, stats = record_expert_starts(context.scenario, ScriptedController(context.scenario.sim.control_period),
+                                            settings.expert_start_episodes, seed_range[0], num_envs=env.num_envs)
+    if not snapshots:
+        raise RuntimeError(f"the scripted controller succeeded in none of {settings.expert_start_episodes} episodes: "
+                           "no expert start states to train from")
+    if settings.progress:
+        print(f"expert start states: {len(snapshots)} snapshots from {stats['success']:.2f} successful scripted "
+              f"episodes; {settings.expert_start_fraction:.2f} of the training episodes start from one")
+    env.set_start_states(snapshots, settings.expert_start_fraction)
+    return (seed_range,)
+
+
 def _train_end_to_end(context: StageContext, method: MethodSpec) -> dict[str, Any]:
     torch.manual_seed(context.settings.seed)
-    actor, critic, spec = build_networks(method, context.env)
+    actor, critic, spec = build_networks(method, context.env, init_log_std=context.settings.init_log_std)
+    context = dataclasses.replace(context, seed_ranges_before=use_expert_starts(context, True))
     config = context.settings.mappo_config(context.settings.seed_base)
     return run_mappo_stage(context, stage=END_TO_END_NAME, actor=actor, critic=critic, spec=spec, config=config,
                            target_steps=context.settings.steps, seed_budget=STAGE2_SEED_OFFSET)
@@ -515,12 +570,17 @@ def _train_dereco(context: StageContext, method: MethodSpec) -> dict[str, Any]:
     settings, run_dir = context.settings, context.run_dir
     stage1_steps, stage3_steps = settings.stage_steps()
     if not (run_dir / STAGE1).is_file():
+        expert_ranges = use_expert_starts(context, True)
         torch.manual_seed(settings.seed)
-        actor, critic, spec = build_networks(method, context.env)
-        state = run_mappo_stage(context, stage=STAGE1_NAME, actor=actor, critic=critic, spec=spec,
+        actor, critic, spec = build_networks(method, context.env, init_log_std=settings.init_log_std)
+        stage1_context = dataclasses.replace(context, seed_ranges_before=expert_ranges)
+        state = run_mappo_stage(stage1_context, stage=STAGE1_NAME, actor=actor, critic=critic, spec=spec,
                                 config=settings.mappo_config(settings.seed_base), target_steps=stage1_steps,
                                 seed_budget=STAGE2_SEED_OFFSET)
         save_checkpoint(run_dir / STAGE1, state)
+    # Stages 2 and 3 start every episode from the scene's initial state: the LSTM encoder reads whole episodes
+    # from their first step, as it will when the policy is deployed.
+    use_expert_starts(context, False)
     stage1 = load_checkpoint(run_dir / STAGE1)
 
     if not (run_dir / STAGE2).is_file():

@@ -7,7 +7,10 @@
   here without its weight 20 so that the curve reads as a distance: about 0.05 to 0.15 with the object on the
   table 0.4 to 0.6 m from the goal, 0.68 at the 0.1 m success radius, 1 at the goal);
 - ``success`` and the failure fractions ``fail_<type>`` of the episodes that ended (outcome codes of
-  :data:`hybrid_transport.rewards.OUTCOMES`), and ``episodes``, their count.
+  :data:`hybrid_transport.rewards.OUTCOMES`), and ``episodes``, their count. Episodes that started from an
+  expert snapshot (``info["from_snapshot"]``, :mod:`learning.expert_starts`) are left out of these, so that they
+  always describe episodes from the scene's initial state, as evaluation runs them; they are counted apart in
+  ``snapshot_episodes`` and ``snapshot_success``.
 
 :class:`TrainingLog` appends one CSV row per iteration and flushes it, so the file is current when a run is
 killed. On resume, :meth:`TrainingLog.open` drops the rows written after the checkpoint that the run resumes
@@ -48,6 +51,8 @@ LOG_COLUMNS = (
     "critic_grad_norm",
     "rollout_env_steps_per_s",
     "update_time_s",
+    "snapshot_episodes",
+    "snapshot_success",
 )
 
 
@@ -61,6 +66,8 @@ class RolloutMonitor:
         self._track_sum = 0.0
         self._track_count = 0
         self._outcomes = np.zeros(len(OUTCOMES), dtype=np.int64)
+        self._snapshot_episodes = 0
+        self._snapshot_successes = 0
 
     def reset(self, seed: int | None = None) -> EnvOutput:
         return self.env.reset(seed=seed)
@@ -71,8 +78,13 @@ class RolloutMonitor:
             self._track_sum += float(np.sum(output.info["reward_track"]))
             self._track_count += output.info["reward_track"].size
         if output.done is not None and output.done.any() and "outcome" in output.info:
-            codes = output.info["outcome"][output.done].astype(np.int64)
+            from_snapshot = output.info.get("from_snapshot", np.zeros_like(output.done))
+            home = output.done & ~from_snapshot
+            codes = output.info["outcome"][home].astype(np.int64)
             self._outcomes += np.bincount(codes, minlength=len(OUTCOMES))[: len(OUTCOMES)]
+            restored = output.done & from_snapshot
+            self._snapshot_episodes += int(restored.sum())
+            self._snapshot_successes += int((output.info["outcome"][restored] == OUTCOMES.index("success")).sum())
         return output
 
     def close(self) -> None:
@@ -86,12 +98,16 @@ class RolloutMonitor:
         stats = {
             "tracking_reward": self._track_sum / self._track_count if self._track_count else math.nan,
             "episodes": float(episodes),
+            "snapshot_episodes": float(self._snapshot_episodes),
+            "snapshot_success": (self._snapshot_successes / self._snapshot_episodes if self._snapshot_episodes
+                                 else math.nan),
         }
         for code, name in enumerate(OUTCOMES):
             key = "success" if name == "success" else f"fail_{name}"
             stats[key] = self._outcomes[code] / episodes if episodes else math.nan
         self._track_sum, self._track_count = 0.0, 0
         self._outcomes[:] = 0
+        self._snapshot_episodes = self._snapshot_successes = 0
         return stats
 
 

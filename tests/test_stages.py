@@ -238,3 +238,19 @@ def test_adaptive_encoder_learns_history_targets_and_reports_held_out_loss():
     assert losses["validation_loss"] < 0.25 * losses["mean_target_loss"]
     with torch.no_grad():
         assert float(encoder_loss(encoder, validation)) == pytest.approx(losses["validation_loss"], rel=1e-5)
+
+
+def test_expert_starts_train_stage1_only(tmp_path):
+    """Stage 1 trains from expert start states (its seeds are recorded); stages 2 and 3 start every episode at home."""
+    from learning.stages import expert_start_seed_range
+
+    scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the scripted run must succeed
+    settings = TrainSettings(method="dereco", steps=2 * STEPS_PER_ITERATION, stage3_fraction=0.5,
+                             expert_start_fraction=1.0, expert_start_episodes=2, init_log_std=-1.0,
+                             **{**TINY, "stage2_episodes": 2})
+    train(scenario, settings, tmp_path)
+    stage1 = load_checkpoint(tmp_path / "stage1.pt")
+    assert list(expert_start_seed_range(settings)) in stage1["training_seed_ranges"]
+    assert torch.allclose(stage1["actor"]["log_std"], torch.full((6,), -1.0), atol=0.01)  # 4 Adam steps: near -1
+    stage2 = load_checkpoint(tmp_path / "stage2.pt")
+    assert stage2["env_steps"] == 2 * scenario.episode_steps  # whole episodes from the initial state

@@ -11,4 +11,5 @@ BENCHMARKS = {
     "env": "hybrid_transport.benchmarks.env",
     "mpc": "hybrid_transport.benchmarks.mpc",
     "train": "hybrid_transport.benchmarks.train",
+    "noise": "hybrid_transport.benchmarks.noise",
 }

@@ -1,0 +1,86 @@
+"""Episode snapshots and expert start states: a restored episode continues exactly as the original did."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.scripted import ScriptedController
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
+from learning.expert_starts import record_expert_starts
+from learning.training_log import RolloutMonitor
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(scenarios_dir() / "train.toml")
+
+
+def test_restored_snapshot_continues_the_episode_identically(scenario):
+    controller = ScriptedController(scenario.sim.control_period)
+    with TransportEnv(scenario, num_envs=2) as original, TransportEnv(scenario, num_envs=2) as restored:
+        out = original.reset(seed=4)
+        controller.reset(2)
+        for _ in range(60):  # into the grasp: the object is held, the fingers feel forces
+            out = original.step(controller.act(out.obs))
+        snapshot = original.snapshot(1)
+        assert snapshot.steps == 60
+        restored.set_start_states([snapshot], 1.0)
+        restored.reset(seed=99)  # any seed: with fraction 1 every episode starts from the snapshot
+        rng = np.random.default_rng(0)
+        for _ in range(10):
+            actions = rng.uniform(-1.0, 1.0, (2, 2, 6))
+            expected = original.step(actions)
+            got = restored.step(np.stack([actions[1], actions[1]]))
+            np.testing.assert_array_equal(got.obs[0], expected.obs[1])
+            np.testing.assert_array_equal(got.reward[0], expected.reward[1])
+        assert restored._steps[0] == original._steps[1] == 70
+
+
+def test_restored_episode_keeps_its_time_limit_and_history(scenario):
+    controller = ScriptedController(scenario.sim.control_period)
+    with TransportEnv(scenario, num_envs=1) as env:
+        out = env.reset(seed=4)
+        controller.reset(1)
+        for _ in range(env.episode_steps - 3):
+            out = env.step(controller.act(out.obs))
+        snapshot = env.snapshot(0)
+        assert snapshot.lifted  # the scripted controller has lifted the object by now
+        env.set_start_states([snapshot], 1.0)
+        env.reset(seed=1)
+        dones = [env.step(np.zeros((1, 2, 6))).done[0] for _ in range(3)]
+        assert dones == [False, False, True]
+
+
+def test_start_states_refuse_bad_input(scenario):
+    with TransportEnv(scenario, num_envs=1) as env:
+        env.reset(seed=0)
+        snapshot = env.snapshot(0)
+        with pytest.raises(ValueError, match="fraction"):
+            env.set_start_states([snapshot], 1.5)
+        with pytest.raises(ValueError, match="at least one snapshot"):
+            env.set_start_states([], 0.5)
+        with pytest.raises(ValueError, match="environment index"):
+            env.snapshot(3)
+
+
+def test_recorded_starts_come_from_successful_episodes_and_are_left_out_of_the_success_rate(scenario):
+    snapshots, stats = record_expert_starts(scenario, ScriptedController(scenario.sim.control_period), 4, seed=8,
+                                            every=20, num_envs=4)
+    assert stats["episodes"] == 4 and stats["success"] == 1.0  # the scripted controller solves the seen objects
+    assert len(snapshots) == stats["snapshots"] == 4 * (scenario.episode_steps // 20 - 1)
+    assert all(s.steps % 20 == 0 and 0 < s.steps < scenario.episode_steps for s in snapshots)
+
+    monitor = RolloutMonitor(TransportEnv(scenario, num_envs=2))
+    try:
+        monitor.env.set_start_states(snapshots[-2:], 1.0)  # both near the end of their episodes
+        monitor.reset(seed=0)
+        for _ in range(30):
+            monitor.step(np.zeros((2, 2, 6)))
+        stats = monitor.pop()
+    finally:
+        monitor.close()
+    assert stats["episodes"] == 0 and np.isnan(stats["success"])
+    assert stats["snapshot_episodes"] >= 2
