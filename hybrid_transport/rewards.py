@@ -9,8 +9,18 @@ gradient of progress matters and bounded in [0, 1]:
 
 * ``r_reach = 1 - tanh(d_reach / 0.1)``, ``d_reach = ||p_ee - p_grasp_i||``: robot i's end-effector
   to its grasp point. Reaching within 2 cm gives 0.8 of the term.
-* ``r_grasp = 1`` while robot i grasps: both its fingertip sensors feel more than ``contact_force``
-  newtons and its end-effector is within ``grasp_radius`` of its grasp point; else 0.
+* ``r_grasp = 1`` while robot i grasps: its fingertips *squeeze*, i.e. the force on each pad along the
+  gripper's closing axis points outward (something between the fingers pushes them apart) by more than
+  ``contact_force`` newtons, ``min(F_left . y, -F_right . y) > contact_force`` with y the hand's opening
+  direction of the left finger, the squeeze is at least ``squeeze_share`` of each pad's force magnitude
+  (the force lies within 60 degrees of the closing axis), and its end-effector is within ``grasp_radius``
+  of its grasp point; else 0. A pad pressed onto the object's top or the table feels force along the hand
+  axis, not across it, so pressing earns nothing. An earlier form, "both pads feel more than
+  ``contact_force`` in magnitude", was exploited that way by trained policies: the first DeReCo run's
+  stage-1 policy "grasped" in 32 % of its robot-steps (16 deterministic episodes), every one of them a
+  press of about 100 N along the hand axis with the fingers open; none passes the squeeze test.
+  Holding a 1 kg object, the scripted controller's pads feel 15 N of squeeze and about 1.5 N along the other
+  axes.
 * ``r_grasp_team = 1`` while both robots grasp; else 0.
 * ``r_track = 1 - tanh(d_goal / 0.3)``, ``d_goal = ||p_obj - p_goal||``: dense from the start of an
   episode (the object starts 0.4 to 0.6 m from the goal, where the term is 0.8 to 0.9 of the way down),
@@ -43,16 +53,31 @@ class RewardParameters:
     track_scale: float = 0.3
     tilt_scale: float = 0.2
     contact_force: float = 1.0
+    squeeze_share: float = 0.5
     grasp_radius: float = 0.05
 
 
-def grasping(fingertip_force: np.ndarray, reach_distance: np.ndarray, params: RewardParameters) -> np.ndarray:
-    """(N, 2) bool: robot grasps if both fingertips feel > contact_force and the ee is at its grasp point.
+#: index of the gripper's closing axis in the fingertip force (the pads' frame y: the left finger opens along +y)
+SQUEEZE_AXIS = 1
 
-    ``fingertip_force`` is (N, 2, 2, 3): env, robot, finger, axis.
+
+def squeeze_force(fingertip_force: np.ndarray) -> np.ndarray:
+    """(N, 2) newtons: how hard each robot's pads are pushed apart, ``min(F_left . y, -F_right . y)``.
+
+    ``fingertip_force`` is (N, 2, 2, 3): env, robot, finger (left, right), axis; forces on the pads in the
+    pads' frame (the hand's orientation).
     """
-    magnitude = np.linalg.norm(fingertip_force, axis=-1)
-    return np.all(magnitude > params.contact_force, axis=-1) & (reach_distance < params.grasp_radius)
+    return np.minimum(fingertip_force[..., 0, SQUEEZE_AXIS], -fingertip_force[..., 1, SQUEEZE_AXIS])
+
+
+def grasping(fingertip_force: np.ndarray, reach_distance: np.ndarray, params: RewardParameters) -> np.ndarray:
+    """(N, 2) bool: robot grasps if its pads squeeze with more than ``contact_force`` (:func:`squeeze_force`),
+    the squeeze is at least ``squeeze_share`` of each pad's force, and its end-effector is within
+    ``grasp_radius`` of its grasp point."""
+    squeeze = squeeze_force(fingertip_force)
+    largest_pad_force = np.linalg.norm(fingertip_force, axis=-1).max(axis=-1)
+    return ((squeeze > params.contact_force) & (squeeze >= params.squeeze_share * largest_pad_force)
+            & (reach_distance < params.grasp_radius))
 
 
 def compute_rewards(
