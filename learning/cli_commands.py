@@ -50,10 +50,11 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--stage2-batch-size", type=int, default=None, help="DeReCo: robot sequences per step")
     train.add_argument("--stage2-lr", type=float, default=None, help="DeReCo: encoder learning rate")
     train.add_argument("--init-log-std", type=float, default=None,
-                       help="initial log-std of the actor's Gaussian (default 0, the reference's; see stages.py)")
+                       help="initial log-std of the actor's Gaussian (default -1.6; the reference's is 0; see stages.py)")
     train.add_argument("--expert-starts", type=float, default=None, dest="expert_start_fraction",
                        help="share of training episodes (end-to-end runs, DeReCo stage 1) started from states along "
-                            "successful scripted-controller episodes (default 0; see learning/expert_starts.py)")
+                            "successful scripted-controller episodes (default 0.5, 0 turns it off; see "
+                            "learning/expert_starts.py)")
     train.add_argument("--expert-start-episodes", type=int, default=None,
                        help="scripted episodes recorded for --expert-starts (default 64)")
     train.add_argument("--no-progress", action="store_true", help="no progress bars")

@@ -38,7 +38,11 @@ checkpoints list these ranges so that evaluation can refuse overlapping seeds (t
 use seeds below 10^6, training seeds are at least 10^9). Network initialisation uses ``torch.manual_seed(K)``.
 
 MAPPO settings changed from the reference defaults, each with its measurement in a comment below:
-:data:`TWO_CORE_OVERRIDES` (throughput on 2 cores) and :data:`ENTROPY_COEF`.
+:data:`TWO_CORE_OVERRIDES` (throughput on 2 cores) and :data:`ENTROPY_COEF`. Two options change how training
+explores: ``init_log_std`` (``--init-log-std``, default :data:`INIT_LOG_STD`; the reference's is 0) and
+``expert_start_fraction`` (``--expert-starts``, default :data:`EXPERT_START_FRACTION`; 0 turns it off): that share of the episodes of an end-to-end run or of DeReCo's
+stage 1 starts from states along successful scripted-controller episodes (:mod:`learning.expert_starts`; their
+seeds are ``EXPERT_START_SEED_OFFSET`` and listed in the checkpoints). Stages 2 and 3 always start at home.
 """
 
 from __future__ import annotations
@@ -91,9 +95,17 @@ ENTROPY_COEF = 0.0
 # commands, 32 episodes of the train scenario per configuration): noise-free it succeeds in 1.00; sigma = 0.3 on a
 # single action dimension brings that to 0.09 (base), 0.94 (arm_lift), 0.09 (arm_flex), 0.06 (wrist_flex) and 0.19
 # (gripper), mostly by drops; sigma = 0.1 on all six to 0.75. A policy exploring with sigma = 1 shakes every grasp
-# loose, so it can hardly find out that lifting pays. `--init-log-std` sets a smaller start; the default stays the
-# reference's.
-INIT_LOG_STD = 0.0
+# loose, so it can hardly find out that lifting pays. We start at sigma = exp(-1.6) = 0.2 (the learned log-std then
+# falls on its own: to about 0.13 within 1 M steps of the run shipped in checkpoints/dereco_seed0).
+INIT_LOG_STD = -1.6
+
+# Share of the training episodes (end-to-end runs, DeReCo stage 1) that start from expert states
+# (learning/expert_starts.py). With 0.5, the init log-std above and the squeeze-based grasp reward
+# (hybrid_transport/rewards.py), the stage-1 policy of checkpoints/dereco_seed0 succeeded in 0.90 of 30 deterministic
+# seen-object episodes after 1.7 M steps (13 minutes); the first run (sigma = 1, no expert starts, a grasp reward
+# that pressing satisfied) had 0.00 after 6.4 M. The three changes came together; they have not been ablated one by
+# one. 0 restores the reference behaviour (every episode from the initial state).
+EXPERT_START_FRACTION = 0.5
 
 TRAINING_SEED_BASE = 1_000_000_000
 SEEDS_PER_RUN = 100_000
@@ -126,7 +138,7 @@ class TrainSettings:
     stage2_lr: float = 1e-3
     stage2_validation_fraction: float = 0.1
     init_log_std: float = INIT_LOG_STD
-    expert_start_fraction: float = 0.0  # MAPPO stages: share of training episodes started from expert states
+    expert_start_fraction: float = EXPERT_START_FRACTION  # share of MAPPO-stage episodes started from expert states
     expert_start_episodes: int = 64
     progress: bool = True
 

@@ -24,8 +24,10 @@ from learning.stages import (
 from learning.training_log import TrainingLog, column, read_log
 
 EPISODE_STEPS = 20
+# 1-second episodes are too short for the scripted controller to succeed, so no expert starts here
+# (test_expert_starts_train_stage1_only covers them on full-length episodes).
 TINY = dict(num_envs=2, rollout_length=10, ppo_epochs=2, num_minibatches=2, stage2_episodes=4, stage2_epochs=3,
-            stage2_batch_size=4, progress=False)
+            stage2_batch_size=4, expert_start_fraction=0.0, progress=False)
 STEPS_PER_ITERATION = 2 * 10
 
 
@@ -246,8 +248,8 @@ def test_expert_starts_train_stage1_only(tmp_path):
 
     scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the scripted run must succeed
     settings = TrainSettings(method="dereco", steps=2 * STEPS_PER_ITERATION, stage3_fraction=0.5,
-                             expert_start_fraction=1.0, expert_start_episodes=2, init_log_std=-1.0,
-                             **{**TINY, "stage2_episodes": 2})
+                             expert_start_episodes=2, init_log_std=-1.0,
+                             **{**TINY, "stage2_episodes": 2, "expert_start_fraction": 1.0})
     train(scenario, settings, tmp_path)
     stage1 = load_checkpoint(tmp_path / "stage1.pt")
     assert list(expert_start_seed_range(settings)) in stage1["training_seed_ranges"]
