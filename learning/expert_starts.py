@@ -49,13 +49,13 @@ def record_expert_starts(
         running: list[list[EpisodeSnapshot]] = [[] for _ in range(n)]
         counted = np.ones(n, dtype=bool)  # episodes started beyond `episodes` are run out but not counted
         started = n
+        elapsed = np.zeros(n, dtype=np.int64)  # control steps into each environment's episode
         while finished < episodes:
             output = env.step(np.asarray(expert.act(output.obs)))
             assert output.done is not None and output.info is not None
-            for k in np.flatnonzero(~output.done & counted):
-                snap = env.snapshot(k)
-                if snap.steps % every == 0:
-                    running[k].append(snap)
+            elapsed += 1
+            for k in np.flatnonzero(~output.done & counted & (elapsed % every == 0)):
+                running[k].append(env.snapshot(k))
             for k in np.flatnonzero(output.done):
                 if counted[k]:
                     finished += 1
@@ -63,6 +63,7 @@ def record_expert_starts(
                         successes += 1
                         kept.extend(running[k])
                 running[k] = []
+                elapsed[k] = 0
                 counted[k] = started < episodes
                 started += 1
             if output.done.any():
