@@ -92,9 +92,9 @@ ENTROPY_COEF = 0.0
 
 # Initial log-std of the actor's Gaussian: 0 (sigma = 1) is the reference implementation's. Measured with
 # `hybrid-transport bench noise --json` (the scripted controller with Gaussian noise added to its executed
-# commands, 32 episodes of the train scenario per configuration): noise-free it succeeds in 1.00; sigma = 0.3 on a
-# single action dimension brings that to 0.09 (base), 0.94 (arm_lift), 0.09 (arm_flex), 0.06 (wrist_flex) and 0.19
-# (gripper), mostly by drops; sigma = 0.1 on all six to 0.75. A policy exploring with sigma = 1 shakes every grasp
+# commands, 12 episodes per seen object and configuration): noise-free it succeeds in 1.00; sigma = 0.3 on a
+# single action dimension brings that to 0.08 (base), 0.94 (arm_lift), 0.17 (arm_flex), 0.03 (wrist_flex) and 0.33
+# (gripper), mostly by drops; sigma = 0.1 on all six to 0.81. A policy exploring with sigma = 1 shakes every grasp
 # loose, so it can hardly find out that lifting pays. We start at sigma = exp(-1.6) = 0.2 (the learned log-std then
 # falls on its own: to about 0.13 within 1 M steps of the run shipped in checkpoints/dereco_seed0).
 INIT_LOG_STD = -1.6
