@@ -4,6 +4,9 @@
     the grasp-and-carry plan tracked by the whole-body differential-IK QP (:mod:`controllers.scripted`);
 ``mpc``
     the same plan tracked by a CasADi model-predictive controller (:mod:`controllers.mpc`);
+``oracle``
+    the scripted controller told each episode's object (grasp points, mass, friction): the object-aware
+    reference (:mod:`controllers.oracle`);
 ``random``
     smoothed uniform random actions;
 ``policy``
@@ -19,7 +22,7 @@ from collections.abc import Callable
 from controllers.base import Controller
 from hybrid_transport.scenario import Scenario
 
-CONTROLLERS = ("scripted", "mpc", "random", "policy")
+CONTROLLERS = ("scripted", "oracle", "mpc", "random", "policy")
 
 
 def controller_factory(name: str, scenario: Scenario, options: dict | None = None) -> Callable[[], Controller]:
@@ -33,6 +36,10 @@ def controller_factory(name: str, scenario: Scenario, options: dict | None = Non
         from controllers.scripted import ScriptedController
 
         make = lambda: ScriptedController(dt, **options)  # noqa: E731
+    elif name == "oracle":
+        from controllers.oracle import OracleController
+
+        make = lambda: OracleController(dt, **options)  # noqa: E731
     elif name == "mpc":
         from controllers.mpc import MPCController
 

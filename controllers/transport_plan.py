@@ -5,7 +5,9 @@ Phases (per robot, no communication):
 1. ``approach``: end-effector to ``approach_height`` above the grasp point, gripper open;
 2. ``descend``: down to the grasp point;
 3. ``close``: squeeze for ``close_time``, then wait ``settle_time`` for the partner, who follows
-   the same script from a symmetric start and so closes at about the same time;
+   the same script from a symmetric start and so closes at about the same time; the hand holds the
+   grasp point it descended to (not wherever it happens to be: on a profile that narrows upwards a
+   hand that follows its own drift lets the pads ride up and off the object);
 4. ``carry``: move the end-effector with the desired object velocity: first straight up by
    ``lift_height``, then towards the goal, at most ``carry_speed``. Both robots observe the same
    object and goal, so they command the same world-frame motion of their grasp points and the
@@ -13,8 +15,12 @@ Phases (per robot, no communication):
 5. ``hold`` once the object is within ``hold_tolerance`` of the goal.
 
 The grasp point is the robot's own end of the object: ``grasp_offset`` in the object frame turned
-to face the robot (see :mod:`hybrid_transport.observations`), i.e. 0.25 m from the centre along
-the long axis. The controllers get no catalog knowledge of the object.
+to face the robot (see :mod:`hybrid_transport.observations`). A blind controller (``scripted``,
+``mpc``) knows nothing of the object and uses one offset for every object, 0.17 m from the centre
+along the long axis: the best single choice for the seen objects, since the 0.40 m cylinder ends
+at 0.20 m while the board can only be held by its handles, 0.31 to 0.39 m out, so no one offset
+fits all three. The object-aware ``oracle`` (:mod:`controllers.oracle`) gets each episode's grasp
+points, mass and friction.
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ class PlanStep:
 
 @dataclass(frozen=True)
 class PlanParameters:
-    grasp_offset: tuple[float, float, float] = (-0.25, 0.0, 0.008)
+    grasp_offset: tuple[float, float, float] = (-0.17, 0.0, 0.008)
     approach_height: float = 0.10
     approach_tolerance: float = 0.015
     descend_tolerance: float = 0.006
@@ -70,6 +76,7 @@ class GraspAndCarryPlan:
         self.phase = "approach"
         self._timer = 0.0
         self._lift_start_z = 0.0
+        self._grasp_target = np.zeros(3)
 
     def _enter(self, phase: str) -> None:
         self.phase = phase
@@ -91,6 +98,7 @@ class GraspAndCarryPlan:
         if self.phase == "descend":
             if np.linalg.norm(ee - grasp) < p.descend_tolerance or self._timer > p.descend_timeout:
                 self._enter("close")
+                self._grasp_target = grasp
             else:
                 return PlanStep(grasp, p.open_grip, feedforward=False)
         if self.phase == "close":
@@ -98,8 +106,8 @@ class GraspAndCarryPlan:
                 self._enter("carry")
                 self._lift_start_z = view.object_pos[2]
             else:
-                # Hold still while squeezing: moving now would drag the object out of the fingers.
-                return PlanStep(ee.copy(), p.grip, feedforward=True)
+                # Hold the grasp point while squeezing: moving now would drag the object out of the fingers.
+                return PlanStep(self._grasp_target.copy(), p.grip, feedforward=False)
         goal = view.goal_vector
         if self.phase == "carry" and np.linalg.norm(goal) < p.hold_tolerance:
             self._enter("hold")

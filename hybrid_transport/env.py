@@ -46,7 +46,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
-from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, EnvOutput
+from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.observations import (
@@ -58,7 +58,7 @@ from hybrid_transport.observations import (
     yaw_quat,
     yaw_rotate_into,
 )
-from hybrid_transport.rewards import OUTCOME_CODE, OutcomeTracker, RewardParameters, compute_rewards, grasping
+from hybrid_transport.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, grasping
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scene import (
     EE_SITE,
@@ -162,7 +162,7 @@ class TransportEnv:
         # Privileged information: shape one-hot, mass, friction, bounding-box extents.
         self.one_hot_shapes = scenario.objects.one_hot_shapes
         self.priv_dim = len(self.one_hot_shapes) + 5
-        self.reward_params = RewardParameters()
+        self.reward_params = scenario.reward_parameters()
         self.randomization = RandomizationRanges(
             table_height=scenario.randomization.table_height,
             mass=scenario.randomization.mass,
@@ -189,7 +189,7 @@ class TransportEnv:
         self._prev_action = np.zeros((n, 2, ACT_DIM))
         self._prev_force = np.zeros((n, 2, 6))
         self._steps = np.zeros(n, dtype=np.int64)
-        self._outcomes = OutcomeTracker(n)
+        self._outcomes = OutcomeTracker(n, self.reward_params)
         self._episode_return = np.zeros((n, 2))
         self._episode_interventions = np.zeros(n, dtype=np.int64)
         self._episode_limit_violations = np.zeros(n, dtype=np.int64)
@@ -262,8 +262,7 @@ class TransportEnv:
 
         self._prev_action = actions
         kin = self._kinematics()
-        lift = kin["obj_pos"][:, 2] - self._rest_height
-        self._outcomes.update(lift, kin["grasp"].all(axis=1), self.scenario.task.lift_height)
+        self._outcomes.update(kin["height_above_rest"], kin["grasp"].all(axis=1))
         obs = self._observe(kin)
         reward, terms = self._reward(kin)
         self._steps += 1
@@ -311,6 +310,24 @@ class TransportEnv:
             truncated=truncated,
             info=info,
         )
+
+    def object_knowledge(self) -> list[ObjectKnowledge]:
+        """Per environment, the current episode's object as an object-aware controller is told it."""
+        if not self._seeded:
+            raise RuntimeError("call reset() before object_knowledge()")
+        knowledge = []
+        for params in self.episode_params:
+            assert params is not None
+            shape = self.scene.shapes[params.object_name]
+            # Robot a's observation turns the object frame by its placement yaw: rotate each grasp point back.
+            c, s = np.cos(self._placement_yaw), np.sin(self._placement_yaw)
+            gp = shape.spec.grasp_points
+            view = np.column_stack([c * gp[:, 0] + s * gp[:, 1], -s * gp[:, 0] + c * gp[:, 1], gp[:, 2]])
+            knowledge.append(ObjectKnowledge(
+                spec=shape.spec, grasp_points_view=view, center_of_mass=shape.inertial_pos.copy(),
+                mass=params.mass, friction=params.friction,
+            ))
+        return knowledge
 
     def snapshot(self, k: int) -> EpisodeSnapshot:
         """Environment ``k``'s episode as it is now (see :class:`EpisodeSnapshot`)."""
@@ -467,6 +484,7 @@ class TransportEnv:
             "reach": reach,
             "grasp": grasp,
             "goal_distance": goal_distance,
+            "height_above_rest": obj_pos[:, 2] - self._rest_height,
         }
 
     def _observe(self, kin: dict[str, np.ndarray]) -> np.ndarray:
@@ -476,7 +494,10 @@ class TransportEnv:
         observed_obj = kin["obj_pos"]
         noise = self.scenario.observation.object_position_noise
         if noise > 0:
-            observed_obj = observed_obj[:, None, :] + self._obs_noise_rng.normal(0.0, noise, size=(n, 2, 3))
+            # One motion-capture reading for both robots, or an independent draw per robot.
+            draws = 1 if self.scenario.observation.object_noise_shared else 2
+            observed_obj = observed_obj[:, None, :] + self._obs_noise_rng.normal(0.0, noise, size=(n, draws, 3))
+            observed_obj = np.broadcast_to(observed_obj, (n, 2, 3))
         else:
             observed_obj = np.broadcast_to(observed_obj[:, None, :], (n, 2, 3))
         obj_quat = quat_multiply(kin["obj_quat"][:, None, :], self._object_turn[None])
@@ -496,7 +517,10 @@ class TransportEnv:
         return np.concatenate([obs, obs[:, ::-1], priv], axis=-1).astype(np.float32)
 
     def _reward(self, kin: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        return compute_rewards(kin["reach"], kin["grasp"], kin["goal_distance"], kin["obj_up_z"], self.reward_params)
+        return compute_rewards(
+            kin["reach"], kin["grasp"], kin["goal_distance"], kin["obj_up_z"], kin["height_above_rest"],
+            self.reward_params,
+        )
 
     def _limit_violations(self, q: np.ndarray, tolerance: float = 1e-3) -> np.ndarray:
         """Per env: joints (arm, both robots) beyond their position limits by more than ``tolerance``."""

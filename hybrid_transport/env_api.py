@@ -20,8 +20,12 @@ After ``step`` the output also carries
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from hybrid_transport.object_catalog import ObjectSpec
 
 FINAL_CRITIC_OBS_KEY = "final_critic_obs"
 
@@ -37,3 +41,20 @@ class EnvOutput:
     done: np.ndarray | None = None
     truncated: np.ndarray | None = None
     info: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ObjectKnowledge:
+    """The ground truth of one environment's episode object, for object-aware controllers (the ``oracle``).
+
+    ``spec`` is its catalog entry (pieces, grasp points); ``grasp_points_view`` (2, 3) robot a's grasp point
+    in the object frame as robot a's observation turns it (the frame its local view uses);
+    ``center_of_mass`` (3,) in the object frame; ``mass`` (kg) and ``friction`` as sampled for the episode.
+    Learned policies never see it; they get the privileged vector ``priv`` at most.
+    """
+
+    spec: "ObjectSpec"
+    grasp_points_view: np.ndarray
+    center_of_mass: np.ndarray
+    mass: float
+    friction: float

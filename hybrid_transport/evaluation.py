@@ -57,6 +57,12 @@ def _act(controller: ControllerLike, out: EnvOutput) -> np.ndarray:
     return controller.act(out.obs)
 
 
+def tell_object_knowledge(controller: ControllerLike, env: TransportEnv, mask: np.ndarray | None) -> None:
+    """Tell a controller that declares ``uses_object_knowledge = True`` (the ``oracle``) the new episodes' objects."""
+    if getattr(controller, "uses_object_knowledge", False):
+        controller.inform(env.object_knowledge(), mask)
+
+
 def _object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Scenario:
     objects = dataclasses.replace(scenario.objects, names=(object_name,))
     sim = dataclasses.replace(scenario.sim, num_envs=num_envs)
@@ -114,6 +120,7 @@ def run_episodes(
     try:
         out = env.reset(seed=seed)
         controller.reset(num_envs)
+        tell_object_knowledge(controller, env, None)
         params = list(env.episode_params)
         if video is not None:
             video.capture()
@@ -143,6 +150,7 @@ def run_episodes(
                     if progress is not None and len(records) <= trials:
                         progress.update(1)
                 controller.reset(num_envs, out.done)
+                tell_object_knowledge(controller, env, out.done)
     finally:
         video_file = video.finish() if video is not None else None
         env.close()

@@ -25,15 +25,24 @@ gradient of progress matters and bounded in [0, 1]:
 * ``r_track = 1 - tanh(d_goal / 0.3)``, ``d_goal = ||p_obj - p_goal||``: dense from the start of an
   episode (the object starts 0.4 to 0.6 m from the goal, where the term is 0.8 to 0.9 of the way down),
   so every centimetre of transport shows in the reward.
-* ``r_ori = grasp_team * exp(-theta / 0.2)``, ``theta = arccos(z_obj . z_world)``: the object stays
-  level while it is carried (given only during a team grasp, so a resting object earns nothing).
+* ``r_ori = carried * exp(-theta / 0.2)``, ``theta = arccos(z_obj . z_world)``: the object stays
+  level while it is carried, ``carried`` meaning a team grasp *and* the object at least ``lift_height``
+  above its resting height. An earlier form paid it for any team grasp, so two robots squeezing an
+  object that still lay on the table earned half the reward they would earn at the goal (18.8 against
+  37.4 per step): a local optimum that needs no lift.
 
-Episode outcomes (decided from the episode's history, at its end):
+The weights and every parameter are scenario settings (``[rewards]``, :class:`RewardParameters`), the
+paper's weights by default.
 
+Episode outcomes (:class:`OutcomeTracker`, decided from the episode's history):
+
+* *lifted*: the object stood more than ``lift_height`` above its rest height under a team grasp for
+  ``lift_steps`` consecutive control steps (tipping one end up with one robot is no lift);
+* *dropped*: after the lift, the team grasp was lost for ``drop_steps`` consecutive steps, whenever that
+  happens (a release at the goal, a fall, a slip in the last step: all the same);
 * success: ``d_goal < success_radius`` at the end of the episode;
-* ``grasp_lift`` failure: the object was never lifted (never ``lift_height`` above its rest height);
-* ``drop`` failure: it was lifted, then fell back below the lift height while no team grasp held it;
-* ``transport`` failure: lifted, not dropped, but farther than ``success_radius`` from the goal.
+* ``grasp_lift`` failure: never lifted; ``drop`` failure: lifted, then dropped; ``transport`` failure:
+  lifted, not dropped, but farther than ``success_radius`` from the goal.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: the paper's reward weights
 REWARD_WEIGHTS = {"reach": 3.0, "grasp": 4.0, "grasp_team": 7.5, "track": 20.0, "ori": 3.0}
 OUTCOMES = ("success", "grasp_lift", "drop", "transport")
 OUTCOME_CODE = {name: code for code, name in enumerate(OUTCOMES)}
@@ -49,12 +59,25 @@ OUTCOME_CODE = {name: code for code, name in enumerate(OUTCOMES)}
 
 @dataclass(frozen=True)
 class RewardParameters:
+    """Weights and term parameters (module docstring); lengths in m, forces in N, angles in rad."""
+
+    weights: tuple[tuple[str, float], ...] = tuple(REWARD_WEIGHTS.items())
     reach_scale: float = 0.1
     track_scale: float = 0.3
     tilt_scale: float = 0.2
     contact_force: float = 1.0
     squeeze_share: float = 0.5
     grasp_radius: float = 0.05
+    lift_height: float = 0.05
+    lift_steps: int = 3
+    drop_steps: int = 2
+
+    def __post_init__(self) -> None:
+        names = [name for name, _ in self.weights]
+        if sorted(names) != sorted(REWARD_WEIGHTS):
+            raise ValueError(f"reward weights must name exactly {sorted(REWARD_WEIGHTS)}, got {names}")
+        if self.lift_steps < 1 or self.drop_steps < 1:
+            raise ValueError(f"lift_steps and drop_steps must be >= 1, got {self.lift_steps}, {self.drop_steps}")
 
 
 #: index of the gripper's closing axis in the fingertip force (the pads' frame y: the left finger opens along +y)
@@ -85,41 +108,50 @@ def compute_rewards(
     grasp: np.ndarray,
     goal_distance: np.ndarray,
     object_up_z: np.ndarray,
+    height_above_rest: np.ndarray,
     params: RewardParameters,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Per-robot rewards (N, 2) and the terms (each (N, 2)) for logging.
 
     ``reach_distance`` (N, 2), ``grasp`` (N, 2) bool, ``goal_distance`` (N,), ``object_up_z`` (N,)
-    the world-z component of the object's z axis.
+    the world-z component of the object's z axis, ``height_above_rest`` (N,) of the object (m).
     """
     team = np.all(grasp, axis=1, keepdims=True)
+    carried = team & (height_above_rest[:, None] > params.lift_height)
     tilt = np.arccos(np.clip(object_up_z, -1.0, 1.0))[:, None]
     terms = {
         "reach": 1.0 - np.tanh(reach_distance / params.reach_scale),
         "grasp": grasp.astype(float),
         "grasp_team": np.broadcast_to(team, grasp.shape).astype(float),
         "track": np.broadcast_to(1.0 - np.tanh(goal_distance[:, None] / params.track_scale), grasp.shape),
-        "ori": np.broadcast_to(team * np.exp(-tilt / params.tilt_scale), grasp.shape),
+        "ori": np.broadcast_to(carried * np.exp(-tilt / params.tilt_scale), grasp.shape),
     }
-    reward = sum(REWARD_WEIGHTS[name] * value for name, value in terms.items())
+    weights = dict(params.weights)
+    reward = sum(weights[name] * value for name, value in terms.items())
     return reward, terms
 
 
 class OutcomeTracker:
-    """Per-environment episode history: was the object lifted, was it dropped afterwards."""
+    """Per-environment episode history: was the object lifted, was it dropped afterwards (module docstring)."""
 
-    def __init__(self, num_envs: int) -> None:
+    def __init__(self, num_envs: int, params: RewardParameters | None = None) -> None:
+        self.params = params if params is not None else RewardParameters()
         self.lifted = np.zeros(num_envs, dtype=bool)
         self.dropped = np.zeros(num_envs, dtype=bool)
+        self._carried_steps = np.zeros(num_envs, dtype=np.int64)
+        self._released_steps = np.zeros(num_envs, dtype=np.int64)
 
     def reset(self, mask: np.ndarray) -> None:
-        self.lifted[mask] = False
-        self.dropped[mask] = False
+        for history in (self.lifted, self.dropped, self._carried_steps, self._released_steps):
+            history[mask] = 0
 
-    def update(self, height_above_rest: np.ndarray, team_grasp: np.ndarray, lift_height: float) -> None:
-        above = height_above_rest > lift_height
-        self.dropped |= self.lifted & ~above & ~team_grasp
-        self.lifted |= above
+    def update(self, height_above_rest: np.ndarray, team_grasp: np.ndarray) -> None:
+        """One control step: the object's height above its rest height (N,) and whether both robots grasp (N,)."""
+        carried = team_grasp & (height_above_rest > self.params.lift_height)
+        self._carried_steps = np.where(carried, self._carried_steps + 1, 0)
+        self._released_steps = np.where(team_grasp, 0, self._released_steps + 1)
+        self.dropped |= self.lifted & (self._released_steps >= self.params.drop_steps)
+        self.lifted |= self._carried_steps >= self.params.lift_steps
 
     def outcome(self, goal_distance: np.ndarray, success_radius: float) -> np.ndarray:
         """Outcome codes (N,) into :data:`OUTCOMES`, as of now."""

@@ -33,6 +33,7 @@ from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catal
 
 if TYPE_CHECKING:
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
+    from hybrid_transport.rewards import RewardParameters
 
 SEEN_SHAPES = ("bar", "cylinder", "board")
 
@@ -106,10 +107,40 @@ class RobotsSection:
 class ObservationSection:
     #: a fingertip force change (N) between control steps beyond this is +1 / -1 in the ternary signal
     force_threshold: float = field(default=0.5, metadata=_range(0.0, 100.0, lo_open=True))
-    #: a finger reads "closed" once its opening is below this (m; open is 0.06, fully closed 0)
-    finger_closed_below: float = field(default=0.05, metadata=_range(0.0, 0.065, lo_open=True))
+    #: a finger reads "closed" once its joint is below this (m): fully open is 0.065 (0.06 at home), and a
+    #: finger holding an object w wide sits at w / 2 - 0.002, e.g. 0.053 on the 0.11 m real-robot board
+    finger_closed_below: float = field(default=0.058, metadata=_range(0.0, 0.065, lo_open=True))
     #: standard deviation of Gaussian noise on the observed object position (m), as from motion capture
     object_position_noise: float = field(default=0.0, metadata=_range(0.0, 0.1))
+    #: true: one motion-capture reading per step, shared by both robots; false: each robot's own draw
+    object_noise_shared: bool = False
+
+
+@dataclass(frozen=True)
+class RewardsSection:
+    """Reward weights (the paper's by default) and term parameters (see :mod:`hybrid_transport.rewards`)."""
+
+    reach: float = field(default=3.0, metadata=_range(0.0, 1000.0))
+    grasp: float = field(default=4.0, metadata=_range(0.0, 1000.0))
+    grasp_team: float = field(default=7.5, metadata=_range(0.0, 1000.0))
+    track: float = field(default=20.0, metadata=_range(0.0, 1000.0))
+    ori: float = field(default=3.0, metadata=_range(0.0, 1000.0))
+    #: m: r_reach = 1 - tanh(d / reach_scale)
+    reach_scale: float = field(default=0.1, metadata=_range(0.0, 10.0, lo_open=True))
+    #: m: r_track = 1 - tanh(d / track_scale)
+    track_scale: float = field(default=0.3, metadata=_range(0.0, 10.0, lo_open=True))
+    #: rad: r_ori = exp(-theta / tilt_scale)
+    tilt_scale: float = field(default=0.2, metadata=_range(0.0, 3.2, lo_open=True))
+    #: N: least squeeze of each pad for a grasp
+    contact_force: float = field(default=1.0, metadata=_range(0.0, 100.0))
+    #: least share of each pad's force that must lie along the closing axis
+    squeeze_share: float = field(default=0.5, metadata=_range(0.0, 1.0))
+    #: m: a grasp needs the end-effector this close to its grasp point
+    grasp_radius: float = field(default=0.05, metadata=_range(0.0, 1.0, lo_open=True))
+    #: control steps the object must be carried above the lift height before it counts as lifted
+    lift_steps: int = field(default=3, metadata=_range(1, 1000))
+    #: control steps without a team grasp, after the lift, that make a drop
+    drop_steps: int = field(default=2, metadata=_range(1, 1000))
 
 
 @dataclass(frozen=True)
@@ -173,6 +204,7 @@ class Scenario:
     sim: SimSection = field(default_factory=SimSection)
     robots: RobotsSection = field(default_factory=RobotsSection)
     observation: ObservationSection = field(default_factory=ObservationSection)
+    rewards: RewardsSection = field(default_factory=RewardsSection)
     safety_filter: SafetyFilterSection = field(default_factory=SafetyFilterSection)
     command_filters: CommandFiltersSection = field(default_factory=CommandFiltersSection)
     controller: ControllerSection = field(default_factory=ControllerSection)
@@ -188,6 +220,19 @@ class Scenario:
 
     def object_specs(self) -> dict[str, ObjectSpec]:
         return {name: self.catalog[name] for name in self.objects.names}
+
+    def reward_parameters(self) -> "RewardParameters":
+        """The reward's weights and parameters; the lift height is the task's."""
+        from hybrid_transport.rewards import REWARD_WEIGHTS, RewardParameters
+
+        section = self.rewards
+        return RewardParameters(
+            weights=tuple((name, getattr(section, name)) for name in REWARD_WEIGHTS),
+            reach_scale=section.reach_scale, track_scale=section.track_scale, tilt_scale=section.tilt_scale,
+            contact_force=section.contact_force, squeeze_share=section.squeeze_share,
+            grasp_radius=section.grasp_radius, lift_height=self.task.lift_height,
+            lift_steps=section.lift_steps, drop_steps=section.drop_steps,
+        )
 
     def safety_filter_config(self) -> "SafetyFilterConfig":
         """The kinematic layer's configuration for this scenario's safety filter."""
@@ -293,6 +338,7 @@ _SECTIONS = {
     "sim": SimSection,
     "robots": RobotsSection,
     "observation": ObservationSection,
+    "rewards": RewardsSection,
     "safety_filter": SafetyFilterSection,
     "command_filters": CommandFiltersSection,
     "controller": ControllerSection,

@@ -260,7 +260,7 @@ def _add_object_piece_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, obj: Obje
     return names
 
 
-def _unit_inertia(obj: ObjectSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def unit_mass_properties(obj: ObjectSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Principal inertia, inertial position and orientation of a 1 kg, uniform-density instance."""
     spec = mujoco.MjSpec()
     body = spec.worldbody.add_body()
@@ -376,7 +376,7 @@ def build_scene(config: SceneConfig = SceneConfig(), catalog: dict[str, ObjectSp
 
     shapes = {}
     for name in config.objects:
-        inertia, ipos, iquat = _unit_inertia(catalog[name])
+        inertia, ipos, iquat = unit_mass_properties(catalog[name])
         ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in geom_names[name]])
         shapes[name] = ShapeHandles(catalog[name], ids, inertia, ipos, iquat)
 

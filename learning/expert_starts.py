@@ -10,7 +10,9 @@ from the first iteration, and the values learned there reach back to the earlier
 distribution of training changes: the policy is still trained by MAPPO from its own experience, no action
 of the expert is imitated, and evaluation starts every episode from the scene's initial state.
 
-:func:`record_expert_starts` runs ``expert`` (default: the scripted controller) on ``episodes`` episodes of
+:func:`record_expert_starts` runs ``expert`` (the training pipeline uses the object-aware ``oracle``: the
+blind scripted controller cannot hold the board, so it would leave that object without start states) on
+``episodes`` episodes of
 the scenario, snapshots every environment every ``every`` control steps (:meth:`TransportEnv.snapshot`) and
 keeps the snapshots of the episodes that ended in success.
 """
@@ -21,6 +23,7 @@ import numpy as np
 
 from controllers.base import Controller
 from hybrid_transport.env import EpisodeSnapshot, TransportEnv
+from hybrid_transport.evaluation import tell_object_knowledge
 from hybrid_transport.scenario import Scenario
 
 
@@ -46,6 +49,7 @@ def record_expert_starts(
     with TransportEnv(scenario, num_envs=n) as env:
         output = env.reset(seed=seed)
         expert.reset(n)
+        tell_object_knowledge(expert, env, None)
         running: list[list[EpisodeSnapshot]] = [[] for _ in range(n)]
         counted = np.ones(n, dtype=bool)  # episodes started beyond `episodes` are run out but not counted
         started = n
@@ -68,5 +72,6 @@ def record_expert_starts(
                 started += 1
             if output.done.any():
                 expert.reset(n, output.done)
+                tell_object_knowledge(expert, env, output.done)
     stats = {"episodes": float(episodes), "success": successes / episodes, "snapshots": float(len(kept))}
     return kept, stats

@@ -553,17 +553,17 @@ def use_expert_starts(context: StageContext, enabled: bool) -> tuple[tuple[int, 
     if not enabled or settings.expert_start_fraction == 0.0:
         env.set_start_states((), 0.0)
         return ()
-    from controllers.scripted import ScriptedController
+    from controllers.oracle import OracleController
     from learning.expert_starts import record_expert_starts
 
     seed_range = expert_start_seed_range(settings)
-    snapshots, stats = record_expert_starts(context.scenario, ScriptedController(context.scenario.sim.control_period),
+    snapshots, stats = record_expert_starts(context.scenario, OracleController(context.scenario.sim.control_period),
                                             settings.expert_start_episodes, seed_range[0], num_envs=env.num_envs)
     if not snapshots:
-        raise RuntimeError(f"the scripted controller succeeded in none of {settings.expert_start_episodes} episodes: "
+        raise RuntimeError(f"the oracle controller succeeded in none of {settings.expert_start_episodes} episodes: "
                            "no expert start states to train from")
     if settings.progress:
-        print(f"expert start states: {len(snapshots)} snapshots from {stats['success']:.2f} successful scripted "
+        print(f"expert start states: {len(snapshots)} snapshots from {stats['success']:.2f} successful oracle "
               f"episodes; {settings.expert_start_fraction:.2f} of the training episodes start from one")
     env.set_start_states(snapshots, settings.expert_start_fraction)
     return (seed_range,)

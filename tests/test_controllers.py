@@ -8,6 +8,7 @@ import pytest
 from controllers.mpc import STATE_JOINTS, MPCController, TrackingMPC
 from controllers.random_policy import RandomController
 from controllers.registry import controller_factory
+from controllers.oracle import OracleController
 from controllers.scripted import ScriptedController
 from hybrid_transport.evaluation import run_episodes
 from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
@@ -21,11 +22,40 @@ def seen():
     return load_scenario(scenarios_dir() / "eval_seen.toml")
 
 
-@pytest.mark.parametrize("object_name", ["bar", "board"])
+@pytest.mark.parametrize("object_name", ["bar", "cylinder"])
 def test_scripted_episode_on_a_seen_object_succeeds(seen, object_name):
     records, _ = run_episodes(seen, lambda: ScriptedController(seen.sim.control_period), object_name, 2, seed=21)
     assert [r.outcome for r in records] == ["success", "success"]
     assert all(r.final_error_m < 0.1 for r in records)
+
+
+def test_the_board_needs_object_knowledge(seen):
+    """The board is too wide to pinch except at its handles: the blind grasp point never lifts it, the oracle's does."""
+    blind, _ = run_episodes(seen, lambda: ScriptedController(seen.sim.control_period), "board", 2, seed=21)
+    aware, _ = run_episodes(seen, lambda: OracleController(seen.sim.control_period), "board", 2, seed=21)
+    assert [r.outcome for r in blind] == ["grasp_lift", "grasp_lift"]
+    assert [r.outcome for r in aware] == ["success", "success"]
+
+
+def test_oracle_grips_harder_and_lifts_gentler_for_a_heavy_slippery_triangle(catalog):
+    """Its grip follows the grasp's need (tilted flanks, weight share, friction); the blind plan's never changes."""
+    from controllers.oracle import OracleRobot
+    from controllers.transport_plan import PlanParameters
+    from hybrid_transport.env_api import ObjectKnowledge
+    from hybrid_transport.scene import unit_mass_properties
+
+    spec = catalog["triangle"]
+    robot = OracleRobot(0, RobotModel(), 0.05, PlanParameters(), grip_safety=2.5, min_grip=0.6, gentle_margin=1.5,
+                        gentle_speed=0.07)
+
+    def plan(mass, friction):
+        knowledge = ObjectKnowledge(spec, spec.grasp_points, unit_mass_properties(spec)[1], mass, friction)
+        return robot.plan_for(knowledge)
+
+    light, heavy = plan(0.2, 1.0), plan(1.0, 0.5)
+    assert light.grip == 0.6 and heavy.grip == 1.0
+    assert heavy.carry_speed < light.carry_speed
+    assert light.grasp_offset == tuple(spec.grasp_points[0])
 
 
 def test_mpc_episode_on_a_seen_object_succeeds(seen):

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.scripted import ScriptedController
+from controllers.oracle import OracleController
 from hybrid_transport.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
+from hybrid_transport.evaluation import tell_object_knowledge
 from learning.expert_starts import record_expert_starts
 from learning.training_log import RolloutMonitor
 
@@ -19,10 +20,11 @@ def scenario():
 
 
 def test_restored_snapshot_continues_the_episode_identically(scenario):
-    controller = ScriptedController(scenario.sim.control_period)
+    controller = OracleController(scenario.sim.control_period)
     with TransportEnv(scenario, num_envs=2) as original, TransportEnv(scenario, num_envs=2) as restored:
         out = original.reset(seed=4)
         controller.reset(2)
+        tell_object_knowledge(controller, original, None)
         for _ in range(60):  # into the grasp: the object is held, the fingers feel forces
             out = original.step(controller.act(out.obs))
         snapshot = original.snapshot(1)
@@ -40,14 +42,15 @@ def test_restored_snapshot_continues_the_episode_identically(scenario):
 
 
 def test_restored_episode_keeps_its_time_limit_and_history(scenario):
-    controller = ScriptedController(scenario.sim.control_period)
+    controller = OracleController(scenario.sim.control_period)
     with TransportEnv(scenario, num_envs=1) as env:
         out = env.reset(seed=4)
         controller.reset(1)
+        tell_object_knowledge(controller, env, None)
         for _ in range(env.episode_steps - 3):
             out = env.step(controller.act(out.obs))
         snapshot = env.snapshot(0)
-        assert snapshot.lifted  # the scripted controller has lifted the object by now
+        assert snapshot.lifted  # the oracle has lifted the object by now
         env.set_start_states([snapshot], 1.0)
         env.reset(seed=1)
         dones = [env.step(np.zeros((1, 2, 6))).done[0] for _ in range(3)]
@@ -67,9 +70,9 @@ def test_start_states_refuse_bad_input(scenario):
 
 
 def test_recorded_starts_come_from_successful_episodes_and_are_left_out_of_the_success_rate(scenario):
-    snapshots, stats = record_expert_starts(scenario, ScriptedController(scenario.sim.control_period), 4, seed=8,
+    snapshots, stats = record_expert_starts(scenario, OracleController(scenario.sim.control_period), 4, seed=8,
                                             every=20, num_envs=4)
-    assert stats["episodes"] == 4 and stats["success"] == 1.0  # the scripted controller solves the seen objects
+    assert stats["episodes"] == 4 and stats["success"] == 1.0  # the oracle solves the seen objects
     assert len(snapshots) == stats["snapshots"] == 4 * (scenario.episode_steps // 20 - 1)
     assert all(s.steps % 20 == 0 and 0 < s.steps < scenario.episode_steps for s in snapshots)
 

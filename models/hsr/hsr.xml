@@ -16,7 +16,7 @@ the activation is the integrated position setpoint, as on the real robot's veloc
 interface); the gripper is one motor on a fixed tendon over the two fingers, which an equality
 constraint links to move symmetrically like a parallel gripper's mechanism, so a positive
 control squeezes both fingers with equal force and the grip resists sideways loads. Ranges: base 0.22 m/s, 1.0 rad/s yaw, arm_lift 0.2 m/s,
-arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 20 N per finger. The servos' setpoints
+arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 14.3 N per finger (the HSR hand: 1 N m of grasp effort over a 0.07 m moment arm, as hsrb_interface converts it). The servos' setpoints
 (activations) may run 0.1 m / 0.2 rad past the joint limits, like a naive velocity
 interface: without the safety filter a command that keeps pushing drives the joint into
 its hard stop (a measurable limit violation); the safety filter is what keeps it inside.
@@ -109,7 +109,7 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
     <intvelocity name="arm_lift_vel" joint="arm_lift_joint" kp="20000" kv="1000" ctrlrange="-0.2 0.2" actrange="-0.1 0.79" forcerange="-1000 1000"/>
     <intvelocity name="arm_flex_vel" joint="arm_flex_joint" kp="800" kv="40" ctrlrange="-1.2 1.2" actrange="-2.82 0.2" forcerange="-150 150"/>
     <intvelocity name="wrist_flex_vel" joint="wrist_flex_joint" kp="400" kv="12" ctrlrange="-1.5 1.5" actrange="-2.12 1.42" forcerange="-40 40"/>
-    <motor name="gripper_motor" tendon="gripper_tendon" gear="-20" ctrlrange="-1 1"/>
+    <motor name="gripper_motor" tendon="gripper_tendon" gear="-14.2857" ctrlrange="-1 1"/>
   </actuator>
 
   <sensor>
