@@ -66,7 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--no-video", action="store_true")
     demo.set_defaults(func=_cmd_demo)
 
+    from hybrid_transport.catalog_command import add_catalog_command
     from hybrid_transport.run_commands import add_run_commands
+
+    add_catalog_command(sub)
 
     add_run_commands(sub)
     from learning.cli_commands import add_learning_commands

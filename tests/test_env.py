@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 import pytest
@@ -9,7 +11,7 @@ import pytest
 from hybrid_transport.env import TransportEnv
 from hybrid_transport.observations import OBS_SLICES
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
+from hybrid_transport.scenario import ObservationSection, load_scenario
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -239,3 +241,43 @@ def test_command_filters_run_before_the_safety_filter(scenario):
     assert np.all(np.diff(commands) <= accel_step + 1e-9)
     assert env._robot_q()[0, 0, 3] > top - 0.01  # the lift got to its margin-shrunk limit and stopped
     env.close()
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_motion_capture_noise_is_one_reading_for_both_robots_when_shared(scenario, shared):
+    observation = dataclasses.replace(scenario.observation, object_position_noise=0.01, object_noise_shared=shared)
+    with TransportEnv(scenario.replace(observation=observation), num_envs=2) as env:
+        env.reset(seed=3)
+        kin = env._kinematics()
+        obs = env._observe(kin)
+    # Each robot's goal vector is (goal - observed object) in its own base frame; turn both back to the world.
+    world = []
+    for robot in range(2):
+        yaw = env._placement_yaw[robot] + kin["q"][:, robot, 2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        g = obs[:, robot, OBS_SLICES["goal_vector"]].astype(float)
+        world.append(np.column_stack([c * g[:, 0] - s * g[:, 1], s * g[:, 0] + c * g[:, 1], g[:, 2]]))
+    same = np.allclose(world[0], world[1], atol=1e-5)
+    assert same == shared
+    assert not np.allclose(world[0], env.goal - kin["obj_pos"], atol=1e-4)  # noise is there
+
+
+def test_fingers_read_closed_on_every_catalog_object_held_and_open_at_home(catalog):
+    """The observation's finger bits, from the finger joints while each object is squeezed and after opening."""
+    from hybrid_transport.analytic_grasp import drive, grasp_and_lift
+    from hybrid_transport.scene import HOME_QPOS, EpisodeParams, SceneConfig, build_scene
+
+    threshold = ObservationSection().finger_closed_below
+    assert HOME_QPOS[6] > threshold
+    scene = build_scene(SceneConfig(objects=tuple(catalog)), catalog)
+    for name in catalog:
+        model = scene.make_model()
+        data = mujoco.MjData(model)
+        scene.apply_episode(model, data, EpisodeParams(name, mass=0.5, friction=0.8, table_height=0.45))
+        grasp_and_lift(scene, model, data, name, grip=0.75, lift_height=0.05)
+        for robot in scene.robots:
+            fingers = data.qpos[robot.qpos_adr[6:8]]
+            assert np.all(fingers < threshold), f"{name}: fingers at {fingers} read open while holding it"
+        hold = [data.act[model.actuator_actadr[r.velocity_actuators]].copy() for r in scene.robots]
+        drive(scene, model, data, hold, grip=-1.0, seconds=1.0)
+        assert np.all(data.qpos[scene.robots[0].qpos_adr[6:8]] > threshold), f"{name}: open fingers read closed"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import mujoco
@@ -94,3 +95,13 @@ def test_off_centre_mass_loads_the_nearer_robot(catalog):
     result = grasp_feasibility(spec, com_x)
     assert com_x > 0.03 and result.weight_shares[1] > 0.6
     assert np.isclose(sum(result.weight_shares), 1.0)
+
+
+def test_catalog_command_reports_every_object_and_fails_below_the_share(capsys):
+    from hybrid_transport.cli import main
+
+    assert main(["catalog", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert {"bar", "triangle", "semi_ellipse", "frame"} <= set(report["objects"])
+    assert all(0.0 <= o["mu_min"] < 1.0 and o["feasible_share"] >= 0.95 for o in report["objects"].values())
+    assert main(["catalog", "--json", "--grip-force", "3.0"]) == 1  # a weak gripper cannot lift 1 kg at mu 0.5

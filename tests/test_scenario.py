@@ -52,6 +52,8 @@ def _quickstart() -> dict:
         (lambda d: d["command_filters"]["chain"]["accel"].update(max_accel=-1.0), "'command_filters.chain'"),
         (lambda d: d["task"].update(goal=[0.0, 0.4]), "'task.goal'"),
         (lambda d: d["objects"].update(inline={"blob": {"split": "seen", "pieces": []}}), "'blob'"),
+        (lambda d: d.update(rewards={"track": -1.0}), "'rewards.track'"),
+        (lambda d: d.update(rewards={"lift_step": 3}), "'rewards.lift_step'"),
     ],
 )
 def test_malformed_scenario_is_refused_naming_the_key(edit, message):
@@ -79,3 +81,12 @@ def test_inline_object_is_added_to_the_catalog():
 def test_missing_file_is_refused(tmp_path):
     with pytest.raises(ScenarioError, match="does not exist"):
         load_scenario(tmp_path / "nope.toml")
+
+
+def test_reward_weights_and_parameters_come_from_the_scenario():
+    document = _quickstart()
+    document["rewards"] = {"track": 10.0, "tilt_scale": 0.3, "drop_steps": 4}
+    document["task"]["lift_height"] = 0.07
+    params = parse_scenario(document).reward_parameters()
+    assert dict(params.weights) == {"reach": 3.0, "grasp": 4.0, "grasp_team": 7.5, "track": 10.0, "ori": 3.0}
+    assert (params.tilt_scale, params.drop_steps, params.lift_height) == (0.3, 4, 0.07)
