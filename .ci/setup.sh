@@ -1,22 +1,36 @@
 #!/usr/bin/env bash
 # Set up a fresh machine for hybrid_transport: system packages, then the virtual
 # environment at .venv in the checkout (created if missing) with the project installed
-# in editable mode and its test dependencies. Safe to run again: it only adds what is missing.
+# in editable mode with its test dependencies and the skrl training example. Safe to run again:
+# it only adds what is missing. Every step says what it installs; the last line says it is ready.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+say() { echo "setup: $*"; }
 
 need_apt=()
 ldconfig -p | grep -q 'libOSMesa\.so' || need_apt+=(libosmesa6)
 if [ ${#need_apt[@]} -gt 0 ]; then
+  say "installing system packages: ${need_apt[*]} (offscreen OpenGL for the videos)"
   if [ "$(id -u)" -eq 0 ]; then SUDO=""; else SUDO="sudo"; fi
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_apt[@]}"
+else
+  say "system packages present: libosmesa6 (offscreen OpenGL for the videos)"
 fi
 
 PYTHON=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
+  say "creating the virtual environment .venv with $("$PYTHON" --version)"
   "$PYTHON" -m venv .venv
+else
+  say "using the virtual environment .venv ($(.venv/bin/python --version))"
 fi
+say "upgrading pip"
 .venv/bin/python -m pip install -q --upgrade pip
 # torch is pinned to 2.13.0 in pyproject.toml: pip takes the CPU build when one is on disk.
-.venv/bin/python -m pip install -q -e ".[dev]"
+EXTRAS="dev,skrl"
+say "installing hybrid_transport (editable) with the extras [$EXTRAS]: the pinned packages of pyproject.toml"
+.venv/bin/python -m pip install -q -e ".[$EXTRAS]"
+say "installed: $(.venv/bin/python -m pip list --format=freeze 2>/dev/null | grep -i -E '^(hybrid.transport|mujoco|pin|torch|gymnasium|pettingzoo|skrl|pytest)==' | tr '\n' ' ')"
+say "ready: .venv/bin/hybrid-transport --help lists the commands; .venv/bin/python -m pytest -q runs the tests"
