@@ -46,7 +46,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
-from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, EnvOutput, ObjectKnowledge
+from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.observations import (
@@ -297,6 +297,7 @@ class TransportEnv:
         if done.any():
             info[FINAL_CRITIC_OBS_KEY] = critic_obs.copy()
             info["final_obs"] = obs.copy()
+            info[FINAL_STATE_KEY] = self._state.copy()
             self._reset_envs(done)
             fresh = self._observe(self._kinematics())
             obs[done] = fresh[done]

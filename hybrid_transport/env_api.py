@@ -14,7 +14,8 @@ After ``step`` the output also carries
   ``done & ~truncated`` is a true termination (the value of what follows is zero);
 - ``info``      dict of (N, ...) arrays. Environments reset themselves: where ``done[k]`` the returned
   ``obs/priv/critic_obs`` of env k are the first ones of its next episode, and ``info["final_critic_obs"]``
-  (N, A, C) holds the last critic input of the finished episode, from which a truncated episode is bootstrapped.
+  (N, A, C) holds the last critic input of the finished episode, from which a truncated episode is bootstrapped;
+  ``info["final_state"]`` (N, S) its last MuJoCo full-physics state (what a video renders as its last frame).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ if TYPE_CHECKING:
     from hybrid_transport.object_catalog import ObjectSpec
 
 FINAL_CRITIC_OBS_KEY = "final_critic_obs"
+FINAL_STATE_KEY = "final_state"
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
-import mujoco
 import numpy as np
 from tqdm import tqdm
 
@@ -69,37 +68,6 @@ def _object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Sce
     return scenario.replace(objects=objects, sim=sim)
 
 
-class _EpisodeVideo:
-    """Renders environment 0 of a batch during its first episode."""
-
-    def __init__(self, env: TransportEnv, path: Path, width: int = 480, height: int = 360) -> None:
-        from hybrid_transport.rendering import FrameRenderer
-
-        self.env = env
-        self.path = path
-        self.data = mujoco.MjData(env.models[0])
-        self.renderer = FrameRenderer(env.models[0], width=width, height=height)
-        self.frames: list[np.ndarray] = []
-        self.active = True
-
-    def capture(self) -> None:
-        if not self.active:
-            return
-        mujoco.mj_setState(self.env.models[0], self.data, self.env._state[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-        mujoco.mj_forward(self.env.models[0], self.data)
-        self.frames.append(self.renderer.render(self.data))
-
-    def finish(self) -> Path | None:
-        from hybrid_transport.rendering import save_video
-
-        self.active = False
-        self.renderer.close()
-        if not self.frames:
-            return None
-        fps = max(1, int(round(1.0 / self.env.control_period)))
-        return save_video(self.frames, self.path, fps=fps)
-
-
 def run_episodes(
     scenario: Scenario,
     make_controller: Callable[[], ControllerLike],
@@ -109,27 +77,33 @@ def run_episodes(
     *,
     safety_filter: bool | None = None,
     video_path: Path | None = None,
+    video_episodes: int = 1,
+    video_label: str = "",
     progress: tqdm | None = None,
-) -> tuple[list[EpisodeRecord], Path | None]:
-    """Run ``trials`` episodes of one object; returns their records and the video path (if any)."""
+) -> tuple[list[EpisodeRecord], list[Path]]:
+    """Run ``trials`` episodes of one object; returns their records and the videos written: with ``video_path``,
+    the first ``video_episodes`` episodes, annotated with ``video_label`` (the controller), see
+    :mod:`hybrid_transport.episode_video`."""
     num_envs = max(1, min(scenario.sim.num_envs, trials))
     env = TransportEnv(_object_scenario(scenario, object_name, num_envs), safety_filter=safety_filter)
     controller = make_controller()
     records: list[EpisodeRecord] = []
-    video = _EpisodeVideo(env, video_path) if video_path is not None else None
+    video = None
+    if video_path is not None:
+        from hybrid_transport.episode_video import EpisodeRecorder  # rendering only when asked for
+
+        video = EpisodeRecorder(env, video_path, video_episodes, label=video_label)
     try:
         out = env.reset(seed=seed)
         controller.reset(num_envs)
         tell_object_knowledge(controller, env, None)
         params = list(env.episode_params)
         if video is not None:
-            video.capture()
+            video.start()
         while len(records) < trials:
             out = env.step(_act(controller, out))
             if video is not None:
-                if out.done[0]:
-                    video.active = False
-                video.capture()
+                video.capture(out)
             if out.done.any():
                 for k in np.flatnonzero(out.done):
                     p = params[k]
@@ -152,9 +126,9 @@ def run_episodes(
                 controller.reset(num_envs, out.done)
                 tell_object_knowledge(controller, env, out.done)
     finally:
-        video_file = video.finish() if video is not None else None
+        videos = video.finish() if video is not None else []
         env.close()
-    return records[:trials], video_file
+    return records[:trials], videos
 
 
 def summarize(records: list[EpisodeRecord], split: str) -> dict:
@@ -180,9 +154,12 @@ def evaluate(
     trials: int | None = None,
     safety_filter: bool | None = None,
     video_path: Path | None = None,
+    video_episodes: int = 1,
     description: str = "evaluate",
 ) -> dict:
-    """Evaluate over every object of the scenario; returns the per-object summaries and split averages."""
+    """Evaluate over every object of the scenario; returns the per-object summaries and split averages.
+    With ``video_path``, the first ``video_episodes`` episodes of the first object are recorded, labelled
+    with ``description`` (the controller's name)."""
     trials = trials if trials is not None else scenario.evaluation.trials
     names = scenario.objects.names
     objects: dict[str, dict] = {}
@@ -197,6 +174,8 @@ def evaluate(
                 seed,
                 safety_filter=safety_filter,
                 video_path=video_path if index == 0 else None,
+                video_episodes=video_episodes,
+                video_label=description,
                 progress=progress,
             )
             objects[name] = summarize(records, scenario.catalog[name].split)

@@ -55,7 +55,7 @@ from gymnasium.vector.utils import batch_space
 from pettingzoo import ParallelEnv
 
 from hybrid_transport.env import ACT_DIM, NUM_AGENTS, TransportEnv
-from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, EnvOutput
+from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput
 from hybrid_transport.observations import OBS_DIM, OBS_SLICES
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario, load_scenario
@@ -64,7 +64,7 @@ AGENTS = tuple(f"robot_{i}" for i in range(NUM_AGENTS))
 JOINT_BOUND_MARGIN = 0.2
 RUNNING = "running"
 #: the environment's autoreset keys: the adapters return them in their own API's form
-_FINAL_KEYS = ("final_obs", FINAL_CRITIC_OBS_KEY)
+_FINAL_KEYS = ("final_obs", FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY)
 
 
 def _as_scenario(scenario: Scenario | str | Path) -> Scenario:

@@ -1,8 +1,9 @@
 """``hybrid-transport run`` and ``compare``: scenario-driven evaluation of controllers.
 
 ``run SCENARIO`` evaluates the scenario's controller (or ``--controller``) over its trials and
-writes ``results.json``, ``results.png`` and, with ``--video`` or ``output.video``, an MP4 of the
-first episode into the scenario's results directory. ``compare SCENARIO --controllers A,B``
+writes ``results.json``, ``results.png`` and, with ``--video`` or ``output.video``, annotated MP4s of
+the first ``--video-episodes`` (default ``output.video_episodes``) episodes into the scenario's results
+directory (:mod:`hybrid_transport.episode_video`). ``compare SCENARIO --controllers A,B``
 evaluates several controllers on the same paired trials, each with the safety filter on and off.
 Both print a per-object table, or the JSON with ``--json``.
 """
@@ -41,7 +42,11 @@ def _common_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, help="episodes per object (default: the scenario's)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--out", help="results directory (default: the scenario's output.results_dir)")
-    parser.add_argument("--video", action="store_true", help="record the first episode as MP4")
+    parser.add_argument("--video", action="store_true", help="record the first episode(s) as MP4")
+    parser.add_argument(
+        "--video-episodes", type=int, metavar="N",
+        help="record the first N episodes, one MP4 each (implies --video; default: the scenario's output.video_episodes)",
+    )
     parser.add_argument("--no-safety-filter", action="store_true", help="run with the safety filter off")
     parser.add_argument("--checkpoint", help="trained policy for the 'policy' controller")
 
@@ -53,6 +58,8 @@ def _load(args: argparse.Namespace) -> Scenario:
         raise SystemExit(f"error: {error}") from error
     if args.trials is not None and args.trials < 1:
         raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
+    if args.video_episodes is not None and args.video_episodes < 1:
+        raise SystemExit(f"error: --video-episodes must be >= 1, got {args.video_episodes}")
     return scenario
 
 
@@ -61,6 +68,10 @@ def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict:
     if name == "policy" and args.checkpoint:
         options["checkpoint"] = args.checkpoint
     return options
+
+
+def _video_episodes(scenario: Scenario, args: argparse.Namespace) -> int:
+    return args.video_episodes or max(1, scenario.output.video_episodes)
 
 
 def _evaluate_named(
@@ -74,7 +85,8 @@ def _evaluate_named(
         raise SystemExit(f"error: {error}") from error
     started = time.perf_counter()
     result = evaluate(
-        scenario, make, trials=args.trials, safety_filter=safety_filter, video_path=video, description=name
+        scenario, make, trials=args.trials, safety_filter=safety_filter, video_path=video,
+        video_episodes=_video_episodes(scenario, args), description=name,
     )
     result["safety_filter"] = scenario.safety_filter.enabled if safety_filter is None else safety_filter
     result["wall_s"] = time.perf_counter() - started
@@ -101,7 +113,9 @@ def _out_dir(scenario: Scenario, args: argparse.Namespace) -> Path:
 
 
 def _video_path(scenario: Scenario, args: argparse.Namespace, out: Path, name: str) -> Path | None:
-    wanted = args.video or (scenario.output.video and scenario.output.video_episodes > 0)
+    wanted = args.video or args.video_episodes is not None or (
+        scenario.output.video and scenario.output.video_episodes > 0
+    )
     return out / f"{name.replace(' ', '_')}_episode.mp4" if wanted else None
 
 
