@@ -1,0 +1,268 @@
+r"""Sweeps: the grid of methods and seeds of one experiment, run on Ray, then one aggregate.
+
+A sweep is a list of :class:`SweepRun` (method, seed, run folder ``<root>/<method>_seed<seed>``). Each run is
+one Ray task that calls the sweep's *run function* ``run_fn(method, seed, run_dir) -> dict`` (train, resuming
+from the run folder's checkpoints, then evaluate; its result is the run's evaluation documents by split) and
+writes the result atomically to ``<run_dir>/sweep_result.json``. That file marks the run finished:
+
+* rerunning a sweep skips finished runs (no Ray task is started for them);
+* a run killed in the middle, by ``kill -9`` of the whole sweep included, continues from its last checkpoint
+  on the next call, because training resumes by itself in its run folder;
+* while a task works in a run folder it holds an exclusive lock on ``<run_dir>/.sweep.lock``
+  (``fcntl.flock``, released by the kernel when the process dies), so two sweeps over the same root never
+  train one run twice at the same time; the second reports it ``busy``.
+
+Ray runs embedded on the local machine by default, as many runs at once as ``num_cpus / cpus_per_run``
+allows; ``address`` connects to an existing cluster instead (``ray start --head`` on one machine, ``ray
+start --address=...`` on the others, then ``hybrid-transport sweep ... --address auto``); the run folders
+must then lie on storage every node sees.
+
+Aggregate (:func:`aggregate_sweep`): per method, per object and per split, the mean success over the seeds
+with a 95 % confidence interval, :math:`\bar x \pm t_{0.975,\,n-1}\, s / \sqrt{n}`; the paired difference of
+every method to a reference method over the seeds they share (the evaluation episodes are the same for every
+method, so a seed's difference compares the same episodes), with its interval; written as JSON and as a
+Table-I-style Markdown table.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+RESULT_FILE = "sweep_result.json"
+LOCK_FILE = ".sweep.lock"
+SPLITS = ("seen", "unseen")
+
+RunFunction = Callable[[str, int, Path], dict]
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One cell of the grid: ``method`` trained with ``seed`` in ``run_dir``."""
+
+    method: str
+    seed: int
+    run_dir: Path
+
+    @property
+    def result_path(self) -> Path:
+        return self.run_dir / RESULT_FILE
+
+    @property
+    def finished(self) -> bool:
+        return self.result_path.is_file()
+
+
+def sweep_runs(methods: Sequence[str], seeds: Sequence[int], root: str | Path) -> list[SweepRun]:
+    """The grid ``methods x seeds`` under ``root`` (every method gets the same seeds)."""
+    if not methods or not seeds:
+        raise ValueError(f"a sweep needs at least one method and one seed, got {list(methods)} and {list(seeds)}")
+    for name, values in (("methods", methods), ("seeds", seeds)):
+        if len(set(values)) != len(values):
+            raise ValueError(f"sweep {name} repeat an entry: {list(values)}")
+    root = Path(root)
+    return [SweepRun(m, int(s), root / f"{m}_seed{int(s)}") for m in methods for s in seeds]
+
+
+def _write_json_atomic(path: Path, document: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(document, indent=1))
+    os.replace(tmp, path)
+
+
+def execute_run(run_fn: RunFunction, run: SweepRun) -> dict:
+    """Run one cell in this process: skip it if finished, refuse it if another process holds its lock.
+
+    Returns ``{"method", "seed", "run_dir", "status"}`` with status ``finished`` (just now), ``skipped``
+    (finished before) or ``busy`` (locked by another process); ``result`` holds the run function's result.
+    """
+    summary: dict[str, Any] = {"method": run.method, "seed": run.seed, "run_dir": str(run.run_dir)}
+    if run.finished:
+        return summary | {"status": "skipped", "result": json.loads(run.result_path.read_text())}
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run.run_dir / LOCK_FILE, "a+") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as error:
+            if error.errno in (errno.EAGAIN, errno.EACCES):
+                return summary | {"status": "busy"}
+            raise
+        if run.finished:  # finished by another process between the check and the lock
+            return summary | {"status": "skipped", "result": json.loads(run.result_path.read_text())}
+        result = run_fn(run.method, run.seed, run.run_dir)
+        _write_json_atomic(run.result_path, result)
+    return summary | {"status": "finished", "result": result}
+
+
+def run_sweep(
+    runs: Sequence[SweepRun],
+    run_fn: RunFunction,
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    cpus_per_run: float = 2.0,
+    progress: bool = True,
+) -> list[dict]:
+    """Run every unfinished cell of ``runs`` as a Ray task (module docstring); returns :func:`execute_run`'s
+    summaries in the order of ``runs``. ``run_fn`` must be picklable (a module-level function or a
+    ``functools.partial`` of one). Embedded Ray gets ``num_cpus`` (default: this machine's) unless ``address``
+    names a cluster."""
+    if not cpus_per_run > 0:
+        raise ValueError(f"cpus_per_run must be > 0, got {cpus_per_run}")
+    summaries: dict[int, dict] = {}
+    pending = [k for k, run in enumerate(runs) if not run.finished]
+    for k, run in enumerate(runs):
+        if k not in pending:
+            summaries[k] = execute_run(run_fn, run)
+    if pending:
+        import ray
+        from tqdm import tqdm
+
+        if address is not None:
+            ray.init(address=address, log_to_driver=progress)
+        else:
+            cpus = num_cpus if num_cpus is not None else os.cpu_count() or 1
+            if cpus < cpus_per_run:
+                raise ValueError(f"a run needs {cpus_per_run} CPUs, the sweep has {cpus}")
+            ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=progress)
+        try:
+            task = ray.remote(num_cpus=cpus_per_run)(execute_run)
+            handles = {task.remote(run_fn, runs[k]): k for k in pending}
+            with tqdm(total=len(runs), initial=len(runs) - len(pending), desc="sweep", unit="run",
+                      disable=not progress) as bar:
+                remaining = list(handles)
+                while remaining:
+                    done, remaining = ray.wait(remaining, num_returns=1)
+                    summaries[handles[done[0]]] = ray.get(done[0])
+                    bar.update(1)
+        finally:
+            ray.shutdown()
+    return [summaries[k] for k in range(len(runs))]
+
+
+# ------------------------------------------------------------------------------------------------- aggregate
+
+def mean_interval(values: Sequence[float], confidence: float = 0.95) -> dict:
+    """Mean, sample standard deviation and the half-width of the t confidence interval (None below 2 values)."""
+    x = np.asarray(values, dtype=float)
+    n = len(x)
+    if n == 0:
+        raise ValueError("no values to aggregate")
+    std = float(x.std(ddof=1)) if n > 1 else None
+    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * std / math.sqrt(n)) if n > 1 else None
+    return {"mean": float(x.mean()), "std": std, "ci95": half, "n": n}
+
+
+def _controller_result(document: dict) -> dict:
+    """The one controller's result inside an evaluation document ``{"controllers": {label: result}}``."""
+    controllers = document.get("controllers", {})
+    if len(controllers) != 1:
+        raise ValueError(f"an evaluation document must hold exactly one controller, got {list(controllers)}")
+    return next(iter(controllers.values()))
+
+
+def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> dict:
+    """Statistics over the finished runs' results (module docstring).
+
+    Each summary's ``result`` maps a split name to an evaluation document. ``reference`` (default: the first
+    method) is the method every other is compared with, seed by seed.
+    """
+    finished = [s for s in summaries if "result" in s]
+    if not finished:
+        raise ValueError("no finished run to aggregate")
+    methods = list(dict.fromkeys(s["method"] for s in finished))
+    reference = reference if reference is not None else methods[0]
+    if reference not in methods:
+        raise ValueError(f"reference method {reference!r} has no finished run; finished: {methods}")
+    # success[method][key][seed], key = object name or "<split> avg"
+    success: dict[str, dict[str, dict[int, float]]] = {m: {} for m in methods}
+    failures: dict[str, dict[str, dict[str, list[float]]]] = {m: {} for m in methods}
+    splits_of: dict[str, str] = {}
+    for summary in finished:
+        table = success[summary["method"]]
+        for split, document in summary["result"].items():
+            result = _controller_result(document)
+            for name, entry in result["objects"].items():
+                table.setdefault(name, {})[summary["seed"]] = float(entry["success_rate"])
+                splits_of[name] = entry.get("split", split)
+                for kind, rate in entry["failures"].items():
+                    failures[summary["method"]].setdefault(name, {}).setdefault(kind, []).append(float(rate))
+            if result.get(f"{split}_avg") is not None:
+                table.setdefault(f"{split} avg", {})[summary["seed"]] = float(result[f"{split}_avg"])
+    keys = [k for k in splits_of] + [f"{s} avg" for s in SPLITS if any(f"{s} avg" in success[m] for m in methods)]
+    per_method = {
+        m: {key: mean_interval(list(success[m][key].values())) | {"seeds": sorted(success[m][key])}
+            for key in keys if key in success[m]}
+        for m in methods
+    }
+    paired = {}
+    for m in methods:
+        if m == reference:
+            continue
+        paired[m] = {}
+        for key in keys:
+            shared = sorted(set(success[m].get(key, {})) & set(success[reference].get(key, {})))
+            if shared:
+                diffs = [success[m][key][s] - success[reference][key][s] for s in shared]
+                paired[m][key] = mean_interval(diffs) | {"seeds": shared}
+    failure_means = {m: {name: {kind: float(np.mean(v)) for kind, v in kinds.items()}
+                         for name, kinds in failures[m].items()} for m in methods}
+    return {"reference": reference, "columns": keys, "splits": splits_of, "success": per_method,
+            "paired_difference_to_reference": paired, "failures": failure_means}
+
+
+def _cell(stat: dict | None) -> str:
+    if stat is None:
+        return "-"
+    if stat["ci95"] is None:
+        return f"{stat['mean']:.2f}"
+    return f"{stat['mean']:.2f} ± {stat['ci95']:.2f}"
+
+
+def aggregate_markdown(aggregate: dict) -> str:
+    """Table I: success (mean ± 95 % CI over seeds) per method and object, then the paired differences."""
+    columns = aggregate["columns"]
+    lines = ["| method | seeds | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 2)]
+    for method, table in aggregate["success"].items():
+        seeds = max((len(s["seeds"]) for s in table.values()), default=0)
+        lines.append(f"| {method} | {seeds} | " + " | ".join(_cell(table.get(c)) for c in columns) + " |")
+    if aggregate["paired_difference_to_reference"]:
+        reference = aggregate["reference"]
+        lines += ["", f"Paired difference to {reference} (same seeds, same evaluation episodes):", "",
+                  "| method | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
+        for method, table in aggregate["paired_difference_to_reference"].items():
+            cells = [_cell(table.get(c)) for c in columns]
+            lines.append(f"| {method} - {reference} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: str | None = None) -> list[Path]:
+    """Aggregate, then write ``aggregate.json``, ``table.md`` and the learning-curve and failure plots."""
+    from learning.plots import plot_failure_bars, plot_learning_curves, run_curves
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    aggregate = aggregate_sweep(summaries, reference)
+    written = [out / "aggregate.json", out / "table.md"]
+    _write_json_atomic(written[0], aggregate)
+    written[1].write_text(aggregate_markdown(aggregate) + "\n")
+    run_dirs = [Path(s["run_dir"]) for s in summaries if "result" in s]
+    for column, name in (("tracking_reward", "tracking_reward.png"), ("success", "training_success.png")):
+        written.append(plot_learning_curves(run_curves(run_dirs, y=column), out / name,
+                                            y_label=column.replace("_", " ")))
+    failure_results = {"controllers": {
+        m: {"objects": {name: {"failures": kinds, "split": aggregate["splits"][name]}
+                        for name, kinds in objects.items()}}
+        for m, objects in aggregate["failures"].items()}}
+    written.append(plot_failure_bars(failure_results, out / "failure_types.png"))
+    return written
