@@ -9,6 +9,12 @@ table, never code. See the header of ``models/objects.toml`` for the piece types
 Every piece's local frame is the centre of its bounding box. For the extruded pieces
 (``regular_prism``, ``semi_ellipse``, ``polygon_prism``) the cross-section lies in the
 local y-z plane and the extrusion runs along local x from ``-length/2`` to ``+length/2``.
+
+Every object is held to the grasp geometry the robots need (:func:`geometry_violations`, checked by
+:func:`parse_object`, so for the shipped catalog, another catalog file and a scenario's inline objects
+alike): each grasp point lies inside the object, the object's width along y (the fingers' closing axis)
+between the finger pads at each grasp point fits the gripper's opening, and each grasp point is high enough
+above the object's lowest point that the pads clear the table.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import ConvexHull
 
 from hybrid_transport.paths import models_dir
 
@@ -34,6 +41,17 @@ _PIECE_FIELDS = {
 }
 _PLACEMENT_FIELDS = {"type", "pos", "euler"}
 _OBJECT_FIELDS = {"split", "description", "grasp_points", "pieces"}
+
+#: the gripper's widest opening between the finger pads (m): each finger slides 0.065 m out and its pad's
+#: inner face sits 0.002 m beyond the finger's travel (models/hsr/hsr.xml), 2 x 0.067
+GRIPPER_OPENING = 0.134
+#: half the height of a finger pad (m): a top-down grasp's pads span grasp z +- this (models/hsr/hsr.xml)
+PAD_HALF_HEIGHT = 0.025
+#: a grasp point at least this far above the object's lowest point keeps the pads 2 mm above the table (m):
+#: half the pad height plus 0.002
+PAD_CLEARANCE = 0.027
+#: slack of the geometry checks (m), far below any dimension of an object
+_GEOMETRY_TOLERANCE = 1e-9
 
 
 class CatalogError(ValueError):
@@ -103,6 +121,97 @@ class ObjectSpec:
         """Axis-aligned bounding-box size (x, y, z) in the object frame."""
         points = np.vstack([piece.surface_points() for piece in self.pieces])
         return points.max(axis=0) - points.min(axis=0)
+
+
+@dataclass(frozen=True)
+class GraspGeometry:
+    """What the grasp rules measure at one grasp point (the object frame, metres)."""
+
+    index: int
+    point: np.ndarray
+    #: the point lies inside the object's convex hull (not beyond an end, above or below it)
+    inside_hull: bool
+    #: the fingers' closing line (along y through the point) meets the object on both sides of the point
+    pinched: bool
+    #: y-extent of the object between the pads (x = the point's x, z within the pads' span); 0 if none
+    width: float
+    #: the point's height above the object's lowest point
+    height_above_lowest: float
+
+
+def grasp_geometry(spec: ObjectSpec) -> list[GraspGeometry]:
+    """Measure each grasp point of ``spec`` against the grasp rules (see :func:`geometry_violations`).
+
+    Pieces are taken as the convex hulls of their surface points (a cylinder as a 64-sided prism), so the
+    measures are exact for polygonal pieces and at most 0.1 % short for cylinders. The width is the largest
+    y-extent over 101 heights spread over the pads' span, of the union of every piece the pads' plane cuts.
+    """
+    halfspaces = [ConvexHull(piece.surface_points()).equations for piece in spec.pieces]
+    hull = ConvexHull(np.vstack([piece.surface_points() for piece in spec.pieces])).equations
+    lowest = spec.lowest_point()
+    measured = []
+    for index, point in enumerate(spec.grasp_points):
+        inside_hull = bool(np.all(hull[:, :3] @ point + hull[:, 3] <= _GEOMETRY_TOLERANCE))
+        at_grasp = [c for h in halfspaces if (c := _y_chords(h, point[0], point[2:3])) is not None]
+        pinched = any(lo <= point[1] for lo, _ in at_grasp) and any(hi >= point[1] for _, hi in at_grasp)
+        heights = np.linspace(point[2] - PAD_HALF_HEIGHT, point[2] + PAD_HALF_HEIGHT, 101)
+        chords = [c for h in halfspaces if (c := _y_chords(h, point[0], heights)) is not None]
+        width = max(hi for _, hi in chords) - min(lo for lo, _ in chords) if chords else 0.0
+        measured.append(
+            GraspGeometry(index, point, inside_hull, pinched, float(width), float(point[2] - lowest))
+        )
+    return measured
+
+
+def _y_chords(halfspaces: np.ndarray, x: float, heights: np.ndarray) -> tuple[float, float] | None:
+    """Lowest and highest y of a convex piece (``A p + b <= 0``) on the lines (x, y, z) for z in ``heights``."""
+    a_y = halfspaces[:, 1]
+    rest = -(halfspaces[:, 3][:, None] + halfspaces[:, 0][:, None] * x + halfspaces[:, 2][:, None] * heights)
+    flat = np.abs(a_y) < 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        limit = rest / a_y[:, None]
+    upper = np.where(a_y[:, None] > 1e-12, limit, np.inf).min(axis=0)
+    lower = np.where(a_y[:, None] < -1e-12, limit, -np.inf).max(axis=0)
+    blocked = np.any(flat[:, None] & (rest < -_GEOMETRY_TOLERANCE), axis=0)
+    hit = (upper >= lower) & ~blocked
+    if not np.any(hit):
+        return None
+    return float(lower[hit].min()), float(upper[hit].max())
+
+
+def geometry_violations(spec: ObjectSpec) -> list[str]:
+    """Every grasp rule ``spec`` breaks, one sentence each naming the grasp point; empty if it is graspable.
+
+    The rules (the header of ``models/objects.toml``): robot 0 (on the -x side) takes ``grasp_points[0]`` at
+    negative x and robot 1 ``grasp_points[1]`` at positive x; each grasp point lies inside the object (inside its
+    convex hull, with the object on both sides of it along y, as between a frame's rails); the
+    object's y-extent between the pads there is at most :data:`GRIPPER_OPENING`; and each grasp point is at
+    least :data:`PAD_CLEARANCE` above the object's lowest point, so the pads clear the table.
+    """
+    violations = []
+    if not spec.grasp_points[0, 0] < 0.0 < spec.grasp_points[1, 0]:
+        violations.append(
+            f"grasp_points x = {spec.grasp_points[0, 0]:g}, {spec.grasp_points[1, 0]:g}: robot 0 takes "
+            "grasp_points[0] from the -x side and robot 1 grasp_points[1] from the +x side: allowed grasp_points[0] x < 0 < grasp_points[1] x"
+        )
+    for grasp in grasp_geometry(spec):
+        where = f"grasp_points[{grasp.index}] = {[round(float(v), 6) for v in grasp.point]}"
+        if not (grasp.inside_hull and grasp.pinched):
+            violations.append(
+                f"{where} is outside the object: allowed only points inside it, with the object on both sides "
+                "of the point along y for the fingers to close on"
+            )
+        if grasp.width > GRIPPER_OPENING + _GEOMETRY_TOLERANCE:
+            violations.append(
+                f"{where}: the object is {grasp.width:.4f} m wide along y between the pads: allowed at most the "
+                f"gripper's opening, {GRIPPER_OPENING} m"
+            )
+        if grasp.height_above_lowest < PAD_CLEARANCE - _GEOMETRY_TOLERANCE:
+            violations.append(
+                f"{where} is {grasp.height_above_lowest:.4f} m above the object's lowest point: allowed at least "
+                f"{PAD_CLEARANCE} m, so the {2 * PAD_HALF_HEIGHT} m pads clear the table"
+            )
+    return violations
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
@@ -275,7 +384,7 @@ def _parse_piece(reader: _EntryReader, table: Any, where: str) -> Piece:
 
 
 def parse_object(name: str, table: Any) -> ObjectSpec:
-    """Validate one catalog entry and build its :class:`ObjectSpec`."""
+    """Validate one catalog entry (fields and :func:`geometry_violations`) and build its :class:`ObjectSpec`."""
     reader = _EntryReader(name)
     if not isinstance(table, dict):
         raise reader.fail("<entry>", f"must be a table, got {table!r}")
@@ -295,13 +404,17 @@ def parse_object(name: str, table: Any) -> ObjectSpec:
     if not isinstance(pieces, list) or not pieces:
         raise reader.fail("pieces", "must be a non-empty list of piece tables")
     parsed = tuple(_parse_piece(reader, piece, f"pieces[{k}]") for k, piece in enumerate(pieces))
-    return ObjectSpec(
+    spec = ObjectSpec(
         name=name,
         split=split,
         description=str(table.get("description", "")),
         grasp_points=grasp_points,
         pieces=parsed,
     )
+    violations = geometry_violations(spec)
+    if violations:
+        raise reader.fail("grasp_points", violations[0])
+    return spec
 
 
 def parse_catalog(document: dict[str, Any]) -> dict[str, ObjectSpec]:
@@ -320,4 +433,7 @@ def load_catalog(path: str | Path | None = None) -> dict[str, ObjectSpec]:
             document = tomllib.load(handle)
         except tomllib.TOMLDecodeError as error:
             raise CatalogError(f"catalog {path}: not valid TOML: {error}") from error
-    return parse_catalog(document)
+    try:
+        return parse_catalog(document)
+    except CatalogError as error:
+        raise CatalogError(f"catalog {path}: {error}") from error

@@ -3,8 +3,14 @@
 A scenario names the objects, the randomization ranges, the task, the simulation rates, the
 safety filter and command filters, the controller, the evaluation protocol and the outputs.
 Every section is a frozen dataclass below; its fields are the allowed keys, with their types,
-defaults and ranges. Unknown keys, wrong types and out-of-range values raise
-:class:`ScenarioError` naming the key (``sim.timestep``) and what is allowed.
+defaults and ranges (:mod:`hybrid_transport.scenario_schema`). Unknown keys, wrong types, non-finite
+numbers and out-of-range values raise :class:`ScenarioError` naming the key path
+(``safety_filter.options.max_acceleration[2]``), what was found and what is allowed. Cross-field and
+machine bounds are checked too: threads and environments within this machine
+(:mod:`hybrid_transport.machine_limits`), the goal within the robots' workspace, the command-filter chain
+(even when disabled) with a latency of at most a second and a deadband below the velocity limit, the objects'
+grasp geometry, and a relative ``output.results_dir`` that stays inside the working directory. Controllers'
+options are checked by :func:`controllers.registry.check_controller_section`, which knows the controllers.
 
 Example (see ``scenarios/`` for complete files)::
 
@@ -22,14 +28,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from hybrid_transport.command_filters import CommandFilterChain
+import numpy as np
+
+from hybrid_transport.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
+from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
+from hybrid_transport.scenario_schema import ScenarioError, bounded, check_table, convert, parse_table
 
 if TYPE_CHECKING:
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
@@ -37,12 +46,8 @@ if TYPE_CHECKING:
 SEEN_SHAPES = ("bar", "cylinder", "board")
 
 
-class ScenarioError(ValueError):
-    """A scenario file is malformed; the message names the key and what is allowed."""
-
-
-def _range(lo: float, hi: float, *, lo_open: bool = False) -> dict:
-    return {"range": (lo, hi, lo_open)}
+#: field metadata of an allowed range, ``_range(lo, hi, lo_open=False)`` (see scenario_schema.bounded)
+_range = bounded
 
 
 @dataclass(frozen=True)
@@ -52,7 +57,8 @@ class ObjectsSection:
     names: tuple[str, ...] = SEEN_SHAPES
     #: shapes of the privileged one-hot (the training shapes); an object outside it gets an all-zero one-hot
     one_hot_shapes: tuple[str, ...] = SEEN_SHAPES
-    #: inline catalog entries, same format as ``models/objects.toml`` tables
+    #: inline catalog entries, same format as ``models/objects.toml`` tables; an entry named like a catalog
+    #: object replaces it only with ``override = true`` in the entry
     inline: dict = field(default_factory=dict)
     #: another catalog file (default: the shipped models/objects.toml)
     catalog: str = ""
@@ -122,8 +128,21 @@ class SafetyFilterSection:
     #: distance (m or rad) the filter keeps the joints' commanded motion from their limits, so that the
     #: servos' overshoot (measured up to 0.01 rad at full speed) stays inside the limits
     position_margin: float = field(default=0.02, metadata=_range(0.0, 0.2))
-    #: further SafetyFilterConfig fields (twist_weight, joint_weight, max_acceleration, position_gain, ...)
+    #: further SafetyFilterConfig fields, those of SAFETY_FILTER_OPTIONS
     options: dict = field(default_factory=dict)
+
+
+#: the SafetyFilterConfig fields ``safety_filter.options`` may set and their allowed values; the types are the
+#: config's own annotations. A new option is one line.
+SAFETY_FILTER_OPTIONS = {
+    "twist_weight": _range(0.0, math.inf, length=6),
+    "joint_weight": _range(0.0, math.inf, lo_open=True, length=5),
+    "max_acceleration": _range(0.0, math.inf, lo_open=True, length=5),
+    "acceleration_yields": {},
+    "position_gain": _range(0.0, 1.0, lo_open=True),
+    "position_margin": _range(0.0, 0.2),
+    "intervention_tol": _range(0.0, 1.0),
+}
 
 
 @dataclass(frozen=True)
@@ -150,12 +169,13 @@ class ControllerSection:
 
 @dataclass(frozen=True)
 class EvaluationSection:
-    trials: int = field(default=10, metadata=_range(1, 1_000_000))
+    trials: int = field(default=10, metadata=_range(1, MAX_TRIALS))
     seed: int = field(default=1000, metadata=_range(0, 2**31 - 1))
 
 
 @dataclass(frozen=True)
 class OutputSection:
+    #: relative to the working directory and inside it; a path elsewhere must be absolute
     results_dir: str = "results"
     video: bool = False
     video_episodes: int = field(default=1, metadata=_range(0, 100))
@@ -207,85 +227,6 @@ class Scenario:
         return dataclasses.replace(self, **sections)
 
 
-def _describe(annotation: Any) -> str:
-    origin = typing.get_origin(annotation)
-    if origin is tuple:
-        args = typing.get_args(annotation)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list of {_describe(args[0])}"
-        return f"a list of {len(args)} {_describe(args[0])}s"
-    return {float: "number", int: "integer", bool: "boolean", str: "string", dict: "table"}.get(
-        annotation, str(annotation)
-    )
-
-
-def _convert(value: Any, annotation: Any, key: str) -> Any:
-    origin = typing.get_origin(annotation)
-    wrong = ScenarioError(f"scenario key '{key}' must be {_describe(annotation)}, got {value!r}")
-    if annotation is bool:
-        if not isinstance(value, bool):
-            raise wrong
-        return value
-    if annotation is int:
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise wrong
-        return value
-    if annotation is float:
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-            raise wrong
-        return float(value)
-    if annotation is str:
-        if not isinstance(value, str):
-            raise wrong
-        return value
-    if annotation is dict:
-        if not isinstance(value, dict):
-            raise wrong
-        return value
-    if origin is tuple:
-        args = typing.get_args(annotation)
-        if not isinstance(value, list):
-            raise wrong
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(v, args[0], f"{key}[{k}]") for k, v in enumerate(value))
-        if len(value) != len(args):
-            raise wrong
-        return tuple(_convert(v, a, f"{key}[{k}]") for k, (v, a) in enumerate(zip(value, args)))
-    raise TypeError(f"unsupported scenario annotation {annotation!r}")
-
-
-def _check_range(value: Any, bounds: tuple, key: str) -> None:
-    lo, hi, lo_open = bounds
-    values = value if isinstance(value, tuple) else (value,)
-    for v in values:
-        below = v <= lo if lo_open else v < lo
-        if below or v > hi:
-            interval = f"{'(' if lo_open else '['}{lo}, {hi}]"
-            raise ScenarioError(f"scenario key '{key}' = {value!r} is out of range: allowed {interval}")
-    if isinstance(value, tuple) and len(value) == 2 and value[0] > value[1]:
-        raise ScenarioError(f"scenario key '{key}' = {list(value)} must have low <= high")
-
-
-def _build_section(cls: type, table: Any, path: str) -> Any:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"scenario key '{path}' must be a table, got {table!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(table) - set(fields))
-    if unknown:
-        raise ScenarioError(
-            f"unknown scenario key '{path}.{unknown[0]}'; allowed in [{path}]: {', '.join(sorted(fields))}"
-        )
-    values = {}
-    for name, value in table.items():
-        key = f"{path}.{name}"
-        converted = _convert(value, hints[name], key)
-        if "range" in fields[name].metadata:
-            _check_range(converted, fields[name].metadata["range"], key)
-        values[name] = converted
-    return cls(**values)
-
-
 _SECTIONS = {
     "objects": ObjectsSection,
     "randomization": RandomizationSection,
@@ -312,10 +253,10 @@ def parse_scenario(document: dict[str, Any], source: str = "<memory>") -> Scenar
     values: dict[str, Any] = {}
     for name, kind in _TOP_LEVEL.items():
         if name in document:
-            values[name] = _convert(document[name], kind, name)
+            values[name] = convert(document[name], kind, name)
     for name, cls in _SECTIONS.items():
         if name in document:
-            values[name] = _build_section(cls, document[name], name)
+            values[name] = parse_table(cls, document[name], name)
     scenario = Scenario(**values, source=source)
     return _resolve(scenario)
 
@@ -324,12 +265,10 @@ def _resolve(scenario: Scenario) -> Scenario:
     """Cross-field checks and the object catalog (shipped plus inline entries)."""
     try:
         catalog = load_catalog(scenario.objects.catalog or None)
-        for name, entry in scenario.objects.inline.items():
-            catalog[name] = parse_object(name, entry)
-    except CatalogError as error:
-        raise ScenarioError(f"scenario objects: {error}") from error
-    except FileNotFoundError as error:
+    except (CatalogError, FileNotFoundError) as error:
         raise ScenarioError(f"scenario key 'objects.catalog': {error}") from error
+    for name, entry in scenario.objects.inline.items():
+        catalog[name] = _inline_object(name, entry, catalog)
     if not scenario.objects.names:
         raise ScenarioError("scenario key 'objects.names' must list at least one object")
     for key in ("names", "one_hot_shapes"):
@@ -345,27 +284,148 @@ def _resolve(scenario: Scenario) -> Scenario:
             f"scenario key 'sim.control_period' = {sim.control_period} must be a whole multiple of "
             f"'sim.timestep' = {sim.timestep}"
         )
+    _check_machine(sim)
     if scenario.safety_filter.solver not in SAFETY_SOLVERS:
         raise ScenarioError(
             f"scenario key 'safety_filter.solver' = {scenario.safety_filter.solver!r}; allowed: {', '.join(SAFETY_SOLVERS)}"
         )
+    from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
+
+    check_table(SafetyFilterConfig, scenario.safety_filter.options, "safety_filter.options", bounds=SAFETY_FILTER_OPTIONS)
     try:
         scenario.safety_filter_config()
     except (TypeError, ValueError) as error:
         raise ScenarioError(f"scenario key 'safety_filter.options': {error}") from error
-    if scenario.command_filters.enabled:
-        try:
-            CommandFilterChain.from_config(scenario.command_filters.chain, dt=sim.control_period)
-        except ValueError as error:
-            raise ScenarioError(f"scenario key 'command_filters.chain': {error}") from error
-    goal_z = scenario.task.goal[2]
-    if not 0.0 < goal_z <= 1.2:
-        raise ScenarioError(f"scenario key 'task.goal' height {goal_z} is out of reach: allowed (0, 1.2] m")
+    _check_command_filters(scenario.command_filters.chain, sim.control_period)
+    _check_goal(scenario)
+    _check_results_dir(scenario.output.results_dir, "output.results_dir")
     return dataclasses.replace(scenario, catalog=catalog)
 
 
+def _inline_object(name: str, entry: Any, catalog: dict[str, ObjectSpec]) -> ObjectSpec:
+    """The inline object ``name``; one named like a catalog object needs ``override = true``."""
+    key = f"objects.inline.{name}"
+    if not isinstance(entry, dict):
+        raise ScenarioError(f"scenario key '{key}' must be a table, got {entry!r}")
+    entry = dict(entry)
+    override = entry.pop("override", False)
+    if not isinstance(override, bool):
+        raise ScenarioError(f"scenario key '{key}.override' must be a boolean, got {override!r}")
+    if name in catalog and not override:
+        raise ScenarioError(
+            f"scenario key '{key}' shadows the catalog object '{name}': allowed only with '{key}.override = true'"
+        )
+    if override and name not in catalog:
+        raise ScenarioError(f"scenario key '{key}.override' = true, but the catalog has no object '{name}' to override")
+    try:
+        return parse_object(name, entry)
+    except CatalogError as error:
+        raise ScenarioError(f"scenario key '{key}': {error}") from error
+
+
+def _check_machine(sim: SimSection) -> None:
+    """Threads and parallel environments within this machine (see hybrid_transport.machine_limits)."""
+    cpus = cpu_count()
+    if sim.threads > cpus:
+        raise ScenarioError(
+            f"scenario key 'sim.threads' = {sim.threads} is more than this machine's {cpus} CPUs: allowed [1, {cpus}]"
+        )
+    if sim.num_envs > max_envs():
+        raise ScenarioError(
+            f"scenario key 'sim.num_envs' = {sim.num_envs} is more than this machine steps at a useful rate: "
+            f"allowed [1, {max_envs()}] ({ENVS_PER_CPU} per CPU, {cpus} CPUs)"
+        )
+
+
+#: the longest command latency a chain may model (s): a robot a second behind its controller is broken
+MAX_LATENCY_S = 1.0
+
+
+def _check_command_filters(chain: dict, dt: float) -> None:
+    """The command-filter chain, enabled or not: its own checks, a latency of at most MAX_LATENCY_S and a
+    deadband below the velocity limit of each component (the saturation's, else the actuators')."""
+    from hybrid_transport.env import VELOCITY_SCALE
+
+    key = "command_filters.chain"
+    try:
+        CommandFilterChain.from_config(chain, dt=dt)
+    except ValueError as error:
+        raise ScenarioError(f"scenario key '{key}': {error}") from error
+    steps = chain.get("latency", {}).get("latency_steps", 0)
+    if steps * dt > MAX_LATENCY_S:
+        raise ScenarioError(
+            f"scenario key '{key}.latency.latency_steps' = {steps} is {steps * dt:g} s at the {dt} s control "
+            f"period: allowed [0, {int(round(MAX_LATENCY_S / dt))}] ({MAX_LATENCY_S:g} s)"
+        )
+    if "deadband" not in chain:
+        return
+    components = list(chain.get("components", DEFAULT_COMPONENTS))
+    limit = np.array([VELOCITY_SCALE[c] if c < len(VELOCITY_SCALE) else math.inf for c in components])
+    if "saturation" in chain:
+        saturation = chain["saturation"]
+        upper = np.broadcast_to(np.asarray(saturation["max_velocity"], dtype=float), limit.shape)
+        lower = np.broadcast_to(np.asarray(saturation.get("min_velocity", -upper), dtype=float), limit.shape)
+        limit = np.minimum(limit, np.minimum(upper, -lower))
+    raw = chain["deadband"]["deadband"]
+    band = np.broadcast_to(np.asarray(raw, dtype=float), limit.shape)
+    for k in np.flatnonzero(band >= limit):
+        where = f"{key}.deadband.deadband" + (f"[{k}]" if isinstance(raw, list) else "")
+        raise ScenarioError(
+            f"scenario key '{where}' = {band[k]:g} would hold action component {components[k]} still: allowed "
+            f"[0, {limit[k]:g}), below its velocity limit"
+        )
+
+
+#: radius of a robot's base (m, models/hsr/hsr.xml ``base_body``)
+BASE_RADIUS = 0.215
+
+
+def _check_goal(scenario: Scenario) -> None:
+    """The goal within the robots' workspace: height the arms reach, both bases on the floor, above the table."""
+    from hybrid_transport.scene import FLOOR_HALF_SIZE, SceneConfig
+
+    x, y, z = scenario.task.goal
+    if not 0.0 < z <= 1.2:
+        raise ScenarioError(f"scenario key 'task.goal[2]' = {z} is out of the arms' reach: allowed (0, 1.2] m")
+    reach_x = FLOOR_HALF_SIZE - BASE_RADIUS - scenario.robots.standoff
+    reach_y = FLOOR_HALF_SIZE - BASE_RADIUS
+    if abs(x) > reach_x:
+        raise ScenarioError(
+            f"scenario key 'task.goal[0]' = {x} would put a robot's base off the floor: allowed [{-reach_x:g}, "
+            f"{reach_x:g}] m with robots.standoff = {scenario.robots.standoff}"
+        )
+    if abs(y) > reach_y:
+        raise ScenarioError(
+            f"scenario key 'task.goal[1]' = {y} would put the robots' bases off the floor: allowed "
+            f"[{-reach_y:g}, {reach_y:g}] m"
+        )
+    half_x, half_y = (size / 2 for size in SceneConfig.table_size)
+    table_top = scenario.randomization.table_height[1]
+    if abs(x) <= half_x and abs(y) <= half_y and z <= table_top:
+        raise ScenarioError(
+            f"scenario key 'task.goal[2]' = {z} is inside the table (top up to {table_top} m, "
+            f"randomization.table_height): allowed ({table_top}, 1.2] m above the table"
+        )
+
+
+def _check_results_dir(value: str, key: str) -> None:
+    """A relative results directory must stay inside the working directory; elsewhere, say so absolutely."""
+    path = Path(value)
+    if not value.strip():
+        raise ScenarioError(f"scenario key '{key}' is empty: allowed a directory path")
+    if path.is_absolute():
+        return
+    cwd = Path.cwd().resolve()
+    resolved = (cwd / path).resolve()
+    if not resolved.is_relative_to(cwd):
+        raise ScenarioError(
+            f"scenario key '{key}' = {value!r} leaves the working directory {cwd} (to {resolved}): allowed a "
+            "relative path inside it, or an absolute path to write elsewhere"
+        )
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file."""
+    """Read and validate a scenario TOML file; an error's message starts with the file's path."""
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"scenario file {path} does not exist")
@@ -373,5 +433,8 @@ def load_scenario(path: str | Path) -> Scenario:
         try:
             document = tomllib.load(handle)
         except tomllib.TOMLDecodeError as error:
-            raise ScenarioError(f"scenario {path}: not valid TOML: {error}") from error
-    return parse_scenario(document, source=str(path))
+            raise ScenarioError(f"{path}: not valid TOML: {error}") from error
+    try:
+        return parse_scenario(document, source=str(path))
+    except ScenarioError as error:
+        raise ScenarioError(f"{path}: {error}") from error

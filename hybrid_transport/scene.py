@@ -64,6 +64,8 @@ HOME_QPOS = np.array([0.0, 0.0, 0.0, 0.45, -1.3, -math.pi + 1.3, 0.06, 0.06])
 
 OBJECT_ACTIVE_RGBA = np.array([0.85, 0.45, 0.15, 1.0])
 _OBJECT_CONTACT_BIT = 1  # objects, table and floor collide with everything on bit 0
+#: half the side of the square floor the robots drive on (m)
+FLOOR_HALF_SIZE = 4.0
 _HIDDEN_GROUP = 4
 
 
@@ -295,7 +297,7 @@ def _add_environment(spec: mujoco.MjSpec, config: SceneConfig, table_half_height
     floor = world.add_geom()
     floor.name = "floor"
     floor.type = mujoco.mjtGeom.mjGEOM_PLANE
-    floor.size = (4.0, 4.0, 0.05)
+    floor.size = (FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, 0.05)
     floor.rgba = (0.55, 0.6, 0.65, 1.0)
     light = world.add_light()
     light.pos = (0.0, -1.0, 3.0)

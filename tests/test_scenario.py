@@ -46,7 +46,7 @@ def _quickstart() -> dict:
         (lambda d: d["sim"].update(control_period=0.0123), "'sim.control_period'"),
         (lambda d: d["objects"].update(names=["bar", "teapot"]), "teapot"),
         (lambda d: d.setdefault("randomization", {}).update(mass=[1.0, 0.2]), "'randomization.mass'"),
-        (lambda d: d.setdefault("randomization", {}).update(friction=[0.5, 5.0]), "'randomization.friction'"),
+        (lambda d: d.setdefault("randomization", {}).update(friction=[0.5, 5.0]), "'randomization.friction[1]'"),
         (lambda d: d["safety_filter"].update(solver="cplex"), "'safety_filter.solver'"),
         (lambda d: d["safety_filter"].update(enabled="yes"), "'safety_filter.enabled'"),
         (lambda d: d["command_filters"]["chain"]["accel"].update(max_accel=-1.0), "'command_filters.chain'"),

@@ -1,0 +1,180 @@
+"""Typed, bounded tables of a scenario file: a frozen dataclass declares the keys a table may hold.
+
+A field's annotation is its type: ``float`` (a finite number), ``int``, ``bool``, ``str``, ``dict``,
+``tuple[float, ...]`` (a list), ``tuple[float, float]`` (a list of exactly that length) or a union such as
+``float | tuple[float, ...]``. :func:`bounded` metadata adds an allowed range for every number in the value
+(each entry of a list) and, for a list, its length::
+
+    @dataclass(frozen=True)
+    class RandomOptions:
+        smoothing: float = field(default=0.2, metadata=bounded(0.0, 1.0, lo_open=True))
+        seed: int = field(default=0, metadata=bounded(0, 2**32 - 1))
+
+:func:`parse_table` checks a TOML table against such a dataclass and builds it; :func:`check_table` only
+checks. Both refuse unknown keys, wrong types, non-finite numbers, wrong lengths and values out of range with
+a :class:`ScenarioError` naming the key path (``safety_filter.options.max_acceleration[2]``), what was found
+and what is allowed. A new key is one annotated field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from typing import Any
+
+
+class InputError(ValueError):
+    """Something a run reads (a scenario, a catalog, a command-line value) is malformed.
+
+    The message is one line: the key or option, what was found and what is allowed. The command line prints
+    it and exits with status 2 before anything runs.
+    """
+
+
+class ScenarioError(InputError):
+    """A scenario file is malformed; the message names the key and what is allowed."""
+
+
+def bounded(
+    lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False, length: int | None = None
+) -> dict:
+    """Field metadata: every number of the value lies in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``).
+
+    ``length`` fixes the number of entries of a list-valued field (``tuple[float, ...]``).
+    """
+    metadata: dict[str, Any] = {"range": (lo, hi, lo_open)}
+    if length is not None:
+        metadata["length"] = length
+    return metadata
+
+
+def interval(bounds: tuple[float, float, bool]) -> str:
+    """``(0, 1]``-style text of a :func:`bounded` range."""
+    lo, hi, lo_open = bounds
+    return f"{'(' if lo_open else '['}{_number(lo)}, {_number(hi)}]"
+
+
+def _number(value: float) -> str:
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return repr(value)
+
+
+def describe(annotation: Any) -> str:
+    """The allowed type in words (``a list of number``, ``number or a list of number``)."""
+    origin = typing.get_origin(annotation)
+    if origin is tuple:
+        args = typing.get_args(annotation)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return f"a list of {describe(args[0])}"
+        return f"a list of {len(args)} {describe(args[0])}s"
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(describe(arg) for arg in typing.get_args(annotation))
+    return {float: "number", int: "integer", bool: "boolean", str: "string", dict: "table"}.get(
+        annotation, str(annotation)
+    )
+
+
+def convert(value: Any, annotation: Any, key: str) -> Any:
+    """``value`` as the type ``annotation`` (a list becomes a tuple), or ScenarioError naming ``key``."""
+    origin = typing.get_origin(annotation)
+    wrong = ScenarioError(f"scenario key '{key}' must be {describe(annotation)}, got {value!r}")
+    if origin in (typing.Union, types.UnionType):
+        for alternative in typing.get_args(annotation):
+            if _matches_shape(value, alternative):
+                return convert(value, alternative, key)
+        raise wrong
+    if annotation is bool:
+        if not isinstance(value, bool):
+            raise wrong
+        return value
+    if annotation is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise wrong
+        return value
+    if annotation is float:
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise wrong
+        if not math.isfinite(value):
+            raise ScenarioError(f"scenario key '{key}' must be a finite number, got {value!r}")
+        return float(value)
+    if annotation in (str, dict):
+        if not isinstance(value, annotation):
+            raise wrong
+        return value
+    if origin is tuple:
+        args = typing.get_args(annotation)
+        if not isinstance(value, list):
+            raise wrong
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(convert(v, args[0], f"{key}[{k}]") for k, v in enumerate(value))
+        if len(value) != len(args):
+            raise ScenarioError(
+                f"scenario key '{key}' must be {describe(annotation)}, got {len(value)} entries: {value!r}"
+            )
+        return tuple(convert(v, a, f"{key}[{k}]") for k, (v, a) in enumerate(zip(value, args)))
+    raise TypeError(f"unsupported scenario annotation {annotation!r}")
+
+
+def _matches_shape(value: Any, annotation: Any) -> bool:
+    """Whether ``value`` is the kind of thing ``annotation`` describes (a list for a tuple, a number...)."""
+    if typing.get_origin(annotation) is tuple:
+        return isinstance(value, list)
+    if annotation is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, annotation)
+
+
+def check_bounds(value: Any, metadata: typing.Mapping[str, Any], key: str) -> None:
+    """Refuse ``value`` (a converted field value) outside its :func:`bounded` metadata, naming ``key``."""
+    if "length" in metadata and isinstance(value, tuple) and len(value) != metadata["length"]:
+        raise ScenarioError(
+            f"scenario key '{key}' = {list(value)} has {len(value)} entries: allowed exactly {metadata['length']}"
+        )
+    if "range" not in metadata:
+        return
+    lo, hi, lo_open = metadata["range"]
+    entries = enumerate(value) if isinstance(value, tuple) else [(None, value)]
+    for index, entry in entries:
+        below = entry <= lo if lo_open else entry < lo
+        if below or entry > hi:
+            where = key if index is None else f"{key}[{index}]"
+            raise ScenarioError(
+                f"scenario key '{where}' = {entry!r} is out of range: allowed {interval(metadata['range'])}"
+            )
+    if isinstance(value, tuple) and len(value) == 2 and "length" not in metadata and value[0] > value[1]:
+        raise ScenarioError(f"scenario key '{key}' = {list(value)} must have low <= high")
+
+
+def check_table(
+    cls: type, table: Any, path: str, *, bounds: typing.Mapping[str, typing.Mapping[str, Any]] | None = None
+) -> dict[str, Any]:
+    """The converted values of ``table`` (only the keys it gives), checked against dataclass ``cls``.
+
+    The allowed keys are ``cls``'s init fields, or only the keys of ``bounds`` when given; ``bounds``
+    then replaces the fields' own metadata (for a dataclass that is not a scenario table itself).
+    """
+    if not isinstance(table, dict):
+        raise ScenarioError(f"scenario key '{path}' must be a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    allowed = {name: fields[name].metadata for name in fields} if bounds is None else dict(bounds)
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ScenarioError(
+            f"unknown scenario key '{path}.{unknown[0]}'; allowed in [{path}]: {', '.join(sorted(allowed)) or 'none'}"
+        )
+    values = {}
+    for name, value in table.items():
+        key = f"{path}.{name}"
+        converted = convert(value, hints[name], key)
+        check_bounds(converted, allowed[name], key)
+        values[name] = converted
+    return values
+
+
+def parse_table(cls: type, table: Any, path: str) -> Any:
+    """An instance of dataclass ``cls`` built from ``table`` after :func:`check_table`."""
+    return cls(**check_table(cls, table, path))
