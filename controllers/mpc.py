@@ -27,6 +27,7 @@ for OSQP on this problem (N = 10, 50 variables, 130 constraints).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -37,38 +38,48 @@ from controllers.transport_plan import PlanFollowingController, PlanFollowingRob
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
 from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
+from hybrid_transport.scenario_schema import bounded, one_of
 
 STATE_JOINTS = ("base_x", "base_y", "arm_lift_joint", "arm_flex_joint", "wrist_flex_joint")
+
+
+@dataclass(frozen=True)
+class MPCOptions:
+    """Options of the ``mpc`` controller (the QP above), as a scenario's ``[controller] options`` gives them."""
+
+    #: periods the QP plans over (50 periods are 250 variables per robot per control step)
+    horizon: int = field(default=10, metadata=bounded(1, 50))
+    position_weight: float = field(default=1.0, metadata=bounded(0.0, math.inf))
+    orientation_weight: float = field(default=0.05, metadata=bounded(0.0, math.inf))
+    effort_weight: float = field(default=1e-4, metadata=bounded(0.0, math.inf))
+    smoothness_weight: float = field(default=1e-3, metadata=bounded(0.0, math.inf))
+    #: per command component: m/s^2 for the base and lift, rad/s^2 for flex and wrist
+    max_acceleration: tuple[float, ...] = field(
+        default=(0.5, 0.5, 0.4, 2.5, 3.0), metadata=bounded(0.0, math.inf, lo_open=True, length=5)
+    )
+    #: distance (m or rad) the plan keeps the arm joints from their limits
+    joint_margin: float = field(default=0.02, metadata=bounded(0.0, 0.2))
+    slack_weight: float = field(default=1e4, metadata=bounded(0.0, math.inf, lo_open=True))
+    respect_joint_limits: bool = True
+    #: CasADi conic solver
+    solver: str = field(default="daqp", metadata=one_of("daqp", "osqp", "qpoases", "proxqp"))
 
 
 class TrackingMPC:
     """The horizon QP above as a CasADi function of (x0, p0, J, u_prev, references)."""
 
-    def __init__(
-        self,
-        robot: RobotModel,
-        dt: float,
-        horizon: int = 10,
-        position_weight: float = 1.0,
-        orientation_weight: float = 0.05,
-        effort_weight: float = 1e-4,
-        smoothness_weight: float = 1e-3,
-        max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0),
-        joint_margin: float = 0.02,
-        slack_weight: float = 1e4,
-        respect_joint_limits: bool = True,
-        solver: str = "daqp",
-    ) -> None:
+    def __init__(self, robot: RobotModel, dt: float, options: MPCOptions = MPCOptions()) -> None:
+        horizon = options.horizon
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         self.horizon = horizon
         self.dt = dt
         joints = [robot.joint_index(name) for name in STATE_JOINTS]
         self.u_max = np.array([robot.v_upper[j] for j in joints])
-        self.a_max = np.asarray(max_acceleration, dtype=float)
-        x_lo = np.array([-np.inf, -np.inf] + [robot.q_lower[j] + joint_margin for j in joints[2:]])
-        x_hi = np.array([np.inf, np.inf] + [robot.q_upper[j] - joint_margin for j in joints[2:]])
-        if not respect_joint_limits:  # rely on the safety filter for them, as a learned policy does
+        self.a_max = np.asarray(options.max_acceleration, dtype=float)
+        x_lo = np.array([-np.inf, -np.inf] + [robot.q_lower[j] + options.joint_margin for j in joints[2:]])
+        x_hi = np.array([np.inf, np.inf] + [robot.q_upper[j] - options.joint_margin for j in joints[2:]])
+        if not options.respect_joint_limits:  # rely on the safety filter for them, as a learned policy does
             x_lo[2:], x_hi[2:] = -1e3, 1e3
         self.x_lo, self.x_hi = x_lo, x_hi
 
@@ -87,23 +98,23 @@ class TrackingMPC:
             uk = u[:, k]
             x = x + uk * dt
             p = p0 + jac @ (x - x0)
-            cost += position_weight * ca.sumsqr(p - ref[:, k])
-            cost += orientation_weight * (x[3] + x[4] + math.pi) ** 2
-            cost += effort_weight * ca.sumsqr(uk) + smoothness_weight * ca.sumsqr(uk - previous)
+            cost += options.position_weight * ca.sumsqr(p - ref[:, k])
+            cost += options.orientation_weight * (x[3] + x[4] + math.pi) ** 2
+            cost += options.effort_weight * ca.sumsqr(uk) + options.smoothness_weight * ca.sumsqr(uk - previous)
             opti.subject_to(opti.bounded(-self.u_max, uk, self.u_max))
             opti.subject_to(opti.bounded(-self.a_max * dt, uk - previous, self.a_max * dt))
             opti.subject_to(opti.bounded(x_lo[2:] - slack[:, k], x[2:], x_hi[2:] + slack[:, k]))
             opti.subject_to(slack[:, k] >= 0)
             # An exact (L1) penalty plus a quadratic one: no slack is used unless the limits cannot hold.
-            cost += slack_weight * (ca.sum1(slack[:, k]) + ca.sumsqr(slack[:, k]))
+            cost += options.slack_weight * (ca.sum1(slack[:, k]) + ca.sumsqr(slack[:, k]))
             previous = uk
         opti.minimize(cost)
-        options: dict = {"error_on_fail": False, "print_time": False}
-        if solver == "osqp":
-            options["osqp"] = {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polishing": False}
-        elif solver == "qpoases":
-            options["printLevel"] = "none"
-        opti.solver(solver, options)
+        plugin_options: dict = {"error_on_fail": False, "print_time": False}
+        if options.solver == "osqp":
+            plugin_options["osqp"] = {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polishing": False}
+        elif options.solver == "qpoases":
+            plugin_options["printLevel"] = "none"
+        opti.solver(options.solver, plugin_options)
         self._solve = opti.to_function("mpc", [x0, p0, jac, u_prev, ref], [u])
         self.last_plan: np.ndarray | None = None
 
@@ -151,13 +162,15 @@ class MPCRobot(PlanFollowingRobot):
 
 
 class MPCController(PlanFollowingController):
-    """CasADi MPC tracking for both robots of every environment (one compiled QP shared by all)."""
+    """CasADi MPC tracking for both robots of every environment (one compiled QP shared by all);
+    ``options`` are :class:`MPCOptions`."""
 
     name = "mpc"
+    Options = MPCOptions
 
-    def __init__(self, dt: float, plan: PlanParameters | None = None, **mpc_options) -> None:
+    def __init__(self, dt: float, plan: PlanParameters | None = None, **options) -> None:
         super().__init__(dt, plan)
-        self.mpc = TrackingMPC(self.robot_model, dt, **mpc_options)
+        self.mpc = TrackingMPC(self.robot_model, dt, MPCOptions(**options))
 
     def make_robot_controller(self, agent: int) -> RobotController:
         return MPCRobot(self.robot_model, self.dt, self.plan, self.mpc)

@@ -9,48 +9,68 @@
 ``policy``
     a trained policy; option ``checkpoint`` names its file (:mod:`learning.policy_controller`).
 
-Options come from the scenario's ``[controller] options`` table and are passed to the constructor.
+Every controller class declares its options as a frozen dataclass, its ``Options`` (``ScriptedOptions``,
+``MPCOptions``, ...: types, defaults and allowed values, see :mod:`hybrid_transport.scenario_schema`), and
+builds itself with ``from_scenario(scenario, options)``. The scenario's ``[controller] options`` and
+``options_for`` tables are checked against them before anything runs (:func:`check_controller_section`);
+a new controller is one line in :data:`CONTROLLERS`.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
+from typing import Any
 
 from controllers.base import Controller
-from hybrid_transport.scenario import Scenario
+from hybrid_transport.scenario import ControllerSection, Scenario
+from hybrid_transport.scenario_schema import InputError, ScenarioError, parse_table
 
-CONTROLLERS = ("scripted", "mpc", "random", "policy")
+#: controller name -> ``module:class``; a module is imported only when its controller is asked for
+CONTROLLERS = {
+    "scripted": "controllers.scripted:ScriptedController",
+    "mpc": "controllers.mpc:MPCController",
+    "random": "controllers.random_policy:RandomController",
+    "policy": "learning.policy_controller:PolicyController",
+}
+
+
+def controller_class(name: str, key: str = "controller.name") -> type:
+    """The class of controller ``name``; ScenarioError naming ``key`` if there is none."""
+    if name not in CONTROLLERS:
+        raise ScenarioError(f"scenario key '{key}' = {name!r} is not a controller: allowed {', '.join(CONTROLLERS)}")
+    module, class_name = CONTROLLERS[name].split(":")
+    return getattr(importlib.import_module(module), class_name)
+
+
+def check_options(name: str, options: dict, key: str) -> Any:
+    """``options`` of controller ``name`` as its validated ``Options``; ScenarioError naming the key path."""
+    return parse_table(controller_class(name, key).Options, options, key)
+
+
+def check_controller_section(section: ControllerSection) -> None:
+    """The scenario's controller name and options, and every ``options_for`` entry's name and options."""
+    controller_class(section.name)
+    check_options(section.name, section.options, "controller.options")
+    for name, options in section.options_for.items():
+        key = f"controller.options_for.{name}"
+        controller_class(name, key)
+        check_options(name, options, key)
 
 
 def controller_factory(name: str, scenario: Scenario, options: dict | None = None) -> Callable[[], Controller]:
     """A zero-argument constructor of a fresh controller ``name`` for ``scenario``.
 
-    Raises ValueError for an unknown name or options the controller does not take.
+    ``options`` default to the scenario's for ``name`` (:meth:`ControllerSection.options_of`). The controller
+    is built once here, so that an unknown name, a bad option or a missing or mismatched checkpoint raises
+    :class:`InputError` before anything runs.
     """
-    options = dict(scenario.controller.options if options is None else options)
-    dt = scenario.sim.control_period
-    if name == "scripted":
-        from controllers.scripted import ScriptedController
-
-        make = lambda: ScriptedController(dt, **options)  # noqa: E731
-    elif name == "mpc":
-        from controllers.mpc import MPCController
-
-        make = lambda: MPCController(dt, **options)  # noqa: E731
-    elif name == "random":
-        from controllers.random_policy import RandomController
-
-        make = lambda: RandomController(**options)  # noqa: E731
-    elif name == "policy":
-        if "checkpoint" not in options:
-            raise ValueError("controller 'policy' needs the option 'checkpoint' (path to a trained policy)")
-        from learning.policy_controller import PolicyController
-
-        make = lambda: PolicyController.from_checkpoint(scenario=scenario, **options)  # noqa: E731
-    else:
-        raise ValueError(f"unknown controller {name!r}; available: {', '.join(CONTROLLERS)}")
+    key = scenario.controller.options_key(name)
+    cls = controller_class(name, "controller")
+    parsed = check_options(name, scenario.controller.options_of(name) if options is None else options, key)
+    make = lambda: cls.from_scenario(scenario, parsed)  # noqa: E731
     try:
-        make()  # construct once now, so bad options fail before anything runs
-    except TypeError as error:
-        raise ValueError(f"controller {name!r}: bad options {sorted(options)}: {error}") from error
+        make()
+    except (ValueError, OSError, RuntimeError) as error:
+        raise InputError(f"controller {name!r} ({key}): {error}") from error
     return make

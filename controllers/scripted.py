@@ -9,6 +9,9 @@ up the long motions, and the joint position, velocity and acceleration limits. T
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, field
+
 import numpy as np
 import pinocchio as pin
 
@@ -27,7 +30,9 @@ from hybrid_transport.kinematics import (
     QPStatus,
     RobotModel,
 )
+from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import EE_FRAME
+from hybrid_transport.scenario_schema import bounded, one_of
 from hybrid_transport.scene import HOME_QPOS
 
 #: arm_flex angle the posture task pulls towards (arm near horizontal, good reach and lift range)
@@ -38,6 +43,22 @@ def hand_down_rotation(robot: RobotModel) -> np.ndarray:
     """End-effector orientation with the hand pointing straight down (the home pose's)."""
     robot.update(HOME_QPOS)
     return robot.frame_placement(robot.frame_id(EE_FRAME)).rotation.copy()
+
+
+@dataclass(frozen=True)
+class ScriptedOptions:
+    """Options of the ``scripted`` controller, as a scenario's ``[controller] options`` gives them."""
+
+    #: share of the pose error the IK closes per control period (above 1 it overshoots)
+    gain: float = field(default=0.12, metadata=bounded(0.0, 1.0, lo_open=True))
+    orientation_weight: float = field(default=0.3, metadata=bounded(0.0, math.inf))
+    posture_weight: float = field(default=1e-3, metadata=bounded(0.0, math.inf))
+    #: per command component: m/s^2 for the base and lift, rad/s^2 for flex and wrist
+    max_acceleration: tuple[float, ...] = field(
+        default=(0.5, 0.5, 0.4, 2.5, 3.0), metadata=bounded(0.0, math.inf, lo_open=True, length=5)
+    )
+    respect_joint_limits: bool = True
+    solver: str = field(default=DEFAULT_SOLVER, metadata=one_of(*SOLVERS))
 
 
 class ScriptedRobot(PlanFollowingRobot):
@@ -52,36 +73,25 @@ class ScriptedRobot(PlanFollowingRobot):
     (velocity feedforward) while orientation errors are still corrected gently.
     """
 
-    def __init__(
-        self,
-        robot: RobotModel,
-        dt: float,
-        plan: PlanParameters,
-        *,
-        gain: float = 0.12,
-        orientation_weight: float = 0.3,
-        posture_weight: float = 1e-3,
-        max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0),
-        respect_joint_limits: bool = True,
-        solver: str | None = None,
-    ) -> None:
+    def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, options: ScriptedOptions) -> None:
         super().__init__(robot, plan, dt)
-        self.gain = gain
+        self.gain = options.gain
         self.command = BaseFrameCommand(robot)
-        self.pose_task = FramePoseTask(robot, EE_FRAME, position_weight=1.0, orientation_weight=orientation_weight, gain=gain)
+        self.pose_task = FramePoseTask(
+            robot, EE_FRAME, position_weight=1.0, orientation_weight=options.orientation_weight, gain=options.gain
+        )
         posture_weights = np.zeros(robot.nv)
-        posture_weights[robot.joint_index("arm_flex_joint")] = posture_weight
+        posture_weights[robot.joint_index("arm_flex_joint")] = options.posture_weight
         posture_target = HOME_QPOS.copy()
         posture_target[robot.joint_index("arm_flex_joint")] = WORKING_ARM_FLEX
         posture = PostureTask(robot, weight=posture_weights, gain=0.2, target=posture_target)
         limits = [
             JointVelocityLimit(robot, self.command),
-            AccelerationLimit(self.command, np.asarray(max_acceleration)),
+            AccelerationLimit(self.command, np.asarray(options.max_acceleration)),
         ]
-        if respect_joint_limits:
+        if options.respect_joint_limits:
             limits.insert(0, JointPositionLimit(robot, self.command))
-        kwargs = {} if solver is None else {"solver": solver}
-        self.ik = DifferentialIK(robot, self.command, [self.pose_task, posture], limits, dt, **kwargs)
+        self.ik = DifferentialIK(robot, self.command, [self.pose_task, posture], limits, dt, solver=options.solver)
         self.hand_down = hand_down_rotation(robot)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -102,13 +112,14 @@ class ScriptedRobot(PlanFollowingRobot):
 
 
 class ScriptedController(PlanFollowingController):
-    """Scripted whole-body IK for both robots of every environment."""
+    """Scripted whole-body IK for both robots of every environment; ``options`` are :class:`ScriptedOptions`."""
 
     name = "scripted"
+    Options = ScriptedOptions
 
-    def __init__(self, dt: float, plan: PlanParameters | None = None, **robot_options) -> None:
+    def __init__(self, dt: float, plan: PlanParameters | None = None, **options) -> None:
         super().__init__(dt, plan)
-        self.robot_options = robot_options
+        self.options = ScriptedOptions(**options)
 
     def make_robot_controller(self, agent: int) -> RobotController:
-        return ScriptedRobot(self.robot_model, self.dt, self.plan, **self.robot_options)
+        return ScriptedRobot(self.robot_model, self.dt, self.plan, self.options)

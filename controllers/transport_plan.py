@@ -19,13 +19,18 @@ the long axis. The controllers get no catalog knowledge of the object.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from controllers.base import DecentralizedController, RobotController
 from controllers.local_view import LocalView
 from hybrid_transport.kinematics import RobotModel
+
+if TYPE_CHECKING:
+    from hybrid_transport.scenario import Scenario
 
 PHASES = ("approach", "descend", "close", "carry", "hold")
 
@@ -130,6 +135,11 @@ class PlanFollowingController(DecentralizedController):
         self.dt = dt
         self.plan = plan if plan is not None else PlanParameters()
         self.robot_model = RobotModel()
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, options: Any) -> PlanFollowingController:
+        """The controller at the scenario's control period with validated ``options`` (the class's ``Options``)."""
+        return cls(scenario.sim.control_period, **dataclasses.asdict(options))
 
 
 class PlanFollowingRobot(RobotController):

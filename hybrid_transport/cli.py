@@ -12,6 +12,7 @@ import json
 import sys
 
 from hybrid_transport.benchmarks import BENCHMARKS
+from hybrid_transport.scenario_schema import InputError
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -76,8 +77,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run a subcommand; a bad input (:class:`InputError`) is one line on stderr and exit status 2."""
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        return args.func(args)
+    except InputError as error:
+        print("error: " + " ".join(str(error).split()), file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -4,7 +4,10 @@
 writes ``results.json``, ``results.png`` and, with ``--video`` or ``output.video``, an MP4 of the
 first episode into the scenario's results directory. ``compare SCENARIO --controllers A,B``
 evaluates several controllers on the same paired trials, each with the safety filter on and off.
-Both print a per-object table, or the JSON with ``--json``.
+Both print a per-object table, or the JSON with ``--json``. Before the first episode, everything the
+command reads is checked (the scenario, every controller's options, the command line's values) and the
+results directory is created and probed for writing; a bad input is one line naming the file and key,
+and exit status 2 (:func:`hybrid_transport.cli.main`).
 """
 
 from __future__ import annotations
@@ -13,11 +16,15 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from hybrid_transport.evaluation import evaluate, format_table
+from hybrid_transport.machine_limits import MAX_TRIALS
+from hybrid_transport.output_dir import prepare_output_dir
 from hybrid_transport.plots import plot_results
-from hybrid_transport.scenario import Scenario, ScenarioError, load_scenario
+from hybrid_transport.scenario import Scenario, load_scenario
+from hybrid_transport.scenario_schema import InputError
 
 FILTER_OFF_SUFFIX = " (filter off)"
 
@@ -47,13 +54,16 @@ def _common_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(args: argparse.Namespace) -> Scenario:
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as error:
-        raise SystemExit(f"error: {error}") from error
-    if args.trials is not None and args.trials < 1:
-        raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
+    """The scenario file and the command line's values common to run and compare, all checked."""
+    scenario = load_scenario(args.scenario)
+    check_trials(args.trials)
     return scenario
+
+
+def check_trials(trials: int | None) -> None:
+    """``--trials``, when given, within [1, MAX_TRIALS] (see hybrid_transport.machine_limits)."""
+    if trials is not None and not 1 <= trials <= MAX_TRIALS:
+        raise InputError(f"option '--trials' = {trials}: allowed [1, {MAX_TRIALS}] episodes per object")
 
 
 def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict:
@@ -63,15 +73,38 @@ def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict:
     return options
 
 
-def _evaluate_named(
-    scenario: Scenario, name: str, args: argparse.Namespace, safety_filter: bool | None, video: Path | None
-) -> dict:
-    from controllers.registry import controller_factory
+def _factories(scenario: Scenario, names: list[str], option: str, args: argparse.Namespace) -> dict[str, Callable]:
+    """A checked constructor for every controller the command runs, all built before the first episode."""
+    from controllers.registry import CONTROLLERS, check_controller_section, controller_factory
 
+    for name in names:
+        if name not in CONTROLLERS:
+            raise InputError(f"option '{option}' names {name!r}, not a controller: allowed {', '.join(CONTROLLERS)}")
     try:
-        make = controller_factory(name, scenario, _options(scenario, name, args))
-    except ValueError as error:
-        raise SystemExit(f"error: {error}") from error
+        check_controller_section(scenario.controller)
+        return {name: controller_factory(name, scenario, _options(scenario, name, args)) for name in names}
+    except InputError as error:
+        raise InputError(f"{scenario.source}: {error}") from error
+
+
+def _prepare_output(scenario: Scenario, args: argparse.Namespace) -> Path:
+    """The results directory, created and probed for writing; the run says where it writes."""
+    if args.out:
+        out = prepare_output_dir(args.out, "option '--out'")
+    else:
+        out = prepare_output_dir(scenario.output.results_dir, f"{scenario.source}: scenario key 'output.results_dir'")
+    print(f"writing results to {out}", file=sys.stderr)
+    return out
+
+
+def _evaluate_named(
+    scenario: Scenario,
+    name: str,
+    make: Callable,
+    args: argparse.Namespace,
+    safety_filter: bool | None,
+    video: Path | None,
+) -> dict:
     started = time.perf_counter()
     result = evaluate(
         scenario, make, trials=args.trials, safety_filter=safety_filter, video_path=video, description=name
@@ -96,10 +129,6 @@ def report_results(results: dict, out: Path | None, as_json: bool) -> int:
     return 0
 
 
-def _out_dir(scenario: Scenario, args: argparse.Namespace) -> Path:
-    return Path(args.out or scenario.output.results_dir)
-
-
 def _video_path(scenario: Scenario, args: argparse.Namespace, out: Path, name: str) -> Path | None:
     wanted = args.video or (scenario.output.video and scenario.output.video_episodes > 0)
     return out / f"{name.replace(' ', '_')}_episode.mp4" if wanted else None
@@ -108,9 +137,10 @@ def _video_path(scenario: Scenario, args: argparse.Namespace, out: Path, name: s
 def _cmd_run(args: argparse.Namespace) -> int:
     scenario = _load(args)
     name = args.controller or scenario.controller.name
-    out = _out_dir(scenario, args)
+    make = _factories(scenario, [name], "--controller", args)[name]
+    out = _prepare_output(scenario, args)
     safety = False if args.no_safety_filter else None
-    result = _evaluate_named(scenario, name, args, safety, _video_path(scenario, args, out, name))
+    result = _evaluate_named(scenario, name, make, args, safety, _video_path(scenario, args, out, name))
     return report_results({"scenario": scenario.name, "controllers": {name: result}}, out, args.json)
 
 
@@ -118,11 +148,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     scenario = _load(args)
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     if not names:
-        raise SystemExit("error: --controllers needs at least one name")
-    out = _out_dir(scenario, args)
+        raise InputError(f"option '--controllers' = {args.controllers!r} names no controller: allowed a comma-separated list")
+    factories = _factories(scenario, names, "--controllers", args)
+    out = _prepare_output(scenario, args)
     controllers: dict[str, dict] = {}
-    for name in names:
-        controllers[name] = _evaluate_named(scenario, name, args, True, _video_path(scenario, args, out, name))
+    for name, make in factories.items():
+        video = _video_path(scenario, args, out, name)
+        controllers[name] = _evaluate_named(scenario, name, make, args, True, video)
         if not args.filter_on_only:
-            controllers[name + FILTER_OFF_SUFFIX] = _evaluate_named(scenario, name, args, False, None)
+            controllers[name + FILTER_OFF_SUFFIX] = _evaluate_named(scenario, name, make, args, False, None)
     return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)

@@ -9,7 +9,8 @@ numbers and out-of-range values raise :class:`ScenarioError` naming the key path
 machine bounds are checked too: threads and environments within this machine
 (:mod:`hybrid_transport.machine_limits`), the goal within the robots' workspace, the command-filter chain
 (even when disabled) with a latency of at most a second and a deadband below the velocity limit, the objects'
-grasp geometry, and a relative ``output.results_dir`` that stays inside the working directory. Controllers'
+grasp geometry, and a relative ``output.results_dir`` that stays inside the working directory
+(:mod:`hybrid_transport.output_dir`). Controllers'
 options are checked by :func:`controllers.registry.check_controller_section`, which knows the controllers.
 
 Example (see ``scenarios/`` for complete files)::
@@ -38,7 +39,8 @@ from hybrid_transport.command_filters import DEFAULT_COMPONENTS, CommandFilterCh
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
-from hybrid_transport.scenario_schema import ScenarioError, bounded, check_table, convert, parse_table
+from hybrid_transport.output_dir import resolve_output_dir
+from hybrid_transport.scenario_schema import InputError, ScenarioError, bounded, check_table, convert, parse_table
 
 if TYPE_CHECKING:
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
@@ -165,6 +167,12 @@ class ControllerSection:
         if controller in self.options_for:
             return dict(self.options_for[controller])
         return dict(self.options) if controller == self.name else {}
+
+    def options_key(self, controller: str) -> str:
+        """The key path of the options :meth:`options_of` gives ``controller`` (for error messages)."""
+        if controller in self.options_for:
+            return f"controller.options_for.{controller}"
+        return "controller.options" if controller == self.name else f"controller.options_for.{controller}"
 
 
 @dataclass(frozen=True)
@@ -298,7 +306,10 @@ def _resolve(scenario: Scenario) -> Scenario:
         raise ScenarioError(f"scenario key 'safety_filter.options': {error}") from error
     _check_command_filters(scenario.command_filters.chain, sim.control_period)
     _check_goal(scenario)
-    _check_results_dir(scenario.output.results_dir, "output.results_dir")
+    try:
+        resolve_output_dir(scenario.output.results_dir, "scenario key 'output.results_dir'")
+    except InputError as error:
+        raise ScenarioError(str(error)) from error
     return dataclasses.replace(scenario, catalog=catalog)
 
 
@@ -405,22 +416,6 @@ def _check_goal(scenario: Scenario) -> None:
         raise ScenarioError(
             f"scenario key 'task.goal[2]' = {z} is inside the table (top up to {table_top} m, "
             f"randomization.table_height): allowed ({table_top}, 1.2] m above the table"
-        )
-
-
-def _check_results_dir(value: str, key: str) -> None:
-    """A relative results directory must stay inside the working directory; elsewhere, say so absolutely."""
-    path = Path(value)
-    if not value.strip():
-        raise ScenarioError(f"scenario key '{key}' is empty: allowed a directory path")
-    if path.is_absolute():
-        return
-    cwd = Path.cwd().resolve()
-    resolved = (cwd / path).resolve()
-    if not resolved.is_relative_to(cwd):
-        raise ScenarioError(
-            f"scenario key '{key}' = {value!r} leaves the working directory {cwd} (to {resolved}): allowed a "
-            "relative path inside it, or an absolute path to write elsewhere"
         )
 
 

@@ -3,7 +3,7 @@
 A field's annotation is its type: ``float`` (a finite number), ``int``, ``bool``, ``str``, ``dict``,
 ``tuple[float, ...]`` (a list), ``tuple[float, float]`` (a list of exactly that length) or a union such as
 ``float | tuple[float, ...]``. :func:`bounded` metadata adds an allowed range for every number in the value
-(each entry of a list) and, for a list, its length::
+(each entry of a list) and, for a list, its length; :func:`one_of` lists the allowed values::
 
     @dataclass(frozen=True)
     class RandomOptions:
@@ -48,6 +48,11 @@ def bounded(
     if length is not None:
         metadata["length"] = length
     return metadata
+
+
+def one_of(*choices: Any) -> dict:
+    """Field metadata: the value is one of ``choices``."""
+    return {"choices": choices}
 
 
 def interval(bounds: tuple[float, float, bool]) -> str:
@@ -128,7 +133,10 @@ def _matches_shape(value: Any, annotation: Any) -> bool:
 
 
 def check_bounds(value: Any, metadata: typing.Mapping[str, Any], key: str) -> None:
-    """Refuse ``value`` (a converted field value) outside its :func:`bounded` metadata, naming ``key``."""
+    """Refuse ``value`` (a converted field value) outside its :func:`bounded` or :func:`one_of` metadata."""
+    if "choices" in metadata and value not in metadata["choices"]:
+        allowed = ", ".join(repr(choice) for choice in metadata["choices"])
+        raise ScenarioError(f"scenario key '{key}' = {value!r} is not allowed: allowed {allowed}")
     if "length" in metadata and isinstance(value, tuple) and len(value) != metadata["length"]:
         raise ScenarioError(
             f"scenario key '{key}' = {list(value)} has {len(value)} entries: allowed exactly {metadata['length']}"

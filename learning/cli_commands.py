@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from hybrid_transport.scenario import Scenario, ScenarioError, load_scenario
+from hybrid_transport.scenario import Scenario, load_scenario
 from learning.methods import METHODS
 
 #: torch intra-op threads of the train command. The environment's physics already runs on 2 MuJoCo threads and
@@ -81,10 +81,8 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _scenario(path: str) -> Scenario:
-    try:
-        return load_scenario(path)
-    except ScenarioError as error:
-        raise SystemExit(f"error: {error}") from error
+    """The scenario file, checked (a bad one raises InputError: one line and exit status 2)."""
+    return load_scenario(path)
 
 
 def _settings_overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -147,17 +145,20 @@ def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int |
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from hybrid_transport.output_dir import prepare_output_dir
+    from hybrid_transport.run_commands import check_trials, report_results
+
     scenario = _scenario(args.scenario)
-    if args.trials is not None and args.trials < 1:
-        raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
+    check_trials(args.trials)
+    out = prepare_output_dir(args.out, "option '--out'") if args.out else None
+    if out is not None:
+        print(f"writing results to {out}", file=sys.stderr)
     try:
         results = evaluate_policy(args.checkpoint, scenario, trials=args.trials, name=args.name, seed=args.seed,
                                   safety_filter=False if args.no_safety_filter else None)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error
-    from hybrid_transport.run_commands import report_results
-
-    return report_results(results, Path(args.out) if args.out else None, args.json)
+    return report_results(results, out, args.json)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

@@ -16,6 +16,7 @@ as they are.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,12 +25,27 @@ import torch
 
 from controllers.base import ACT_DIM, NUM_AGENTS, Controller
 from hybrid_transport.scenario import Scenario
+from hybrid_transport.scenario_schema import bounded
 from learning.checkpoints import load_checkpoint, resolve_policy_path
 from learning.methods import METHODS, actor_from_spec
 
 
+@dataclass(frozen=True)
+class PolicyOptions:
+    """Options of the ``policy`` controller, as a scenario's ``[controller] options`` gives them."""
+
+    #: a policy checkpoint (.pt) or a run folder (its policy.pt); required to run the controller
+    checkpoint: str = ""
+    #: seed of the random one-hot given to objects outside the training shapes
+    seed: int = field(default=0, metadata=bounded(0, 2**32 - 1))
+    #: the controller's name in the results (default: the method's label)
+    name: str = ""
+
+
 class PolicyController(Controller):
     """Deterministic execution of a trained actor (see the module doc)."""
+
+    Options = PolicyOptions
 
     def __init__(self, checkpoint: dict[str, Any], *, seed: int = 0, name: str | None = None) -> None:
         for key in ("actor", "actor_spec", "one_hot_shapes", "method", "stage"):
@@ -58,6 +74,14 @@ class PolicyController(Controller):
         if scenario is not None:
             controller.check_scenario(scenario)
         return controller
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, options: PolicyOptions) -> PolicyController:
+        """Load the checkpoint of validated ``options`` and check it against ``scenario``."""
+        if not options.checkpoint:
+            raise ValueError("needs the option 'checkpoint' (path to a trained policy)")
+        return cls.from_checkpoint(checkpoint=options.checkpoint, scenario=scenario, seed=options.seed,
+                                   name=options.name or None)
 
     def check_scenario(self, scenario: Scenario) -> None:
         """ValueError if the policy reads a privileged one-hot over other shapes than the scenario's."""

@@ -36,7 +36,7 @@ def test_mpc_episode_on_a_seen_object_succeeds(seen):
 def test_mpc_plan_respects_its_bounds():
     robot = RobotModel()
     command = BaseFrameCommand(robot)
-    mpc = TrackingMPC(robot, 0.05, horizon=10)
+    mpc = TrackingMPC(robot, 0.05)
     ee = robot.frame_id(EE_FRAME)
     joints = [robot.joint_index(n) for n in STATE_JOINTS]
     rng = np.random.default_rng(4)
@@ -77,9 +77,9 @@ def test_decentralized_controller_sees_only_its_own_observation(seen):
 
 
 def test_registry_refuses_unknown_names_and_options(seen):
-    with pytest.raises(ValueError, match="unknown controller"):
+    with pytest.raises(ValueError, match="'teleop' is not a controller"):
         controller_factory("teleop", seen)
-    with pytest.raises(ValueError, match="bad options"):
+    with pytest.raises(ValueError, match="unknown scenario key 'controller.options_for.random.speed'"):
         controller_factory("random", seen, {"speed": 3})
     with pytest.raises(ValueError, match="checkpoint"):
         controller_factory("policy", seen, {})

@@ -45,13 +45,9 @@ def test_compare_pairs_controllers_and_safety_filter(tmp_path, capsys):
     assert results["controllers"]["random (filter off)"]["limit_violations_per_episode"] > 0.0
 
 
-def test_malformed_scenario_is_refused_before_running(tmp_path):
+def test_malformed_scenario_is_refused_before_running(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text(TINY.read_text().replace("num_envs = 4", "num_envs = -4"))
-    try:
-        main(["run", str(bad), "--out", str(tmp_path / "out")])
-    except SystemExit as error:
-        assert "sim.num_envs" in str(error)
-    else:
-        raise AssertionError("a malformed scenario ran")
+    assert main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    assert "sim.num_envs" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

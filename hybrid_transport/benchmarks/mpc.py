@@ -19,13 +19,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _time_solver(solver: str, horizon: int, solves: int) -> dict:
-    from controllers.mpc import STATE_JOINTS, TrackingMPC
+    from controllers.mpc import STATE_JOINTS, MPCOptions, TrackingMPC
     from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
     from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
 
     robot = RobotModel()
     command = BaseFrameCommand(robot)
-    mpc = TrackingMPC(robot, 0.05, horizon=horizon, solver=solver)
+    mpc = TrackingMPC(robot, 0.05, MPCOptions(horizon=horizon, solver=solver))
     ee = robot.frame_id(EE_FRAME)
     joints = [robot.joint_index(n) for n in STATE_JOINTS]
     rng = np.random.default_rng(0)

@@ -1,0 +1,51 @@
+"""Where a run writes: its results directory, resolved and checked, then created and probed for writing.
+
+A relative path is taken from the working directory and must stay inside it (``results/../../x`` would
+climb out); a path elsewhere must be written absolute, as a deliberate choice. :func:`prepare_output_dir`
+creates the directory and writes and removes a probe file in it, so that a run that cannot write its
+results is refused before its first episode instead of losing them after the last.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from hybrid_transport.scenario_schema import InputError
+
+
+def resolve_output_dir(value: str, label: str) -> Path:
+    """The absolute directory ``value`` names; InputError starting with ``label`` (e.g. ``option '--out'``)."""
+    if not value.strip():
+        raise InputError(f"{label} is empty: allowed a directory path")
+    path = Path(value).expanduser()
+    if path.is_absolute():
+        return Path(os.path.abspath(path))
+    cwd = Path.cwd().resolve()
+    resolved = (cwd / path).resolve()
+    if not resolved.is_relative_to(cwd):
+        raise InputError(
+            f"{label} = {value!r} leaves the working directory {cwd} (to {resolved}): allowed a relative path "
+            "inside it, or an absolute path to write elsewhere"
+        )
+    return resolved
+
+
+def prepare_output_dir(value: str, label: str) -> Path:
+    """:func:`resolve_output_dir`, then create the directory and probe it for writing.
+
+    On failure nothing is left behind (directories this call created are removed) and InputError says why.
+    """
+    path = resolve_output_dir(value, label)
+    missing = [p for p in (path, *path.parents) if not p.exists()]
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as error:
+        for created in missing:  # innermost first
+            if created.is_dir():
+                created.rmdir()
+        raise InputError(f"{label} = {value!r}: cannot write to {path}: {error.strerror or error}") from error
+    return path
