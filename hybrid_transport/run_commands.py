@@ -77,11 +77,14 @@ def _factories(scenario: Scenario, names: list[str], option: str, args: argparse
     """A checked constructor for every controller the command runs, all built before the first episode."""
     from controllers.registry import CONTROLLERS, check_controller_section, controller_factory
 
+    try:
+        check_controller_section(scenario.controller)
+    except InputError as error:
+        raise InputError(f"{scenario.source}: {error}") from error
     for name in names:
         if name not in CONTROLLERS:
             raise InputError(f"option '{option}' names {name!r}, not a controller: allowed {', '.join(CONTROLLERS)}")
     try:
-        check_controller_section(scenario.controller)
         return {name: controller_factory(name, scenario, _options(scenario, name, args)) for name in names}
     except InputError as error:
         raise InputError(f"{scenario.source}: {error}") from error

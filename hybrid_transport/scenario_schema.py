@@ -67,19 +67,25 @@ def _number(value: float) -> str:
     return repr(value)
 
 
+_TYPE_NAMES = {float: "number", int: "integer", bool: "boolean", str: "string", dict: "table"}
+
+
 def describe(annotation: Any) -> str:
-    """The allowed type in words (``a list of number``, ``number or a list of number``)."""
+    """The allowed type in words (``a number``, ``a list of 3 numbers``, ``a number or a list of numbers``)."""
     origin = typing.get_origin(annotation)
     if origin is tuple:
         args = typing.get_args(annotation)
         if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list of {describe(args[0])}"
-        return f"a list of {len(args)} {describe(args[0])}s"
+            return f"a list of {_plural(args[0])}"
+        return f"a list of {len(args)} {_plural(args[0])}"
     if origin in (typing.Union, types.UnionType):
         return " or ".join(describe(arg) for arg in typing.get_args(annotation))
-    return {float: "number", int: "integer", bool: "boolean", str: "string", dict: "table"}.get(
-        annotation, str(annotation)
-    )
+    name = _TYPE_NAMES.get(annotation, str(annotation))
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
+def _plural(annotation: Any) -> str:
+    return _TYPE_NAMES.get(annotation, str(annotation)) + "s"
 
 
 def convert(value: Any, annotation: Any, key: str) -> Any:

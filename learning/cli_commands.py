@@ -17,7 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
 from hybrid_transport.scenario import Scenario, load_scenario
+from hybrid_transport.scenario_schema import InputError
 from learning.methods import METHODS
 
 #: torch intra-op threads of the train command. The environment's physics already runs on 2 MuJoCo threads and
@@ -104,6 +106,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
         settings = TrainSettings(method=args.method, steps=args.steps, seed=args.seed,
                                  checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
                                  **_settings_overrides(args))
+    except ValueError as error:
+        raise InputError(f"train options: {error}") from error
+    if settings.num_envs is not None and settings.num_envs > max_envs():
+        raise InputError(f"option '--num-envs' = {settings.num_envs} is more than this machine steps at a useful "
+                         f"rate: allowed [1, {max_envs()}] ({ENVS_PER_CPU} per CPU, {cpu_count()} CPUs)")
+    try:
         policy = train(scenario, settings, out)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error

@@ -9,7 +9,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.object_catalog import CatalogError, parse_catalog, parse_object
+from hybrid_transport.object_catalog import (
+    GRIPPER_OPENING,
+    PAD_CLEARANCE,
+    CatalogError,
+    geometry_violations,
+    grasp_geometry,
+    load_catalog,
+    parse_catalog,
+    parse_object,
+)
 from hybrid_transport.paths import models_dir
 from hybrid_transport.scene import EpisodeParams, RandomizationRanges, sample_episode_params
 
@@ -26,11 +35,61 @@ def test_catalog_has_the_papers_shapes(catalog):
 
 
 def test_grasp_points_fit_the_gripper(catalog):
-    """Pads (5 cm tall, centred on the grasp point) must stay above the table: z >= lowest + 0.025."""
+    """Every shipped object meets the grasp rules; the measured widths are the objects' own."""
     for obj in catalog.values():
         assert obj.grasp_points.shape == (2, 3)
-        assert np.all(obj.grasp_points[:, 2] >= obj.lowest_point() + 0.025), obj.name
-        assert obj.grasp_points[0, 0] < 0 < obj.grasp_points[1, 0], obj.name
+        assert geometry_violations(obj) == [], obj.name
+        for grasp in grasp_geometry(obj):
+            assert grasp.inside_hull and grasp.pinched, obj.name
+            assert grasp.width <= GRIPPER_OPENING and grasp.height_above_lowest >= PAD_CLEARANCE - 1e-9, obj.name
+    assert grasp_geometry(catalog["board"])[0].width == pytest.approx(0.10)
+    assert grasp_geometry(catalog["frame"])[0].width == pytest.approx(0.11)  # both rails, pinched between them
+
+
+def _bar(grasp: list, size: tuple = (0.6, 0.04, 0.04)) -> dict:
+    return {"split": "unseen", "grasp_points": grasp, "pieces": [{"type": "box", "size": list(size)}]}
+
+
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        (_bar([[-0.25, 0, 0.008], [0.45, 0, 0.008]]), "grasp_points[1] = [0.45, 0.0, 0.008] is outside the object"),
+        (_bar([[-0.25, 0, 0.03], [0.25, 0, 0.008]]), "grasp_points[0] = [-0.25, 0.0, 0.03] is outside the object"),
+        (_bar([[-0.25, 0.03, 0.008], [0.25, 0, 0.008]]), "grasp_points[0] = [-0.25, 0.03, 0.008] is outside"),
+        (_bar([[-0.25, 0, 0.01], [0.25, 0, 0.01]], (0.6, 0.2, 0.04)), "0.2000 m wide along y between the pads"),
+        (_bar([[-0.25, 0, 0.005], [0.25, 0, 0.005]]), "0.0250 m above the object's lowest point: allowed at least 0.027"),
+        (_bar([[0.25, 0, 0.008], [-0.25, 0, 0.008]]), "allowed grasp_points[0] x < 0 < grasp_points[1] x"),
+    ],
+)
+def test_grasp_rules_refuse_an_object_the_robots_cannot_grasp(entry, message):
+    with pytest.raises(CatalogError) as error:
+        parse_object("stub", entry)
+    assert "catalog object 'stub', field 'grasp_points'" in str(error.value) and message in str(error.value)
+
+
+def test_width_counts_what_the_pads_span_not_just_the_grasp_height():
+    """A thin plate on a wide foot: 4 cm at the grasp height, but the pads reach down to the 20 cm foot."""
+    entry = {
+        "split": "unseen",
+        "grasp_points": [[-0.25, 0.0, 0.02], [0.25, 0.0, 0.02]],
+        "pieces": [
+            {"type": "box", "size": [0.6, 0.04, 0.06], "pos": [0.0, 0.0, 0.04]},
+            {"type": "box", "size": [0.6, 0.2, 0.02], "pos": [0.0, 0.0, 0.0]},
+        ],
+    }
+    with pytest.raises(CatalogError, match="0.2000 m wide along y"):
+        parse_object("footed", entry)
+    entry["grasp_points"] = [[-0.25, 0.0, 0.05], [0.25, 0.0, 0.05]]  # pads above the foot: only the plate
+    assert grasp_geometry(parse_object("footed", entry))[0].width == pytest.approx(0.04)
+
+
+def test_catalog_file_errors_name_the_file(tmp_path):
+    path = tmp_path / "objects.toml"
+    path.write_text('[objects.stub]\nsplit = "seen"\ngrasp_points = [[-0.25, 0, 0.008], [0.45, 0, 0.008]]\n'
+                    'pieces = [{ type = "box", size = [0.6, 0.04, 0.04] }]\n')
+    with pytest.raises(CatalogError) as error:
+        load_catalog(path)
+    assert str(path) in str(error.value) and "is outside the object" in str(error.value)
 
 
 @pytest.mark.parametrize("name", sorted(set().union(*PAPER_SHAPES.values())))

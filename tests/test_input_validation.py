@@ -1,0 +1,309 @@
+"""Every input a run reads is checked before the first environment is built.
+
+Each malformed input below goes through the command line as a user would give it: the command must exit
+with status 2 and one line naming the file (for scenario keys) and the key, build no environment, write no
+file and print no traceback. ``CASES`` is the table the closing note of issue 16 lists.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+import hybrid_transport.env
+from hybrid_transport.cli import main
+from hybrid_transport.machine_limits import MAX_TRIALS, cpu_count, max_envs
+
+NAN = math.nan
+
+#: a valid scenario exercising every section the cases break (command filters configured but disabled)
+BASE = {
+    "name": "validation",
+    "objects": {"names": ["bar"]},
+    "task": {"goal": [0.0, 0.4, 0.8], "episode_seconds": 2.0},
+    "sim": {"num_envs": 2, "threads": 1},
+    "safety_filter": {"enabled": True, "options": {"max_acceleration": [0.5, 0.5, 0.4, 2.5, 3.0]}},
+    "command_filters": {
+        "enabled": False,
+        "chain": {"saturation": {"max_velocity": [0.22, 0.22, 0.2, 1.2, 1.5]}, "latency": {"latency_steps": 2}},
+    },
+    "controller": {"name": "scripted", "options": {"gain": 0.12}, "options_for": {"mpc": {"horizon": 8}}},
+    "evaluation": {"trials": 2, "seed": 5},
+    "output": {"results_dir": "results/validation"},
+}
+
+BOX = {"type": "box", "size": [0.6, 0.04, 0.04]}
+
+
+def _inline(grasp_z: float = 0.008, grasp_x: float = 0.25, size: list | None = None, **extra) -> dict:
+    piece = {"type": "box", "size": size or [0.6, 0.04, 0.04]}
+    return {"split": "unseen", "grasp_points": [[-0.25, 0.0, grasp_z], [grasp_x, 0.0, grasp_z]],
+            "pieces": [piece], **extra}
+
+
+# (case id, patch deep-merged into BASE, command line after the scenario file, text the message must hold)
+CASES = [
+    ("unknown top-level key", {"colour": "red"}, [], "'colour'"),
+    ("name not a string", {"name": 3}, [], "'name'"),
+    ("typo in a section key", {"sim": {"timestp": 0.002}}, [], "'sim.timestp'"),
+    ("timestep out of range", {"sim": {"timestep": 0.5}}, [], "'sim.timestep'"),
+    ("num_envs zero", {"sim": {"num_envs": 0}}, [], "'sim.num_envs'"),
+    ("num_envs not an integer", {"sim": {"num_envs": 2.5}}, [], "'sim.num_envs'"),
+    ("num_envs beyond the machine", {"sim": {"num_envs": 4096}}, [], "'sim.num_envs' = 4096"),
+    ("threads beyond the CPUs", {"sim": {"threads": 64}}, [], "'sim.threads' = 64"),
+    ("control period not a multiple", {"sim": {"control_period": 0.0123}}, [], "'sim.control_period'"),
+    ("trials beyond the limit", {"evaluation": {"trials": 1_000_000}}, [], "'evaluation.trials'"),
+    ("negative seed", {"evaluation": {"seed": -1}}, [], "'evaluation.seed'"),
+    ("goal with two coordinates", {"task": {"goal": [0.0, 0.4]}}, [], "'task.goal'"),
+    ("goal too high", {"task": {"goal": [0.0, 0.4, 5.0]}}, [], "'task.goal[2]'"),
+    ("goal off the floor", {"task": {"goal": [10.0, 0.4, 0.8]}}, [], "'task.goal[0]'"),
+    ("goal inside the table", {"task": {"goal": [0.0, 0.0, 0.3]}}, [], "'task.goal[2]' = 0.3 is inside the table"),
+    ("NaN success radius", {"task": {"success_radius": NAN}}, [], "'task.success_radius'"),
+    ("mass range reversed", {"randomization": {"mass": [1.0, 0.2]}}, [], "'randomization.mass'"),
+    ("friction out of range", {"randomization": {"friction": [0.5, 5.0]}}, [], "'randomization.friction[1]'"),
+    ("robots too close to the table", {"robots": {"standoff": 0.1}}, [], "'robots.standoff'"),
+    ("negative observation noise", {"observation": {"object_position_noise": -0.01}}, [],
+     "'observation.object_position_noise'"),
+    ("unknown object", {"objects": {"names": ["bar", "teapot"]}}, [], "'teapot'"),
+    ("no objects", {"objects": {"names": []}}, [], "'objects.names'"),
+    ("inline object shadows the catalog",
+     {"objects": {"inline": {"bar": _inline(size=[50.0, 0.04, 0.04])}}}, [], "'objects.inline.bar' shadows"),
+    ("override of no catalog object",
+     {"objects": {"inline": {"wedge": _inline(override=True)}}}, [], "'objects.inline.wedge.override'"),
+    ("inline grasp point outside", {"objects": {"inline": {"stub": _inline(grasp_x=0.45)}}}, [],
+     "'objects.inline.stub': catalog object 'stub', field 'grasp_points': grasp_points[1]"),
+    ("inline wider than the gripper", {"objects": {"inline": {"wide": _inline(size=[0.6, 0.2, 0.04])}}}, [],
+     "wide along y between the pads"),
+    ("inline pads into the table", {"objects": {"inline": {"low": _inline(grasp_z=-0.01)}}}, [],
+     "above the object's lowest point"),
+    ("missing catalog file", {"objects": {"catalog": "no_such_catalog.toml"}}, [], "'objects.catalog'"),
+    ("NaN inside a safety filter list",
+     {"safety_filter": {"options": {"max_acceleration": [0.5, 0.5, NAN, 2.5, 3.0]}}}, [],
+     "'safety_filter.options.max_acceleration[2]'"),
+    ("NaN for a safety filter list", {"safety_filter": {"options": {"max_acceleration": NAN}}}, [],
+     "'safety_filter.options.max_acceleration' must be a list of numbers"),
+    ("safety filter list too short", {"safety_filter": {"options": {"max_acceleration": [0.5, 0.5, 0.4]}}}, [],
+     "'safety_filter.options.max_acceleration' = [0.5, 0.5, 0.4] has 3 entries"),
+    ("safety filter option of the wrong type", {"safety_filter": {"options": {"joint_weight": "heavy"}}}, [],
+     "'safety_filter.options.joint_weight' must be a number or a list of numbers"),
+    ("unknown safety filter option", {"safety_filter": {"options": {"max_accel": 1.0}}}, [],
+     "'safety_filter.options.max_accel'"),
+    ("safety filter gain out of range", {"safety_filter": {"options": {"position_gain": 2.0}}}, [],
+     "'safety_filter.options.position_gain'"),
+    ("unknown safety filter solver", {"safety_filter": {"solver": "cplex"}}, [], "'safety_filter.solver'"),
+    ("safety filter switch not a boolean", {"safety_filter": {"enabled": "yes"}}, [], "'safety_filter.enabled'"),
+    ("disabled chain with an unknown key", {"command_filters": {"chain": {"smoothing": {}}}}, [],
+     "'command_filters.chain': unknown command filter config key 'smoothing'"),
+    ("latency of 1e9 steps", {"command_filters": {"chain": {"latency": {"latency_steps": 1_000_000_000}}}}, [],
+     "'command_filters.chain.latency.latency_steps' = 1000000000"),
+    ("deadband above the saturation", {"command_filters": {"chain": {"deadband": {"deadband": 0.5}}}}, [],
+     "'command_filters.chain.deadband.deadband' = 0.5"),
+    ("deadband above an actuator's limit",
+     {"command_filters": {"chain": {"saturation": {"max_velocity": 10.0},
+                                    "deadband": {"deadband": [0.0, 0.0, 0.0, 0.0, 2.0]}}}}, [],
+     "'command_filters.chain.deadband.deadband[4]' = 2"),
+    ("typo in a controller option", {"controller": {"options": {"gian": 3.0}}}, [], "'controller.options.gian'"),
+    ("controller option out of range", {"controller": {"options": {"gain": 3.0}}}, [], "'controller.options.gain'"),
+    ("options for an unknown controller", {"controller": {"options_for": {"mpcc": {"horizon": 8}}}}, [],
+     "'controller.options_for.mpcc'"),
+    ("bad option of a controller not run", {"controller": {"options_for": {"mpc": {"horizon": 0}}}}, [],
+     "'controller.options_for.mpc.horizon'"),
+    ("NaN option of another controller", {"controller": {"options_for": {"random": {"smoothing": NAN}}}}, [],
+     "'controller.options_for.random.smoothing'"),
+    ("unknown scenario controller", {"controller": {"name": "teleop", "options": {}}}, [], "'controller.name'"),
+    ("results dir climbing out", {"output": {"results_dir": "results/../../outside"}}, [],
+     "'output.results_dir' = 'results/../../outside' leaves the working directory"),
+    ("unwritable results dir", {"output": {"results_dir": "/proc/hybrid_transport_results"}}, [],
+     "'output.results_dir' = '/proc/hybrid_transport_results': cannot write"),
+    ("negative video episodes", {"output": {"video_episodes": -1}}, [], "'output.video_episodes'"),
+    ("--trials zero", {}, ["--trials", "0"], "'--trials' = 0"),
+    ("--trials beyond the limit", {}, ["--trials", "1000000"], "'--trials' = 1000000"),
+    ("--controller unknown", {}, ["--controller", "teleop"], "'--controller' names 'teleop'"),
+    ("--out climbing out", {}, ["--out", "../outside"], "'--out' = '../outside' leaves the working directory"),
+    ("--checkpoint missing", {}, ["--controller", "policy", "--checkpoint", "missing.pt"], "missing.pt does not exist"),
+    ("policy without a checkpoint", {}, ["--controller", "policy"], "needs the option 'checkpoint'"),
+]
+
+#: compare: every controller is checked before the first one runs
+COMPARE_CASES = [
+    ("compare: a later controller unknown", {}, ["--controllers", "scripted,teleop"], "'--controllers' names 'teleop'"),
+    ("compare: a later controller's option", {"controller": {"options_for": {"random": {"smoothing": 5.0}}}},
+     ["--controllers", "scripted,random"], "'controller.options_for.random.smoothing' = 5.0"),
+    ("compare: a later policy without checkpoint", {}, ["--controllers", "scripted,policy"],
+     "needs the option 'checkpoint'"),
+    ("compare: no controller named", {}, ["--controllers", ","], "'--controllers' = ','"),
+]
+
+
+def _merge(base: dict, patch: dict) -> dict:
+    merged = copy.deepcopy(base)
+    for key, value in patch.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict) and key not in ("inline", "options_for"):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+
+
+def write_scenario(path: Path, document: dict) -> Path:
+    """``document`` as a TOML file: top-level values, then one [table] per section (inline tables inside)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in document.items() if not isinstance(v, dict)]
+    for section, table in document.items():
+        if isinstance(table, dict):
+            lines.append(f"[{section}]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@dataclass
+class Workdir:
+    path: Path
+    #: the arguments of every environment construction attempted
+    built: list
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    """An empty working directory, and an environment constructor that fails the test if it is reached."""
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    built = []
+
+    def no_environment(self, *args, **kwargs):
+        built.append(args)
+        raise AssertionError("an environment was built before the inputs were checked")
+
+    monkeypatch.setattr(hybrid_transport.env.TransportEnv, "__init__", no_environment)
+    return Workdir(work, built)
+
+
+def _files(root: Path) -> set[Path]:
+    return {p.relative_to(root) for p in root.rglob("*")}
+
+
+def _refused(workdir: Workdir, capsys, command: list[str], fragment: str, scenario: Path | None) -> str:
+    before = _files(workdir.path.parent)
+    assert main(command) == 2
+    captured = capsys.readouterr()
+    message = captured.err.strip()
+    assert message.startswith("error: ") and "\n" not in message, captured.err
+    assert "Traceback" not in captured.err and captured.out == ""
+    assert fragment in message, message
+    if scenario is not None and not fragment.startswith("'--"):
+        assert str(scenario) in message, message
+    assert workdir.built == [], "an environment was built"
+    assert _files(workdir.path.parent) == before, "a file was written"
+    return message
+
+
+@pytest.mark.parametrize("case, patch, extra, fragment", CASES, ids=[c[0] for c in CASES])
+def test_malformed_input_is_refused_before_anything_runs(workdir, capsys, case, patch, extra, fragment):
+    scenario = write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch))
+    _refused(workdir, capsys, ["run", str(scenario), *extra], fragment, scenario)
+
+
+@pytest.mark.parametrize("case, patch, extra, fragment", COMPARE_CASES, ids=[c[0] for c in COMPARE_CASES])
+def test_compare_checks_every_controller_before_the_first_runs(workdir, capsys, case, patch, extra, fragment):
+    scenario = write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch))
+    _refused(workdir, capsys, ["compare", str(scenario), *extra], fragment, scenario)
+
+
+def test_train_and_evaluate_check_their_command_line(workdir, capsys):
+    scenario = write_scenario(workdir.path / "scenario.toml", BASE)
+    _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "0"],
+             "train options: steps must be positive", None)
+    _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "100",
+                               "--num-envs", "100000"], "'--num-envs' = 100000", None)
+    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--trials", "0"],
+             "'--trials' = 0", None)
+    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", "../x"],
+             "'--out' = '../x' leaves the working directory", None)
+
+
+def test_a_failed_probe_leaves_no_directory_behind(workdir, monkeypatch):
+    import tempfile
+
+    from hybrid_transport.output_dir import prepare_output_dir
+    from hybrid_transport.scenario_schema import InputError
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    with pytest.raises(InputError, match="'--out' = 'a/b/c': cannot write to .*Permission denied"):
+        prepare_output_dir("a/b/c", "option '--out'")
+    assert list(workdir.path.iterdir()) == []
+
+
+def test_there_are_at_least_thirty_cases():
+    assert len(CASES) + len(COMPARE_CASES) >= 30
+
+
+def test_unreadable_scenario_files_are_refused(workdir, capsys):
+    broken = workdir.path / "broken.toml"
+    broken.write_text("[sim\nnum_envs = 2\n")
+    _refused(workdir, capsys, ["run", str(broken)], "not valid TOML", broken)
+    _refused(workdir, capsys, ["run", str(workdir.path / "absent.toml")], "does not exist", None)
+
+
+def test_an_object_of_another_catalog_file_is_held_to_the_grasp_rules(workdir, capsys):
+    catalog = workdir.path / "objects.toml"
+    catalog.write_text('[objects.stub]\nsplit = "seen"\ngrasp_points = [[-0.25, 0, 0.008], [0.45, 0, 0.008]]\n'
+                       'pieces = [{ type = "box", size = [0.6, 0.04, 0.04] }]\n')
+    patch = {"objects": {"catalog": str(catalog), "names": ["stub"]}}
+    scenario = write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch))
+    message = _refused(workdir, capsys, ["run", str(scenario)], "'objects.catalog': catalog " + str(catalog), scenario)
+    assert "grasp_points[1] = [0.45, 0.0, 0.008] is outside the object" in message
+
+
+def test_the_base_scenario_passes_and_the_run_says_where_it_writes(workdir, capsys):
+    """The cases above fail for their own fault: the base reaches the first environment, results dir ready."""
+    scenario = write_scenario(workdir.path / "scenario.toml", BASE)
+    with pytest.raises(AssertionError, match="an environment was built"):
+        main(["run", str(scenario)])
+    out = workdir.path / "results" / "validation"
+    assert out.is_dir() and list(out.iterdir()) == []
+    assert f"writing results to {out}" in capsys.readouterr().err
+
+
+def test_an_absolute_results_dir_outside_the_working_directory_is_allowed(workdir, capsys):
+    target = workdir.path.parent / "elsewhere"
+    scenario = write_scenario(workdir.path / "scenario.toml", _merge(BASE, {"output": {"results_dir": str(target)}}))
+    with pytest.raises(AssertionError, match="an environment was built"):
+        main(["run", str(scenario)])
+    assert target.is_dir()
+    assert f"writing results to {target}" in capsys.readouterr().err
+
+
+def test_an_inline_object_replaces_a_catalog_one_only_with_override(workdir):
+    from hybrid_transport.scenario import load_scenario
+
+    patch = {"objects": {"inline": {"bar": _inline(size=[0.5, 0.04, 0.04], override=True)}}}
+    scenario = load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch)))
+    assert scenario.catalog["bar"].extents()[0] == pytest.approx(0.5)
+
+
+def test_machine_bounds_follow_this_machine():
+    assert max_envs() == 64 * cpu_count()
+    assert MAX_TRIALS == 10_000
