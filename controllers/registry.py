@@ -4,6 +4,9 @@
     the grasp-and-carry plan tracked by the whole-body differential-IK QP (:mod:`controllers.scripted`);
 ``mpc``
     the same plan tracked by a CasADi model-predictive controller (:mod:`controllers.mpc`);
+``oracle``
+    the scripted controller told each episode's object (grasp points, mass, friction): the object-aware
+    reference (:mod:`controllers.oracle`);
 ``random``
     smoothed uniform random actions;
 ``policy``
@@ -29,6 +32,7 @@ from hybrid_transport.scenario_schema import InputError, ScenarioError, parse_ta
 #: controller name -> ``module:class``; a module is imported only when its controller is asked for
 CONTROLLERS = {
     "scripted": "controllers.scripted:ScriptedController",
+    "oracle": "controllers.oracle:OracleController",
     "mpc": "controllers.mpc:MPCController",
     "random": "controllers.random_policy:RandomController",
     "policy": "learning.policy_controller:PolicyController",

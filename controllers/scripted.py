@@ -112,14 +112,15 @@ class ScriptedRobot(PlanFollowingRobot):
 
 
 class ScriptedController(PlanFollowingController):
-    """Scripted whole-body IK for both robots of every environment; ``options`` are :class:`ScriptedOptions`."""
+    """Scripted whole-body IK for both robots of every environment; ``options`` are the class's ``Options``
+    (:class:`ScriptedOptions`)."""
 
     name = "scripted"
     Options = ScriptedOptions
 
     def __init__(self, dt: float, plan: PlanParameters | None = None, **options) -> None:
         super().__init__(dt, plan)
-        self.options = ScriptedOptions(**options)
+        self.options = self.Options(**options)
 
     def make_robot_controller(self, agent: int) -> RobotController:
         return ScriptedRobot(self.robot_model, self.dt, self.plan, self.options)

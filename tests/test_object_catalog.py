@@ -42,7 +42,7 @@ def test_grasp_points_fit_the_gripper(catalog):
         for grasp in grasp_geometry(obj):
             assert grasp.inside_hull and grasp.pinched, obj.name
             assert grasp.width <= GRIPPER_OPENING and grasp.height_above_lowest >= PAD_CLEARANCE - 1e-9, obj.name
-    assert grasp_geometry(catalog["board"])[0].width == pytest.approx(0.10)
+    assert grasp_geometry(catalog["bar"])[0].width == pytest.approx(0.04)
     assert grasp_geometry(catalog["frame"])[0].width == pytest.approx(0.11)  # both rails, pinched between them
 
 
