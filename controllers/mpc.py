@@ -111,7 +111,9 @@ class TrackingMPC:
         opti.minimize(cost)
         plugin_options: dict = {"error_on_fail": False, "print_time": False}
         if options.solver == "osqp":
-            plugin_options["osqp"] = {"verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polishing": False}
+            plugin_options["osqp"] = {
+                "verbose": False, "eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 4000, "polishing": False
+            }
         elif options.solver == "qpoases":
             plugin_options["printLevel"] = "none"
         opti.solver(options.solver, plugin_options)

@@ -93,7 +93,9 @@ class OracleController(ScriptedController):
         if not 0.0 <= o.min_grip <= 1.0:
             raise ValueError(f"min_grip must be in [0, 1], got {o.min_grip}")
         if not o.gentle_margin >= 1.0 or not o.gentle_speed > 0.0:
-            raise ValueError(f"gentle_margin must be >= 1 and gentle_speed > 0, got {o.gentle_margin}, {o.gentle_speed}")
+            raise ValueError(
+                f"gentle_margin must be >= 1 and gentle_speed > 0, got {o.gentle_margin}, {o.gentle_speed}"
+            )
 
     def make_robot_controller(self, agent: int) -> RobotController:
         return OracleRobot(agent, self.robot_model, self.dt, self.plan, self.options)

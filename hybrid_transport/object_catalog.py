@@ -192,7 +192,8 @@ def geometry_violations(spec: ObjectSpec) -> list[str]:
     if not spec.grasp_points[0, 0] < 0.0 < spec.grasp_points[1, 0]:
         violations.append(
             f"grasp_points x = {spec.grasp_points[0, 0]:g}, {spec.grasp_points[1, 0]:g}: robot 0 takes "
-            "grasp_points[0] from the -x side and robot 1 grasp_points[1] from the +x side: allowed grasp_points[0] x < 0 < grasp_points[1] x"
+            "grasp_points[0] from the -x side and robot 1 grasp_points[1] from the +x side: "
+            "allowed grasp_points[0] x < 0 < grasp_points[1] x"
         )
     for grasp in grasp_geometry(spec):
         where = f"grasp_points[{grasp.index}] = {[round(float(v), 6) for v in grasp.point]}"

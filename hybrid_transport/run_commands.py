@@ -151,7 +151,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     scenario = _load(args)
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     if not names:
-        raise InputError(f"option '--controllers' = {args.controllers!r} names no controller: allowed a comma-separated list")
+        raise InputError(
+            f"option '--controllers' = {args.controllers!r} names no controller: allowed a comma-separated list"
+        )
     factories = _factories(scenario, names, "--controllers", args)
     out = _prepare_output(scenario, args)
     controllers: dict[str, dict] = {}

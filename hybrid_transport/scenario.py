@@ -201,9 +201,9 @@ class ControllerSection:
 
     def options_key(self, controller: str) -> str:
         """The key path of the options :meth:`options_of` gives ``controller`` (for error messages)."""
-        if controller in self.options_for:
-            return f"controller.options_for.{controller}"
-        return "controller.options" if controller == self.name else f"controller.options_for.{controller}"
+        if controller == self.name and controller not in self.options_for:
+            return "controller.options"
+        return f"controller.options_for.{controller}"
 
 
 @dataclass(frozen=True)
@@ -345,7 +345,9 @@ def _resolve(scenario: Scenario) -> Scenario:
         )
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
 
-    check_table(SafetyFilterConfig, scenario.safety_filter.options, "safety_filter.options", bounds=SAFETY_FILTER_OPTIONS)
+    check_table(
+        SafetyFilterConfig, scenario.safety_filter.options, "safety_filter.options", bounds=SAFETY_FILTER_OPTIONS
+    )
     try:
         scenario.safety_filter_config()
     except (TypeError, ValueError) as error:

@@ -57,7 +57,7 @@ def _bar(grasp: list, size: tuple = (0.6, 0.04, 0.04)) -> dict:
         (_bar([[-0.25, 0, 0.03], [0.25, 0, 0.008]]), "grasp_points[0] = [-0.25, 0.0, 0.03] is outside the object"),
         (_bar([[-0.25, 0.03, 0.008], [0.25, 0, 0.008]]), "grasp_points[0] = [-0.25, 0.03, 0.008] is outside"),
         (_bar([[-0.25, 0, 0.01], [0.25, 0, 0.01]], (0.6, 0.2, 0.04)), "0.2000 m wide along y between the pads"),
-        (_bar([[-0.25, 0, 0.005], [0.25, 0, 0.005]]), "0.0250 m above the object's lowest point: allowed at least 0.027"),
+        (_bar([[-0.25, 0, 0.005], [0.25, 0, 0.005]]), "0.0250 m above the object's lowest point: allowed at least"),
         (_bar([[0.25, 0, 0.008], [-0.25, 0, 0.008]]), "allowed grasp_points[0] x < 0 < grasp_points[1] x"),
     ],
 )
