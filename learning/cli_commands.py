@@ -15,9 +15,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
+from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
 from hybrid_transport.scenario import Scenario, load_scenario
 from hybrid_transport.scenario_schema import InputError
 from learning.methods import METHODS
@@ -101,7 +102,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(TRAIN_TORCH_THREADS)
     scenario = _scenario(args.scenario)
-    out = Path(args.out or f"runs/{args.method}_seed{args.seed}")
+    out = resolve_output_dir(args.out or f"runs/{args.method}_seed{args.seed}", "option '--out'")
     try:
         settings = TrainSettings(method=args.method, steps=args.steps, seed=args.seed,
                                  checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
@@ -125,10 +126,19 @@ def seed_overlap(scenario: Scenario, seed_ranges: Sequence[Sequence[int]]) -> li
     return [s for s in seeds if any(low <= s < high for low, high in seed_ranges)]
 
 
-def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
-                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None) -> dict:
-    """Evaluate a policy checkpoint on ``scenario``: ``{"scenario", "controllers": {name: results}}``."""
-    from hybrid_transport.evaluation import evaluate
+class CheckedPolicy(NamedTuple):
+    """A policy checkpoint loaded and checked against a scenario (see :func:`check_policy`)."""
+
+    path: Path
+    state: dict[str, Any]
+    label: str
+    seed: int
+
+
+def check_policy(checkpoint: str | Path, scenario: Scenario, *, name: str | None = None,
+                 seed: int = 0) -> CheckedPolicy:
+    """Load ``checkpoint`` and check it against ``scenario`` (evaluation seeds unused in training, the same
+    one-hot shapes); ValueError saying what is wrong, before anything runs."""
     from learning.checkpoints import load_checkpoint, resolve_policy_path
     from learning.policy_controller import PolicyController
 
@@ -140,32 +150,51 @@ def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int |
                          "choose another evaluation.seed")
     probe = PolicyController(state, seed=seed, name=name)
     probe.check_scenario(scenario)
-    label = probe.name
+    return CheckedPolicy(path, state, probe.name, seed)
+
+
+def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int | None = None,
+                     safety_filter: bool | None = None) -> dict:
+    """Evaluate a checked policy on ``scenario``: ``{"scenario", "controllers": {label: results}}``."""
+    from hybrid_transport.evaluation import evaluate
+    from learning.policy_controller import PolicyController
 
     def make() -> PolicyController:
-        return PolicyController(state, seed=seed, name=label)
+        return PolicyController(policy.state, seed=policy.seed, name=policy.label)
 
-    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=label)
-    result.update(checkpoint=str(path), method=state["method"], stage=state["stage"],
+    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=policy.label)
+    state = policy.state
+    result.update(checkpoint=str(policy.path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
                   safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter)
-    return {"scenario": scenario.name, "controllers": {label: result}}
+    return {"scenario": scenario.name, "controllers": {policy.label: result}}
+
+
+def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
+                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None) -> dict:
+    """Evaluate a policy checkpoint on ``scenario``: :func:`check_policy`, then :func:`evaluate_checked`."""
+    policy = check_policy(checkpoint, scenario, name=name, seed=seed)
+    return evaluate_checked(policy, scenario, trials=trials, safety_filter=safety_filter)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from hybrid_transport.output_dir import prepare_output_dir
     from hybrid_transport.run_commands import check_trials, report_results
 
     scenario = _scenario(args.scenario)
     check_trials(args.trials)
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")
+    if args.out:
+        resolve_output_dir(args.out, "option '--out'")
+    try:
+        policy = check_policy(args.checkpoint, scenario, name=args.name, seed=args.seed)
+    except ValueError as error:
+        raise InputError(f"checkpoint {args.checkpoint}: {error}") from error
     out = prepare_output_dir(args.out, "option '--out'") if args.out else None
     if out is not None:
         print(f"writing results to {out}", file=sys.stderr)
-    try:
-        results = evaluate_policy(args.checkpoint, scenario, trials=args.trials, name=args.name, seed=args.seed,
-                                  safety_filter=False if args.no_safety_filter else None)
-    except ValueError as error:
-        raise SystemExit(f"error: {error}") from error
+    results = evaluate_checked(policy, scenario, trials=args.trials,
+                               safety_filter=False if args.no_safety_filter else None)
     return report_results(results, out, args.json)
 
 

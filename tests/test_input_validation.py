@@ -245,6 +245,12 @@ def test_train_and_evaluate_check_their_command_line(workdir, capsys):
              "'--trials' = 0", None)
     _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", "../x"],
              "'--out' = '../x' leaves the working directory", None)
+    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--seed", "-1"],
+             "'--seed' = -1", None)
+    _refused(workdir, capsys, ["evaluate", "missing.pt", "--scenario", str(scenario), "--out", "results/eval"],
+             "checkpoint missing.pt: checkpoint missing.pt does not exist", None)
+    _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "100",
+                               "--out", "../runs"], "'--out' = '../runs' leaves the working directory", None)
 
 
 def test_a_failed_probe_leaves_no_directory_behind(workdir, monkeypatch):
