@@ -3,7 +3,7 @@
 The bounds are derived, not guessed:
 
 * threads: at most the CPUs this process may run on (``os.sched_getaffinity``); more threads only contend.
-* parallel environments: at most :data:`ENVS_PER_CPU` per CPU. Measured on the 2-core development machine
+* parallel environments: at most :data:`ENVS_PER_CPU` per CPU (and :data:`MAX_ENVS`). Measured on the 2-core development machine
   (``train`` scenario, safety filter on, zero actions), the batch steps about 5,100 environment-steps per
   second, about 2,500 per core, while one environment holds only 0.14 MB; so time, not memory, is the limit.
   64 environments per core keep one batched control step near 25 ms, half the 50 ms control period;
@@ -19,6 +19,8 @@ import os
 
 #: parallel environments allowed per CPU (see the module docstring for the measurement behind it)
 ENVS_PER_CPU = 64
+#: parallel environments on any machine (the scenario format's cap): 64 per CPU of a 64-core machine
+MAX_ENVS = 4096
 #: episodes per object a run may ask for (scenario ``evaluation.trials`` and ``--trials``)
 MAX_TRIALS = 10_000
 
@@ -32,5 +34,6 @@ def cpu_count() -> int:
 
 
 def max_envs() -> int:
-    """Parallel environments this machine can step at a useful rate: :data:`ENVS_PER_CPU` per CPU."""
-    return ENVS_PER_CPU * cpu_count()
+    """Parallel environments this machine can step at a useful rate: :data:`ENVS_PER_CPU` per CPU, at most
+    :data:`MAX_ENVS`."""
+    return min(ENVS_PER_CPU * cpu_count(), MAX_ENVS)

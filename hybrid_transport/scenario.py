@@ -37,7 +37,7 @@ import numpy as np
 
 from hybrid_transport.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
-from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_TRIALS, cpu_count, max_envs
+from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
 from hybrid_transport.output_dir import resolve_output_dir
 from hybrid_transport.scenario_schema import InputError, ScenarioError, bounded, check_table, convert, parse_table
@@ -97,8 +97,9 @@ class SimSection:
 
     timestep: float = field(default=0.005, metadata=_range(0.0, 0.01, lo_open=True))
     control_period: float = field(default=0.05, metadata=_range(0.0, 1.0, lo_open=True))
-    num_envs: int = field(default=16, metadata=_range(1, 4096))
-    threads: int = field(default=2, metadata=_range(1, 64))
+    num_envs: int = field(default=16, metadata=_range(1, MAX_ENVS))
+    #: MuJoCo rollout threads; at most this machine's CPUs (default 2, or 1 on a one-CPU machine)
+    threads: int = field(default_factory=lambda: min(2, cpu_count()), metadata=_range(1, 64))
 
     @property
     def substeps(self) -> int:

@@ -16,8 +16,11 @@ from pathlib import Path
 import pytest
 
 import hybrid_transport.env
+from controllers.registry import check_controller_section
 from hybrid_transport.cli import main
 from hybrid_transport.machine_limits import MAX_TRIALS, cpu_count, max_envs
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
 
 NAN = math.nan
 
@@ -309,13 +312,28 @@ def test_an_absolute_results_dir_outside_the_working_directory_is_allowed(workdi
 
 
 def test_an_inline_object_replaces_a_catalog_one_only_with_override(workdir):
-    from hybrid_transport.scenario import load_scenario
-
     patch = {"objects": {"inline": {"bar": _inline(size=[0.5, 0.04, 0.04], override=True)}}}
     scenario = load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch)))
     assert scenario.catalog["bar"].extents()[0] == pytest.approx(0.5)
 
 
-def test_machine_bounds_follow_this_machine():
-    assert max_envs() == 64 * cpu_count()
-    assert MAX_TRIALS == 10_000
+@pytest.mark.parametrize("path", sorted(scenarios_dir().glob("*.toml")), ids=lambda p: p.name)
+def test_shipped_scenarios_pass_every_check(path):
+    scenario = load_scenario(path)
+    check_controller_section(scenario.controller)
+    assert scenario.sim.threads <= cpu_count()
+
+
+def test_machine_bounds_follow_this_machine(workdir):
+    """The limits are this machine's: exactly at them a scenario loads, one beyond it is refused."""
+    from hybrid_transport.scenario_schema import ScenarioError
+
+    def load(**sim) -> None:
+        load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, {"sim": sim})))
+
+    load(num_envs=max_envs(), threads=cpu_count())
+    with pytest.raises(ScenarioError, match=f"allowed \\[1, {max_envs()}\\]"):
+        load(num_envs=max_envs() + 1)
+    with pytest.raises(ScenarioError, match=f"this machine's {cpu_count()} CPUs"):
+        load(threads=cpu_count() + 1)
+    load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, {"evaluation": {"trials": MAX_TRIALS}})))
