@@ -35,12 +35,21 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from hybrid_transport.demo import run_demo
+    from hybrid_transport.object_catalog import load_catalog
+    from hybrid_transport.output_dir import prepare_output_dir
 
+    catalog = load_catalog()
+    if args.object not in catalog:
+        raise InputError(f"option '--object' = {args.object!r} is not a catalog object: allowed {', '.join(catalog)}")
+    if not 0.0 < args.seconds <= 60.0:
+        raise InputError(f"option '--seconds' = {args.seconds}: allowed (0, 60] s")
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")
     run_demo(
         object_name=args.object,
         seed=args.seed,
         seconds=args.seconds,
-        out_dir=args.out,
+        out_dir=prepare_output_dir(args.out, "option '--out'"),
         video=not args.no_video,
     )
     return 0

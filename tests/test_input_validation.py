@@ -256,6 +256,13 @@ def test_train_and_evaluate_check_their_command_line(workdir, capsys):
                                "--out", "../runs"], "'--out' = '../runs' leaves the working directory", None)
 
 
+def test_demo_checks_its_command_line(workdir, capsys):
+    _refused(workdir, capsys, ["demo", "--object", "teapot"], "'--object' = 'teapot' is not a catalog object", None)
+    _refused(workdir, capsys, ["demo", "--seconds", "nan"], "'--seconds' = nan", None)
+    _refused(workdir, capsys, ["demo", "--seed", "-3"], "'--seed' = -3", None)
+    _refused(workdir, capsys, ["demo", "--out", "../demo"], "'--out' = '../demo' leaves the working directory", None)
+
+
 def test_a_failed_probe_leaves_no_directory_behind(workdir, monkeypatch):
     import tempfile
 
