@@ -320,8 +320,13 @@ def _resolve(scenario: Scenario) -> Scenario:
     """Cross-field checks and the object catalog (shipped plus inline entries)."""
     try:
         catalog = load_catalog(scenario.objects.catalog or None)
-    except (CatalogError, FileNotFoundError) as error:
+    except CatalogError as error:
         raise ScenarioError(f"scenario key 'objects.catalog': {error}") from error
+    except FileNotFoundError as error:
+        raise ScenarioError(
+            f"scenario key 'objects.catalog' = {scenario.objects.catalog!r} is no file: allowed a catalog TOML "
+            "file, or leave it out for the shipped models/objects.toml"
+        ) from error
     for name, entry in scenario.objects.inline.items():
         catalog[name] = _inline_object(name, entry, catalog)
     if not scenario.objects.names:

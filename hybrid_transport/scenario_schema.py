@@ -90,35 +90,18 @@ def _plural(annotation: Any) -> str:
 
 def convert(value: Any, annotation: Any, key: str) -> Any:
     """``value`` as the type ``annotation`` (a list becomes a tuple), or ScenarioError naming ``key``."""
-    origin = typing.get_origin(annotation)
-    wrong = ScenarioError(f"scenario key '{key}' must be {describe(annotation)}, got {value!r}")
-    if origin in (typing.Union, types.UnionType):
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
         for alternative in typing.get_args(annotation):
-            if _matches_shape(value, alternative):
+            if _is_a(value, alternative):
                 return convert(value, alternative, key)
-        raise wrong
-    if annotation is bool:
-        if not isinstance(value, bool):
-            raise wrong
-        return value
-    if annotation is int:
-        if not isinstance(value, int) or isinstance(value, bool):
-            raise wrong
-        return value
+    if not _is_a(value, annotation):
+        raise ScenarioError(f"scenario key '{key}' must be {describe(annotation)}, got {value!r}")
     if annotation is float:
-        if not isinstance(value, (int, float)) or isinstance(value, bool):
-            raise wrong
         if not math.isfinite(value):
             raise ScenarioError(f"scenario key '{key}' must be a finite number, got {value!r}")
         return float(value)
-    if annotation in (str, dict):
-        if not isinstance(value, annotation):
-            raise wrong
-        return value
-    if origin is tuple:
+    if typing.get_origin(annotation) is tuple:
         args = typing.get_args(annotation)
-        if not isinstance(value, list):
-            raise wrong
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(convert(v, args[0], f"{key}[{k}]") for k, v in enumerate(value))
         if len(value) != len(args):
@@ -126,16 +109,21 @@ def convert(value: Any, annotation: Any, key: str) -> Any:
                 f"scenario key '{key}' must be {describe(annotation)}, got {len(value)} entries: {value!r}"
             )
         return tuple(convert(v, a, f"{key}[{k}]") for k, (v, a) in enumerate(zip(value, args)))
-    raise TypeError(f"unsupported scenario annotation {annotation!r}")
+    return value
 
 
-def _matches_shape(value: Any, annotation: Any) -> bool:
+def _is_a(value: Any, annotation: Any) -> bool:
     """Whether ``value`` is the kind of thing ``annotation`` describes (a list for a tuple, a number...)."""
-    if typing.get_origin(annotation) is tuple:
+    origin = typing.get_origin(annotation)
+    if origin is tuple:
         return isinstance(value, list)
-    if annotation is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return isinstance(value, annotation)
+    if origin in (typing.Union, types.UnionType):
+        return False
+    if annotation in (int, float):
+        return isinstance(value, (int, float) if annotation is float else int) and not isinstance(value, bool)
+    if annotation in (bool, str, dict):
+        return isinstance(value, annotation)
+    raise TypeError(f"unsupported scenario annotation {annotation!r}")
 
 
 def check_bounds(value: Any, metadata: typing.Mapping[str, Any], key: str) -> None:

@@ -189,7 +189,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     try:
         policy = check_policy(args.checkpoint, scenario, name=args.name, seed=args.seed)
     except ValueError as error:
-        raise InputError(f"checkpoint {args.checkpoint}: {error}") from error
+        raise InputError(f"argument 'checkpoint': {error}") from error
     out = prepare_output_dir(args.out, "option '--out'") if args.out else None
     if out is not None:
         print(f"writing results to {out}", file=sys.stderr)

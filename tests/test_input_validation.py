@@ -88,7 +88,8 @@ CASES = [
      "wide along y between the pads"),
     ("inline pads into the table", {"objects": {"inline": {"low": _inline(grasp_z=-0.01)}}}, [],
      "above the object's lowest point"),
-    ("missing catalog file", {"objects": {"catalog": "no_such_catalog.toml"}}, [], "'objects.catalog'"),
+    ("missing catalog file", {"objects": {"catalog": "no_such_catalog.toml"}}, [],
+     "'objects.catalog' = 'no_such_catalog.toml' is no file"),
     ("NaN inside a safety filter list",
      {"safety_filter": {"options": {"max_acceleration": [0.5, 0.5, NAN, 2.5, 3.0]}}}, [],
      "'safety_filter.options.max_acceleration[2]'"),
@@ -251,7 +252,7 @@ def test_train_and_evaluate_check_their_command_line(workdir, capsys):
     _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--seed", "-1"],
              "'--seed' = -1", None)
     _refused(workdir, capsys, ["evaluate", "missing.pt", "--scenario", str(scenario), "--out", "results/eval"],
-             "checkpoint missing.pt: checkpoint missing.pt does not exist", None)
+             "argument 'checkpoint': checkpoint missing.pt does not exist", None)
     _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "100",
                                "--out", "../runs"], "'--out' = '../runs' leaves the working directory", None)
 
