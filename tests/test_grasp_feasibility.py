@@ -104,4 +104,5 @@ def test_catalog_command_reports_every_object_and_fails_below_the_share(capsys):
     report = json.loads(capsys.readouterr().out)
     assert {"bar", "triangle", "semi_ellipse", "frame"} <= set(report["objects"])
     assert all(0.0 <= o["mu_min"] < 1.0 and o["feasible_share"] >= 0.95 for o in report["objects"].values())
+    assert all(g["inside"] and 0.0 < g["width_m"] <= 0.134 for o in report["objects"].values() for g in o["geometry"])
     assert main(["catalog", "--json", "--grip-force", "3.0"]) == 1  # a weak gripper cannot lift 1 kg at mu 0.5
