@@ -15,11 +15,13 @@ interface, not a fast trainer: the batched pipeline of ``hybrid-transport train`
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from hybrid_transport.marl_api import parallel_env
-from hybrid_transport.scenario import Scenario, ScenarioError, load_scenario
+from hybrid_transport.scenario import Scenario, load_scenario
+from hybrid_transport.scenario_schema import InputError
 
 EXPERIMENT = "mappo"
 
@@ -137,8 +139,9 @@ def main(argv: list[str] | None = None) -> int:
             timesteps=args.timesteps, rollouts=args.rollouts, seed=args.seed,
             mini_batches=min(SkrlMappoConfig.mini_batches, args.rollouts),
         )
-    except (ScenarioError, ValueError) as error:
-        raise SystemExit(f"error: {error}") from error
+    except (InputError, ValueError) as error:  # a bad input: one line and exit status 2, as the CLI's
+        print("error: " + " ".join(str(error).split()), file=sys.stderr)
+        return 2
     folder = train(scenario, config, args.out)
     print(f"wrote TensorBoard logs and checkpoints to {folder}")
     return 0

@@ -39,14 +39,14 @@ def test_the_board_needs_object_knowledge(seen):
 
 def test_oracle_grips_harder_and_lifts_gentler_for_a_heavy_slippery_triangle(catalog):
     """Its grip follows the grasp's need (tilted flanks, weight share, friction); the blind plan's never changes."""
-    from controllers.oracle import OracleRobot
+    from controllers.oracle import OracleOptions, OracleRobot
     from controllers.transport_plan import PlanParameters
     from hybrid_transport.env_api import ObjectKnowledge
     from hybrid_transport.scene import unit_mass_properties
 
     spec = catalog["triangle"]
-    robot = OracleRobot(0, RobotModel(), 0.05, PlanParameters(), grip_safety=2.5, min_grip=0.6, gentle_margin=1.5,
-                        gentle_speed=0.07)
+    options = OracleOptions(grip_safety=2.5, min_grip=0.6, gentle_margin=1.5, gentle_speed=0.07)
+    robot = OracleRobot(0, RobotModel(), 0.05, PlanParameters(), options)
 
     def plan(mass, friction):
         knowledge = ObjectKnowledge(spec, spec.grasp_points, unit_mass_properties(spec)[1], mass, friction)
@@ -66,7 +66,7 @@ def test_mpc_episode_on_a_seen_object_succeeds(seen):
 def test_mpc_plan_respects_its_bounds():
     robot = RobotModel()
     command = BaseFrameCommand(robot)
-    mpc = TrackingMPC(robot, 0.05, horizon=10)
+    mpc = TrackingMPC(robot, 0.05)
     ee = robot.frame_id(EE_FRAME)
     joints = [robot.joint_index(n) for n in STATE_JOINTS]
     rng = np.random.default_rng(4)
@@ -107,9 +107,9 @@ def test_decentralized_controller_sees_only_its_own_observation(seen):
 
 
 def test_registry_refuses_unknown_names_and_options(seen):
-    with pytest.raises(ValueError, match="unknown controller"):
+    with pytest.raises(ValueError, match="'teleop' is not a controller"):
         controller_factory("teleop", seen)
-    with pytest.raises(ValueError, match="bad options"):
+    with pytest.raises(ValueError, match="unknown scenario key 'controller.options_for.random.speed'"):
         controller_factory("random", seen, {"speed": 3})
     with pytest.raises(ValueError, match="checkpoint"):
         controller_factory("policy", seen, {})

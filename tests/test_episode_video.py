@@ -7,7 +7,6 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
-import pytest
 
 from hybrid_transport.cli import main
 from hybrid_transport.episode_video import HOLD_SECONDS
@@ -37,6 +36,8 @@ def test_run_records_the_first_n_episodes(tmp_path, capsys):
         assert np.abs(held - held[-1]).mean() < 1.0, "the final frame is not held"  # up to H.264 noise
 
 
-def test_video_episodes_must_be_positive(tmp_path):
-    with pytest.raises(SystemExit, match="--video-episodes must be >= 1"):
-        main(["run", str(TINY), "--video-episodes", "0", "--out", str(tmp_path)])
+def test_video_episodes_out_of_range_is_refused_before_running(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(TINY), "--video-episodes", "0", "--out", str(out)]) == 2
+    assert "option '--video-episodes' = 0: allowed [1, 100]" in capsys.readouterr().err
+    assert not list(tmp_path.rglob("*.mp4"))

@@ -37,8 +37,8 @@ def test_skrl_mappo_trains_through_the_parallel_env(tmp_path):
         assert any(not torch.equal(before[k], after[k]) for k in before), f"{robot}'s policy did not change"
 
 
-def test_skrl_mappo_refuses_a_budget_below_one_update():
+def test_skrl_mappo_refuses_a_budget_below_one_update(capsys):
     with pytest.raises(ValueError, match="timesteps >= rollouts"):
         SkrlMappoConfig(timesteps=10, rollouts=20)
-    with pytest.raises(SystemExit, match="error: need timesteps >= rollouts"):
-        main(["scenarios/quickstart.toml", "--timesteps", "10", "--rollouts", "20"])
+    assert main(["scenarios/quickstart.toml", "--timesteps", "10", "--rollouts", "20"]) == 2
+    assert "error: need timesteps >= rollouts" in capsys.readouterr().err
