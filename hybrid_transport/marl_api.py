@@ -23,9 +23,10 @@ Spaces (float32 Box; the 27 observation slices of :mod:`hybrid_transport.observa
 
 ===================  ==================================================================================
 previous action      [-1, 1] (actions are clipped there)
-arm joints           each joint's position range widened by ``JOINT_BOUND_MARGIN`` (0.2 m or rad): the
-                     range of the arm's position servos; a joint pushed onto its hard stop penetrates it by
-                     far less
+arm joints           unbounded (m, rad): MuJoCo's joint limits are soft, and a joint driven onto its stop
+                     passes it (measured: wrist_flex 0.22 rad past its range with the safety filter off under
+                     bang-bang commands); the nominal ranges are arm_lift [0, 0.69] m, arm_flex [-2.62, 0],
+                     wrist_flex [-1.92, 1.22] rad
 fingers closed       [0, 1] (each is 0 or 1)
 goal vector          unbounded (m): goal minus the observed object position
 object pose in ee    position unbounded (m), unit quaternion in [-1, 1]
@@ -61,7 +62,6 @@ from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario, load_scenario
 
 AGENTS = tuple(f"robot_{i}" for i in range(NUM_AGENTS))
-JOINT_BOUND_MARGIN = 0.2
 RUNNING = "running"
 #: the environment's autoreset keys: the adapters return them in their own API's form
 _FINAL_KEYS = ("final_obs", FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY)
@@ -71,16 +71,13 @@ def _as_scenario(scenario: Scenario | str | Path) -> Scenario:
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
 
 
-def observation_bounds(env: TransportEnv) -> tuple[np.ndarray, np.ndarray]:
+def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of the 27-D local observation (module table)."""
     low = np.full(OBS_DIM, -np.inf, dtype=np.float32)
     high = np.full(OBS_DIM, np.inf, dtype=np.float32)
     for name in ("prev_action", "object_quat_in_ee", "force_ternary"):
         low[OBS_SLICES[name]], high[OBS_SLICES[name]] = -1.0, 1.0
     low[OBS_SLICES["fingers_closed"]], high[OBS_SLICES["fingers_closed"]] = 0.0, 1.0
-    arm = OBS_SLICES["arm_joints"]
-    low[arm] = env.robot_model.q_lower[3:6] - JOINT_BOUND_MARGIN
-    high[arm] = env.robot_model.q_upper[3:6] + JOINT_BOUND_MARGIN
     return low, high
 
 
@@ -145,7 +142,7 @@ class TransportParallelEnv(ParallelEnv):
         self.env = TransportEnv(self.scenario, safety_filter=safety_filter, num_envs=1)
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
-        obs_low, obs_high = observation_bounds(self.env)
+        obs_low, obs_high = observation_bounds()
         priv_low, priv_high = privileged_bounds(self.env)
         observation = _box(obs_low, obs_high)
         self.observation_spaces = {agent: observation for agent in AGENTS}
@@ -164,7 +161,8 @@ class TransportParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
-        """Start an episode; ``seed`` reseeds the environment (``None`` continues its random stream)."""
+        """Start an episode; ``seed`` reseeds the environment (``None`` continues its random stream);
+        ``options`` is part of the API and unused (the scenario defines the episode)."""
         out = self.env.reset(seed=seed)
         self.agents = list(AGENTS)
         self._state = out.critic_obs[0, 0]
@@ -225,7 +223,7 @@ class TransportVectorEnv(VectorEnv):
         self.scenario = _as_scenario(scenario)
         self.env = TransportEnv(self.scenario, safety_filter=safety_filter, num_envs=num_envs)
         self.num_envs = self.env.num_envs * NUM_AGENTS
-        self.single_observation_space = _box(*observation_bounds(self.env))
+        self.single_observation_space = _box(*observation_bounds())
         self.single_action_space = _action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -233,7 +231,8 @@ class TransportVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start new episodes everywhere; ``info["critic_obs"]`` (num_envs, C) is each robot's critic input."""
+        """Start new episodes everywhere (``seed`` and ``options`` as for the parallel env);
+        ``info["critic_obs"]`` (num_envs, C) is each robot's critic input."""
         out = self.env.reset(seed=seed)
         return self._obs(out), self._with_masks({"critic_obs": self._critic_obs(out)})
 

@@ -151,3 +151,14 @@ def test_vector_env_refuses_wrong_action_shape(short_scenario):
     with pytest.raises(ValueError, match=r"\(num_envs, 6\) = \(2, 6\)"):
         env.step(np.zeros((1, 2, 6)))
     env.close()
+
+
+def test_observations_stay_in_their_bounds_without_the_safety_filter(short_scenario):
+    """Bang-bang commands with the filter off drive joints onto their stops; the bounded slices still hold."""
+    env = vector_env(short_scenario, safety_filter=False, num_envs=2)
+    obs, _ = env.reset(seed=8)
+    rng = np.random.default_rng(8)
+    for _ in range(3 * short_scenario.episode_steps):
+        obs, *_ = env.step(np.sign(rng.uniform(-1, 1, (4, 6))))
+        assert env.observation_space.contains(obs)
+    env.close()
