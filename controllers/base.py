@@ -28,9 +28,20 @@ def command_to_action(u: np.ndarray, grip: float, velocity_scale: np.ndarray) ->
 
 
 class Controller(abc.ABC):
-    """Batched controller: ``reset`` at episode starts, ``act`` every control step."""
+    """Batched controller: ``reset`` at episode starts, ``act`` every control step.
+
+    A controller that declares ``uses_previous_command = True`` is handed, before each ``act``,
+    the command the environment applied at the last step (``set_previous_command``, float64
+    (N, 2, 5), the safety filter's output, zero at an episode start): the same previous command
+    the safety filter's acceleration limit is measured from, rather than its own float32
+    previous action read back from the observation.
+    """
 
     name: str = "controller"
+    uses_previous_command: bool = False
+
+    def set_previous_command(self, command: np.ndarray) -> None:
+        """Receive the applied previous command (N, 2, 5) (only called where ``uses_previous_command``)."""
 
     @abc.abstractmethod
     def reset(self, num_envs: int, mask: np.ndarray | None = None) -> None:
@@ -42,7 +53,10 @@ class Controller(abc.ABC):
 
 
 class RobotController(abc.ABC):
-    """One robot's controller: sees its own observation only."""
+    """One robot's controller: sees its own observation only (and, where its batch uses it, the
+    command its own robot applied at the last step, ``previous_command``; ``None`` until given)."""
+
+    previous_command: np.ndarray | None = None
 
     @abc.abstractmethod
     def reset(self) -> None: ...
@@ -69,6 +83,14 @@ class DecentralizedController(Controller):
         for k in rows:
             for robot in self._robots[k]:
                 robot.reset()
+
+    def set_previous_command(self, command: np.ndarray) -> None:
+        command = np.asarray(command, dtype=float)
+        if command.shape != (len(self._robots), NUM_AGENTS, 5):
+            raise ValueError(f"previous command must be (num_envs={len(self._robots)}, 2, 5), got {command.shape}")
+        for k, robots in enumerate(self._robots):
+            for a, robot in enumerate(robots):
+                robot.previous_command = command[k, a]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs)

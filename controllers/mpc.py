@@ -139,7 +139,7 @@ class MPCRobot(PlanFollowingRobot):
         self.robot.update(view.q)
         jac = self.robot.frame_jacobian(self._ee, LOCAL_WORLD_ALIGNED)[:3] @ self.command.selection(view.q)
         x0 = view.q[self._state_joints]
-        u_prev = view.prev_action[:5] * VELOCITY_SCALE
+        u_prev = self.command_before(view)
         try:
             u = self.mpc.solve(x0, p0, jac, u_prev, ref)[:, 0]
         except RuntimeError:

@@ -94,7 +94,7 @@ class ScriptedRobot(PlanFollowingRobot):
             ee = view.ee.translation
             target = ee + (target - ee) / self.gain
         self.pose_task.set_target(pin.SE3(self.hand_down, target))
-        u_prev = view.prev_action[:5] * VELOCITY_SCALE
+        u_prev = self.command_before(view)
         result = self.ik.solve(view.q, u_prev)
         if result.status != QPStatus.SOLVED:
             self.failures += 1

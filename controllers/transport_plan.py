@@ -25,6 +25,7 @@ import numpy as np
 
 from controllers.base import DecentralizedController, RobotController
 from controllers.local_view import LocalView
+from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import RobotModel
 
 PHASES = ("approach", "descend", "close", "carry", "hold")
@@ -125,6 +126,8 @@ class PlanFollowingController(DecentralizedController):
     Holds the control period, the plan's parameters and the one Pinocchio model the robots share.
     """
 
+    uses_previous_command = True
+
     def __init__(self, dt: float, plan: PlanParameters | None = None) -> None:
         super().__init__()
         self.dt = dt
@@ -143,3 +146,12 @@ class PlanFollowingRobot(RobotController):
 
     def reset(self) -> None:
         self.plan.reset()
+        self.previous_command = None
+
+    def command_before(self, view: LocalView) -> np.ndarray:
+        """The previous command ``(5,)`` to rate-limit from: the one the environment applied when it
+        was handed over (float64, what the safety filter measures acceleration from), else the
+        previous action read back from the observation (float32)."""
+        if self.previous_command is not None:
+            return self.previous_command
+        return view.prev_action[:5] * VELOCITY_SCALE

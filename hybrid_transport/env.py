@@ -3,12 +3,20 @@
 ``TransportEnv`` runs N episodes in lock step (N from the scenario). One control step:
 
 1. actions (N, 2, 6) in [-1, 1]; a row with a non-finite entry is refused for that environment
-   only: its robots get a safe stop (zero velocity, gripper command held), counted in
-   ``info["invalid_actions"]``; the other environments are untouched;
+   only: its robots get a safe stop (the safety filter's braking command, within the acceleration
+   limit; gripper command held), counted in ``info["invalid_actions"]``; the other environments
+   are untouched;
 2. the base/arm part is scaled to velocity references (base 0.22 m/s, arm_lift 0.2 m/s, arm_flex
    1.2 rad/s, wrist_flex 1.5 rad/s), goes through the command filters (when the scenario enables
-   them) and then the safety-filter QP, which returns the joint velocities for the actuators;
-   the gripper torque bypasses both;
+   them) and then the safety-filter QP (all robots of all environments in one batched call),
+   which returns the joint velocities for the actuators; the gripper torque bypasses both. The
+   table half-space keeps the finger pads and the palm ``safety_filter.table_clearance`` above
+   each episode's table top. ``info`` carries the command applied (``applied_command``, float64,
+   (N, 2, 5)), the previous command the filter will use at the next step (``previous_command``:
+   the applied one, or the new episode's where an episode was reset), the filter's per-robot
+   rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`)
+   and, at episode ends, the per-episode count of each fallback rung (``episode_filter_rungs``,
+   (N, 4): softened, acceleration relaxed, braked, invalid input);
 3. physics for ``control_period / timestep`` substeps through ``mujoco.rollout`` (C++ threads,
    one ``MjModel`` per environment so that every episode has its own shape, mass, friction and
    table height, see :mod:`hybrid_transport.scene`);
@@ -74,6 +82,10 @@ ACT_DIM = 6
 NUM_AGENTS = 2
 #: velocity reference scale of the five base/arm action components
 VELOCITY_SCALE = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
+#: the fallback rungs an episode counts (invalid input: INVALID_REFERENCE and INVALID_STATE together)
+FALLBACK_RUNGS = np.array(
+    [FilterStatus.SOFTENED, FilterStatus.ACCELERATION_RELAXED, FilterStatus.BRAKED, FilterStatus.INVALID_REFERENCE]
+)
 MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -151,7 +163,8 @@ class TransportEnv:
         self.safety = SafetyFilter(
             self.robot_model, enabled=enabled, dt=self.control_period, config=scenario.safety_filter_config()
         )
-        self._ee_clearance = scenario.safety_filter.ee_above_table
+        clearance = scenario.safety_filter.table_clearance
+        self._table_clearance = clearance if clearance >= 0.0 else None
         self._prev_command = np.zeros((self.num_envs * NUM_AGENTS, 5))
         self.command_filters = (
             CommandFilterChain.from_config(scenario.command_filters.chain, dt=self.control_period)
@@ -193,6 +206,7 @@ class TransportEnv:
         self._episode_return = np.zeros((n, 2))
         self._episode_interventions = np.zeros(n, dtype=np.int64)
         self._episode_limit_violations = np.zeros(n, dtype=np.int64)
+        self._episode_rungs = np.zeros((n, len(FALLBACK_RUNGS)), dtype=np.int64)
         self._obs_noise_rng = np.random.default_rng(0)
         self._seeded = False
         self._start_states: tuple[EpisodeSnapshot, ...] = ()
@@ -228,15 +242,16 @@ class TransportEnv:
         reference = actions[..., :5] * VELOCITY_SCALE
         if self.command_filters is not None:
             reference = self.command_filters(reference, fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)))
+        reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
         q = self._robot_q()  # (N, 2, 8)
         offsets = None
-        if self._ee_clearance is not None:
-            offsets = np.repeat(self._table_height + self._ee_clearance, NUM_AGENTS)
+        if self._table_clearance is not None:
+            offsets = np.repeat(self._table_height + self._table_clearance, NUM_AGENTS)
         result = self.safety.filter_batch(
             q.reshape(-1, 8), reference.reshape(-1, 5), self._prev_command, half_space_offsets=offsets
         )
         command = result.u.reshape(self.num_envs, NUM_AGENTS, 5)
-        command[~valid] = 0.0
+        filter_status = result.status.reshape(self.num_envs, NUM_AGENTS)
         self._prev_command = command.reshape(-1, 5).copy()
         self._write_controls(q, command, actions[..., 5])
 
@@ -270,6 +285,8 @@ class TransportEnv:
         self._episode_return += reward
         interventions = result.intervened.reshape(self.num_envs, NUM_AGENTS)
         self._episode_interventions += interventions.sum(axis=1)
+        rungs = np.minimum(filter_status, FilterStatus.INVALID_REFERENCE)[..., None] == FALLBACK_RUNGS
+        self._episode_rungs += rungs.sum(axis=1)
         limit_violations = self._limit_violations(self._robot_q())
         self._episode_limit_violations += limit_violations
 
@@ -279,9 +296,9 @@ class TransportEnv:
         info: dict[str, np.ndarray] = {
             "invalid_actions": ~valid,
             "interventions": interventions,
-            "solver_failures": np.isin(result.status, (FilterStatus.INFEASIBLE, FilterStatus.SOLVER_FAILED)).reshape(
-                self.num_envs, NUM_AGENTS
-            ),
+            "filter_status": filter_status,
+            "applied_command": command.copy(),
+            "episode_filter_rungs": np.where(done[:, None], self._episode_rungs, 0),
             "limit_violations": limit_violations,
             "diverged": diverged,
             "goal_distance": kin["goal_distance"],
@@ -302,6 +319,7 @@ class TransportEnv:
             fresh = self._observe(self._kinematics())
             obs[done] = fresh[done]
             critic_obs = self._critic_obs(obs)
+        info["previous_command"] = self._prev_command.reshape(self.num_envs, NUM_AGENTS, 5).copy()
         return EnvOutput(
             obs=obs,
             priv=self._priv.copy(),
@@ -383,6 +401,7 @@ class TransportEnv:
         self._episode_return[mask] = 0.0
         self._episode_interventions[mask] = 0
         self._episode_limit_violations[mask] = 0
+        self._episode_rungs[mask] = 0
         self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
         if self.command_filters is not None and self.command_filters.command_shape is not None:
             self.command_filters.reset(mask=mask)

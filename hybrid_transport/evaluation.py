@@ -51,7 +51,10 @@ class ControllerLike(Protocol):
 def _act(controller: ControllerLike, out: EnvOutput) -> np.ndarray:
     """The controller's commands for ``out``. A controller that declares ``uses_priv = True`` (a trained policy
     whose actor reads privileged information, e.g. MAPPO w PI) is called as ``act(obs, priv=priv)`` with the
-    environment's privileged information (N, P); every other controller as ``act(obs)``."""
+    environment's privileged information (N, P); every other controller as ``act(obs)``. A controller that
+    declares ``uses_previous_command = True`` first gets the environment's ``info["previous_command"]``."""
+    if getattr(controller, "uses_previous_command", False) and "previous_command" in out.info:
+        controller.set_previous_command(out.info["previous_command"])
     if getattr(controller, "uses_priv", False):
         return controller.act(out.obs, priv=out.priv)
     return controller.act(out.obs)

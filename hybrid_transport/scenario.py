@@ -116,9 +116,10 @@ class ObservationSection:
 class SafetyFilterSection:
     enabled: bool = True
     solver: str = DEFAULT_SOLVER
-    #: keep the end-effector this far above the episode's table top (m); negative: no half-space limit.
-    #: 0.026 keeps the 5 cm finger pads (centred 0.025 below it) clear of the table top
-    ee_above_table: float = field(default=0.026, metadata=_range(-1.0, 0.5))
+    #: keep the lowest corners of the finger pads and of the palm this far above the episode's table
+    #: top (m); negative: no table half-space. 1 mm: the pads are kept off the table while a grasp
+    #: (pads' lowest corners a few mm above the table, see tests/test_safety_filter.py) stays clear of it
+    table_clearance: float = field(default=0.001, metadata=_range(-1.0, 0.5))
     #: distance (m or rad) the filter keeps the joints' commanded motion from their limits, so that the
     #: servos' overshoot (measured up to 0.01 rad at full speed) stays inside the limits
     position_margin: float = field(default=0.02, metadata=_range(0.0, 0.2))
@@ -198,7 +199,7 @@ class Scenario:
         for key, value in options.items():
             if isinstance(value, list):
                 options[key] = tuple(value)
-        half_space = HalfSpaceConfig() if section.ee_above_table >= 0 else None
+        half_space = HalfSpaceConfig() if section.table_clearance >= 0 else None
         options.setdefault("position_margin", section.position_margin)
         return SafetyFilterConfig(solver=section.solver, half_space=half_space, **options)
 

@@ -13,7 +13,7 @@ import pytest
 from hybrid_transport.kinematics.command_space import BaseFrameCommand, JointVelocityCommand
 from hybrid_transport.kinematics.limits import (
     AccelerationLimit,
-    FrameHalfSpaceLimit,
+    HalfSpaceLimit,
     JointPositionLimit,
     JointVelocityLimit,
 )
@@ -136,7 +136,7 @@ def _filter_like_ik(robot: RobotModel, solver: str) -> DifferentialIK:
         JointPositionLimit(robot, command, max_deceleration=decel),
         JointVelocityLimit(robot, command),
         AccelerationLimit(command, accel),
-        FrameHalfSpaceLimit(robot, EE_FRAME, offset=0.45),
+        HalfSpaceLimit(robot, [(EE_FRAME, (0.0, 0.0, 0.0))], offset=0.45),
     ]
     return DifferentialIK(robot, command, tasks, limits, DT, solver=solver, damping=0.0)
 

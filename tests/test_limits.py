@@ -13,7 +13,7 @@ from hybrid_transport.kinematics.command_space import BaseFrameCommand, JointVel
 from hybrid_transport.kinematics.limits import (
     UNBOUNDED,
     AccelerationLimit,
-    FrameHalfSpaceLimit,
+    HalfSpaceLimit,
     JointPositionLimit,
     JointVelocityLimit,
     KeepOutLimit,
@@ -144,7 +144,7 @@ def test_half_space_row_is_the_predicted_position_test(robot: RobotModel) -> Non
     q = robot.random_configuration(rng, margin=0.02)
     state.update(q)
     p = state.frame_placement(robot.frame_id(EE_FRAME)).translation.copy()
-    limit = FrameHalfSpaceLimit(robot, EE_FRAME, normal=(0.0, 0.0, 2.0), offset=p[2] - 0.01)
+    limit = HalfSpaceLimit(robot, [(EE_FRAME, (0.0, 0.0, 0.0))], normal=(0.0, 0.0, 2.0), offset=p[2] - 0.01)
     G, h = np.zeros((1, 5)), np.zeros(1)
     limit.compute_qp_inequalities(state, G, h)
     J_p = state.frame_jacobian(robot.frame_id(EE_FRAME))[:3]
@@ -185,7 +185,7 @@ def test_half_space_keeps_the_end_effector_above_the_table(robot: RobotModel) ->
     limits = [
         JointPositionLimit(robot, command),
         JointVelocityLimit(robot, command),
-        FrameHalfSpaceLimit(robot, EE_FRAME, offset=table),
+        HalfSpaceLimit(robot, [(EE_FRAME, (0.0, 0.0, 0.0))], offset=table),
     ]
     posture = PostureTask(robot, weight=1e-3, target=q)
     ik = DifferentialIK(robot, command, [task, posture], limits, DT)
@@ -221,7 +221,7 @@ def test_limit_definitions_are_validated(robot: RobotModel) -> None:
     with pytest.raises(ValueError, match="max_acceleration"):
         AccelerationLimit(command, np.ones(4))
     with pytest.raises(ValueError, match="normal"):
-        FrameHalfSpaceLimit(robot, EE_FRAME, normal=(0.0, 0.0, 0.0))
+        HalfSpaceLimit(robot, [(EE_FRAME, (0.0, 0.0, 0.0))], normal=(0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="distance"):
         KeepOutLimit(robot, BASE_FRAME, distance=0.0)
     with pytest.raises(ValueError, match="lower <= upper"):

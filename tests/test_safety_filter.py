@@ -1,27 +1,33 @@
-"""The safety filter: pass-through when safe, limits never crossed, batch never raises."""
+"""The safety filter: exact pass-through, viability under the acceleration limit, the fallback
+ladder, the batched filter held to the reference QP, and the guarded hand against the catalog."""
 
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 
-from hybrid_transport.kinematics.limits import braking_velocity_bounds
-from hybrid_transport.kinematics.qp import SOLVERS, QPStatus
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.kinematics.batch_kinematics import BatchKinematics
+from hybrid_transport.kinematics.qp import QPStatus
 from hybrid_transport.kinematics.robot_model import EE_FRAME, RobotModel
 from hybrid_transport.kinematics.safety_filter import (
+    TOLERANCE,
     FilterStatus,
     HalfSpaceConfig,
     KeepOutConfig,
     SafetyFilter,
     SafetyFilterConfig,
 )
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
+from hybrid_transport.scene import HOME_QPOS
 
 DT = 0.05
 U_MAX = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
 ARM = slice(3, 6)
+TABLE = 0.35
 
 
 @pytest.fixture(scope="module")
@@ -31,288 +37,242 @@ def robot() -> RobotModel:
 
 @pytest.fixture(scope="module")
 def sf(robot: RobotModel) -> SafetyFilter:
-    return SafetyFilter(robot, dt=DT)
+    return SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(half_space=HalfSpaceConfig(offset=TABLE), position_margin=0.02))
+
+
+def _guard_heights(sf: SafetyFilter, q: np.ndarray) -> np.ndarray:
+    """(M, P) heights of the guard points at configurations (M, 8)."""
+    kin = BatchKinematics(sf.robot, sf.guard_points)
+    positions, _, _ = kin.compute(q, [0])
+    return positions[..., 2]
 
 
 def _mid_configuration(yaw: float = 0.3) -> np.ndarray:
     return np.array([0.1, -0.2, yaw, 0.35, -1.3, -0.3, 0.02, 0.02])
 
 
-def test_reference_passes_through_when_no_limit_is_active(robot: RobotModel, sf: SafetyFilter) -> None:
+def test_reference_passes_through_exactly_when_no_limit_is_active(sf: SafetyFilter) -> None:
     rng = np.random.default_rng(0)
     q = _mid_configuration()
     for _ in range(50):
-        u_prev = rng.uniform(-0.5, 0.5) * U_MAX
+        u_prev = rng.uniform(-0.5, 0.5, size=5) * U_MAX
         u_ref = u_prev + rng.uniform(-1.0, 1.0, size=5) * sf.max_acceleration * DT * 0.9
-        result = sf.filter(q, u_ref, u_prev)
+        result = sf.filter(q, u_ref, u_prev, half_space_offset=0.0)  # table far below the hand
         assert result.status is FilterStatus.OK and not result.intervened
-        np.testing.assert_allclose(result.u, u_ref, atol=1e-9)
-        # The QP itself (not only the pre-check) returns the reference when nothing is active.
-        ik = sf.equivalent_ik()
-        ik.tasks[0].set_reference(u_ref)
-        solved = ik.solve(q, u_prev)
+        np.testing.assert_array_equal(result.u, u_ref)
+        # The reference QP (not only the pass-through test) returns the reference as well.
+        solved = sf.reference_solve(q, u_ref, u_prev, 0.0)
         assert solved.status is QPStatus.SOLVED
         np.testing.assert_allclose(solved.u, u_ref, atol=1e-9)
 
 
-def _random_references(rng: np.random.Generator, steps: int) -> np.ndarray:
-    """Piecewise-constant references, held 0.1 to 1.5 s, up to 1.3x the actuator ranges."""
-    refs = np.empty((steps, 5))
-    i = 0
-    while i < steps:
-        hold = int(rng.integers(2, 31))
-        refs[i : i + hold] = rng.uniform(-1.3, 1.3, size=5) * U_MAX
-        i += hold
+def _adversarial_references(rng: np.random.Generator, steps: int, robots: int) -> np.ndarray:
+    """Piecewise-constant references, held 0.1 to 1.5 s, up to 1.3x the actuator ranges, the lift
+    biased downwards: they drive the hand into the table and the joints into their limits."""
+    refs = np.empty((steps, robots, 5))
+    for m in range(robots):
+        i = 0
+        while i < steps:
+            hold = int(rng.integers(2, 31))
+            refs[i : i + hold, m] = rng.uniform(-1.3, 1.3, size=5) * U_MAX - [0.0, 0.0, 0.1, 0.0, 0.0]
+            i += hold
     return refs
 
 
-def _rollout(robot: RobotModel, sf: SafetyFilter, q0: np.ndarray, refs: np.ndarray):
-    q = q0.copy()
-    u_prev = np.zeros(5)
-    qs, us, qdots, statuses = [], [], [], []
-    for u_ref in refs:
-        result = sf.filter(q, u_ref, u_prev)
-        qdot = sf.command.joint_velocity(q, result.u)
-        qs.append(q.copy())
-        us.append(result.u)
-        qdots.append(qdot)
+def test_property_viable_under_the_acceleration_limit(robot: RobotModel, sf: SafetyFilter) -> None:
+    """16 robots x 640 steps (10,240 robot-steps) of adversarial references, each state integrated
+    from the filtered command: the QP is never infeasible, no limit is crossed, and the
+    acceleration limit holds at every step."""
+    rng = np.random.default_rng(7)
+    robots, steps = 16, 640
+    starts = []
+    while len(starts) < robots:  # start anywhere with the hand above the clearance plane
+        q = robot.random_configuration(rng, margin=0.03)
+        q[6:] = 0.03
+        if _guard_heights(sf, q[None]).min() > TABLE + 0.01:
+            starts.append(q)
+    q = np.array(starts)
+    refs = _adversarial_references(rng, steps, robots)
+    u_prev = np.zeros((robots, 5))
+    offsets = np.full(robots, TABLE)
+    statuses, heights, speeds, steps_taken, arm = [], [], [], [], []
+    for k in range(steps):
+        result = sf.filter_batch(q, refs[k], u_prev, half_space_offsets=offsets)
         statuses.append(result.status)
+        steps_taken.append(np.abs(result.u - u_prev))
+        speeds.append(np.hypot(result.u[:, 0], result.u[:, 1]))
+        qdot = np.stack([sf.command.joint_velocity(qi, ui) for qi, ui in zip(q, result.u)])
         q = q + qdot * DT
         u_prev = result.u
-    qs.append(q)
-    return np.array(qs), np.array(us), np.array(qdots), np.array(statuses)
+        heights.append(_guard_heights(sf, q).min(axis=1))
+        arm.append(q[:, ARM].copy())
+    statuses, arm = np.array(statuses), np.array(arm)
+    assert np.all(statuses == FilterStatus.OK), {FilterStatus(s).name: int(n) for s, n in zip(*np.unique(statuses, return_counts=True))}
+    assert np.all(np.array(steps_taken) <= sf.max_acceleration * DT + 1e-12)
+    assert np.all(np.array(speeds) <= sf.base_speed + 1e-12)
+    assert np.all(arm >= robot.q_lower[ARM] - 1e-9) and np.all(arm <= robot.q_upper[ARM] + 1e-9)
+    # The table rows are linearised over a step: the points stay above the plane up to that error.
+    assert min(np.min(h) for h in heights) >= TABLE - 1e-3
+    assert np.mean(np.array(heights) < TABLE + 0.01) > 0.05  # the references did press the hand down
 
 
-def test_random_references_never_cross_a_limit(robot: RobotModel) -> None:
-    """10,000 steps of random references at 20 Hz: the filter keeps every limit; without it they break."""
-    rng = np.random.default_rng(1)
-    on, off = SafetyFilter(robot, dt=DT), SafetyFilter(robot, enabled=False, dt=DT)
-    accel_step = on.max_acceleration * DT
-    violations_off = 0
-    for episode in range(10):
-        q0 = robot.random_configuration(rng, margin=0.01)
-        refs = _random_references(rng, 1000)
-        qs, us, qdots, statuses = _rollout(robot, on, q0, refs)
-        assert np.all(statuses == FilterStatus.OK), np.unique(statuses)
-        assert np.all(qs[:, ARM] >= robot.q_lower[ARM] - 1e-6)
-        assert np.all(qs[:, ARM] <= robot.q_upper[ARM] + 1e-6)
-        assert np.all(np.abs(qdots) <= np.nan_to_num(robot.v_upper, posinf=1e9) + 1e-6)
-        steps = np.diff(np.vstack([np.zeros(5), us]), axis=0)
-        assert np.all(np.abs(steps) <= accel_step + 1e-9)
-        assert np.all(qdots[:, 2] == 0.0) and np.all(qdots[:, 6:] == 0.0)  # no yaw, fingers untouched
-
-        qs_off, _, qdots_off, _ = _rollout(robot, off, q0, refs)
-        assert np.all(np.abs(qdots_off) <= np.nan_to_num(robot.v_upper, posinf=1e9) + 1e-12)  # clipped ...
-        violations_off += int(
-            np.sum(qs_off[:, ARM] < robot.q_lower[ARM] - 1e-6) + np.sum(qs_off[:, ARM] > robot.q_upper[ARM] + 1e-6)
-        )
-    assert violations_off > 100  # ... but only clipped: the same references do cross the limits
-
-
-def test_whole_body_qp_keeps_the_twist_better_than_clipping(robot: RobotModel) -> None:
-    """The wrist sits at its upper limit and the reference pushes it further: the other joints
-    (arm flex, lift, base) take over, so the end-effector twist error beats plain clipping."""
+def test_the_planar_speed_limit_keeps_the_direction(robot: RobotModel) -> None:
     sf = SafetyFilter(robot, dt=DT)
-    fid = robot.frame_id(EE_FRAME)
-    weights = np.sqrt(np.asarray(sf.config.twist_weight))
-    q = _mid_configuration(yaw=0.4)
-    q[5] = robot.q_upper[5]
-    u_ref = np.array([0.05, 0.0, 0.05, -0.3, 0.8])
-    result = sf.filter(q, u_ref)  # no previous command: no acceleration limit
-    assert result.intervened
-    u_clip = u_ref.copy()
-    u_clip[4] = 0.0  # clipping only zeroes the saturated joint
-    robot.update(q)
-    J = robot.frame_jacobian(fid) @ sf.command.selection(q)
-    twist_error_qp = np.linalg.norm(weights * (J @ (result.u - u_ref)))
-    twist_error_clip = np.linalg.norm(weights * (J @ (u_clip - u_ref)))
-    assert result.u[4] <= 1e-9  # the wrist does not pass its limit
-    assert twist_error_qp < 0.5 * twist_error_clip
-    assert abs(result.u[3] - u_ref[3]) > 0.05  # the flex joint took over part of the wrist's share
-
-    # On random saturated states the QP is never worse than clipping to the same bounds.
-    rng = np.random.default_rng(2)
-    for _ in range(100):
-        q = robot.random_configuration(rng)
-        joint = int(rng.integers(3, 6))
-        q[joint] = robot.q_upper[joint] if rng.random() < 0.5 else robot.q_lower[joint]
-        u_ref = rng.uniform(-1.0, 1.0, size=5) * U_MAX
-        result = sf.filter(q, u_ref)
-        ik = sf.equivalent_ik()
-        ik.build_constraints(q)
-        u_clip = np.clip(u_ref, ik.qp.lower, ik.qp.upper)
-        if ik.qp.violation(u_clip) > 1e-12:
-            continue  # clipping is not even feasible (base rows): nothing to compare
-        robot.update(q)
-        J = robot.frame_jacobian(fid) @ sf.command.selection(q)
-        err_qp = np.linalg.norm(weights * (J @ (result.u - u_ref)))
-        err_clip = np.linalg.norm(weights * (J @ (u_clip - u_ref)))
-        cost_qp = err_qp**2 + sf.config.joint_weight * np.sum((result.u - u_ref) ** 2)
-        cost_clip = err_clip**2 + sf.config.joint_weight * np.sum((u_clip - u_ref) ** 2)
-        assert cost_qp <= cost_clip + 1e-9
-
-
-def test_fused_filter_matches_the_composed_qp(robot: RobotModel) -> None:
-    cfg = SafetyFilterConfig(half_space=HalfSpaceConfig(offset=0.35))
-    sf = SafetyFilter(robot, dt=DT, config=cfg)
-    ik = sf.equivalent_ik()
-    rng = np.random.default_rng(3)
-    compared = 0
-    for _ in range(300):
-        q = robot.random_configuration(rng)
-        u_ref = rng.uniform(-1.3, 1.3, size=5) * U_MAX
-        u_prev = rng.uniform(-1.0, 1.0, size=5) * U_MAX
-        result = sf.filter(q, u_ref, u_prev)
-        ik.tasks[0].set_reference(u_ref)
-        composed = ik.solve(q, u_prev)
-        if composed.status is QPStatus.SOLVED:
-            assert result.status in (FilterStatus.OK, FilterStatus.ACCELERATION_RELAXED)
-            np.testing.assert_allclose(result.u, composed.u, atol=1e-8)
-            compared += 1
-        else:
-            assert result.status is FilterStatus.INFEASIBLE
-            np.testing.assert_array_equal(result.u, 0.0)
-    assert compared > 200
-
-
-def test_every_solver_filters_alike(robot: RobotModel) -> None:
-    rng = np.random.default_rng(4)
-    states = [
-        (robot.random_configuration(rng), rng.uniform(-1.3, 1.3, size=5) * U_MAX, rng.uniform(-0.3, 0.3, size=5) * U_MAX)
-        for _ in range(30)
-    ]
-    reference = SafetyFilter(robot, dt=DT)
-    expected = [reference.filter(*state) for state in states]
-    for solver in SOLVERS:
-        sf = SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(solver=solver))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for state, want in zip(states, expected):
-                got = sf.filter(*state)
-                assert got.status == want.status, solver
-                np.testing.assert_allclose(got.u, want.u, atol=1e-5, err_msg=solver)
-
-
-def test_disabled_filter_only_clips_to_actuator_ranges(robot: RobotModel) -> None:
-    sf = SafetyFilter(robot, enabled=False, dt=DT)
-    q = _mid_configuration(yaw=math.pi / 4)
-    q[5] = robot.q_upper[5]  # at a limit: the disabled filter does not care
-    u_ref = np.array([0.22, 0.22, 0.1, -0.5, 2.0])
-    result = sf.filter(q, u_ref, np.zeros(5))  # not even the acceleration limit
-    qdot = sf.command.joint_velocity(q, result.u)
-    np.testing.assert_allclose(qdot[:2], [0.0, 0.22], atol=1e-12)  # world y clipped to its ctrlrange
-    np.testing.assert_allclose(result.u[2:], [0.1, -0.5, 1.5])
+    q = _mid_configuration(yaw=1.0)
+    u_ref = np.array([0.22, 0.22, 0.0, 0.0, 0.0])
+    u_prev = np.array([0.15, 0.15, 0.0, 0.0, 0.0])
+    result = sf.filter(q, u_ref, u_prev)
     assert result.intervened and result.status is FilterStatus.OK
-    inside = np.array([0.1, 0.05, 0.1, -0.5, 1.0])
-    np.testing.assert_allclose(sf.filter(q, inside, np.zeros(5)).u, inside, atol=1e-12)
+    np.testing.assert_allclose(result.u[:2], np.array([1.0, 1.0]) * 0.22 / math.sqrt(2.0), atol=1e-12)
+    # whatever the yaw: the limit is in the base frame
+    np.testing.assert_allclose(sf.filter(_mid_configuration(yaw=-2.0), u_ref, u_prev).u, result.u, atol=1e-12)
 
 
-def test_acceleration_gives_way_to_a_position_limit_after_a_tracking_error(robot: RobotModel) -> None:
-    sf = SafetyFilter(robot, dt=DT)
+def test_a_point_pushed_below_the_table_softens_the_row_and_keeps_the_other_limits(robot: RobotModel, sf: SafetyFilter) -> None:
     q = _mid_configuration()
-    q[4] = robot.q_upper[4] - 0.01  # flex 1 cm from its limit ...
-    u_prev = np.array([0.0, 0.0, 0.0, 1.2, 0.0])  # ... still rising at full speed
-    result = sf.filter(q, u_prev, u_prev)
+    below = _guard_heights(sf, q[None]).min() + 0.02  # the plane 2 cm above the lowest point
+    u_prev = np.array([0.05, 0.0, -0.1, 0.2, 0.0])
+    result = sf.filter(q, np.zeros(5), u_prev, half_space_offset=below)
+    assert result.status is FilterStatus.SOFTENED and result.intervened
+    assert np.all(np.abs(result.u - u_prev) <= sf.max_acceleration * DT + 1e-12)  # acceleration kept
+    assert result.u[2] > u_prev[2]  # and the lift pulls up as fast as that allows
+    assert sf.reference_solve(q, np.zeros(5), u_prev, below).status is QPStatus.INFEASIBLE
+
+
+def test_after_a_tracking_error_the_acceleration_gives_way_to_the_position_limit(robot: RobotModel, sf: SafetyFilter) -> None:
+    q = _mid_configuration()
+    q[4] = robot.q_upper[4] - 0.005  # arm_flex inside the 0.02 margin, still moving up fast
+    u_prev = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
+    result = sf.filter(q, u_prev, u_prev, half_space_offset=TABLE)
     assert result.status is FilterStatus.ACCELERATION_RELAXED
-    assert q[4] + result.u[3] * DT <= robot.q_upper[4]  # the limit holds
-    # It brakes as little as the position limit allows (no safe stop): u = beta(gap).
-    a_dt = sf.max_acceleration[3] * DT
-    _, beta = braking_velocity_bounds(q[4], robot.q_lower[4], robot.q_upper[4], 0.95 / DT, a_dt, 2 * 0.95 / (a_dt * DT))
-    assert result.u[3] == pytest.approx(beta) and beta > 0.1
-    strict = SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(acceleration_yields=False))
-    stopped = strict.filter(q, u_prev, u_prev)
-    assert stopped.status is FilterStatus.INFEASIBLE
-    np.testing.assert_array_equal(stopped.u, 0.0)
+    # the least acceleration the position limit allows: the joint returns towards the margin, no faster
+    assert result.u[3] <= 0.0 and result.u[3] >= -0.95 * 0.015 / DT - 1e-12
+    assert np.all(np.abs(result.u[[0, 1, 2, 4]] - u_prev[[0, 1, 2, 4]]) <= sf.max_acceleration[[0, 1, 2, 4]] * DT + 1e-12)
 
 
-def test_past_a_limit_the_joint_returns_at_most_at_full_speed(robot: RobotModel) -> None:
-    sf = SafetyFilter(robot, dt=DT)
-    q = _mid_configuration()
-    q[4] = robot.q_upper[4] + 0.3  # far past: 0.95 * 0.3 / dt = 5.7 rad/s would be asked for
-    result = sf.filter(q, np.zeros(5))
-    assert result.status is FilterStatus.OK
-    assert result.u[3] == pytest.approx(-1.2)
+def test_batched_filter_equals_the_reference_qp_on_environment_states() -> None:
+    """>= 1,000 (q, u_ref, u_prev, table) states recorded from environment episodes (random smooth
+    actions and the scripted controller): the batched filter and the per-robot reference QP
+    (Pinocchio, DAQP) agree to 1e-9 wherever the filter's status is OK."""
+    from controllers.scripted import ScriptedController
+
+    scenario = load_scenario(scenarios_dir() / "train.toml")
+    recorded: list[tuple[np.ndarray, ...]] = []
+    for driver in ("random", "scripted"):
+        env = TransportEnv(scenario, num_envs=8)
+        safety = env.safety
+        original = safety.filter_batch
+
+        def record(q, u_ref, u_prev=None, **kwargs):
+            result = original(q, u_ref, u_prev, **kwargs)
+            recorded.append((q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(), result.u, result.status))
+            return result
+
+        safety.filter_batch = record
+        out = env.reset(seed=3)
+        rng = np.random.default_rng(3)
+        action = np.zeros((8, 2, 6))
+        controller = ScriptedController(env.control_period)
+        controller.reset(8)
+        for _ in range(40):
+            if driver == "random":
+                action = 0.8 * action + 0.2 * rng.uniform(-1, 1, action.shape)
+            else:
+                controller.set_previous_command(out.info.get("previous_command", np.zeros((8, 2, 5))))
+                action = controller.act(out.obs)
+            out = env.step(action)
+        env.close()
+    compared = intervened = 0
+    worst = 0.0
+    for q, u_ref, u_prev, offsets, u, status in recorded:
+        for i in np.flatnonzero(status == FilterStatus.OK):
+            reference = safety.reference_solve(q[i], u_ref[i], u_prev[i], offsets[i])
+            assert reference.status is QPStatus.SOLVED
+            worst = max(worst, float(np.max(np.abs(reference.u - u[i]))))
+            compared += 1
+            intervened += bool(np.max(np.abs(u[i] - u_ref[i])) > TOLERANCE)
+    assert compared >= 1000
+    assert intervened >= 100  # the QP was active in a good share of them, not only pass-through
+    assert worst <= 1e-9
 
 
-def test_half_space_and_keep_out_take_per_call_parameters(robot: RobotModel) -> None:
-    cfg = SafetyFilterConfig(half_space=HalfSpaceConfig(offset=0.0), keep_out=KeepOutConfig(distance=0.6))
-    sf = SafetyFilter(robot, dt=DT, config=cfg)
+def test_keep_out_point_is_in_the_robot_frame_and_each_robot_closes_only_its_share(robot: RobotModel) -> None:
+    sf = SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(keep_out=KeepOutConfig(distance=0.6)))
     q = _mid_configuration(yaw=0.0)
     q[:2] = 0.0
+    partner = np.array([0.7, 0.0, 0.0])  # 0.1 m of gap along the base's x axis
+    toward = np.array([0.22, 0.0, 0.0, 0.0, 0.0])
+    result = sf.filter(q, toward, toward, keep_out_point=partner)
+    # braking speed of half the gap: the robot may not close more than its share
+    assert result.intervened and 0.0 < result.u[0] < 0.22
+    gap_used = result.u[0] * DT
+    assert gap_used < 0.05
+    # the same point behind the robot does not limit it
+    assert not sf.filter(q, toward, toward, keep_out_point=-partner).intervened
+
+
+def test_grasp_heights_of_every_catalog_object_clear_the_table_constraint(robot: RobotModel) -> None:
+    """With the hand pointing down and the end-effector at a catalog grasp point, the pads' and the
+    palm's lowest corners sit above the table top by more than the scenario's clearance plus 1 mm,
+    so a grasp never rides on the constraint."""
+    scenario = load_scenario(scenarios_dir() / "train.toml")
+    sf = SafetyFilter(robot, dt=DT, config=scenario.safety_filter_config())
+    q = HOME_QPOS.copy()
     robot.update(q)
     ee_z = robot.frame_position(robot.frame_id(EE_FRAME))[2]
-    down = np.array([0.0, 0.0, -0.2, 0.0, 0.0])  # lower the lift
-    assert not sf.filter(q, down, half_space_offset=ee_z - 0.1).intervened
-    limited = sf.filter(q, down, half_space_offset=ee_z - 0.002)
-    assert limited.intervened and limited.status is FilterStatus.OK
-    robot.update(q + sf.command.joint_velocity(q, limited.u) * DT)
-    assert robot.frame_position(robot.frame_id(EE_FRAME))[2] >= ee_z - 0.002 - 1e-6
-    forward = np.array([0.2, 0.0, 0.0, 0.0, 0.0])
-    assert not sf.filter(q, forward).intervened  # no point: no keep-out
-    blocked = sf.filter(q, forward, keep_out_point=np.array([0.605, 0.0, 0.0]))
-    assert blocked.u[0] * DT <= 0.005 + 1e-9
+    depth = ee_z - _guard_heights(sf, q[None]).min()  # lowest guard corner below the end-effector
+    assert depth == pytest.approx(0.025, abs=1e-9)  # the pads' lower edge (pads 5 cm tall, centred)
+    clearance = scenario.safety_filter.table_clearance
+    for name, spec in scenario.catalog.items():
+        above_table = float(np.min(spec.grasp_points[:, 2])) - spec.lowest_point()
+        assert above_table - depth >= clearance + 1e-3 - 1e-9, name
 
 
-def test_batch_matches_single_calls_and_isolates_bad_rows(robot: RobotModel) -> None:
-    rng = np.random.default_rng(5)
-    M = 12
-    q = np.array([robot.random_configuration(rng) for _ in range(M)])
-    u_ref = rng.uniform(-1.3, 1.3, size=(M, 5)) * U_MAX
-    u_prev = rng.uniform(-0.3, 0.3, size=(M, 5)) * U_MAX
-    q[2, 4] = robot.q_upper[4] - 0.001  # row 2: strict acceleration would be infeasible here
-    u_prev[2, 3] = 1.2
-    u_ref[4, 1] = np.nan  # row 4: bad reference
-    u_prev[5, 0] = np.inf  # row 5: bad previous command
-    q[7, 3] = np.nan  # row 7: bad state
-    strict = SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(acceleration_yields=False))
-    batch = strict.filter_batch(q, u_ref, u_prev)
-    assert batch.u.shape == (M, 5) and batch.status.shape == (M,)
-    assert batch.status[2] == FilterStatus.INFEASIBLE
-    assert batch.status[4] == FilterStatus.INVALID_REFERENCE
-    assert batch.status[5] == FilterStatus.INVALID_REFERENCE
-    assert batch.status[7] == FilterStatus.INVALID_STATE
-    bad = [2, 4, 5, 7]
-    np.testing.assert_array_equal(batch.u[bad], 0.0)
-    assert np.all(batch.intervened[bad])
-    for i in set(range(M)) - set(bad):
-        single = strict.filter(q[i], u_ref[i], u_prev[i])
-        np.testing.assert_allclose(batch.u[i], single.u, atol=1e-12)
-        assert batch.status[i] == single.status
-    counts = strict.counters.by_status
-    assert counts[FilterStatus.INVALID_REFERENCE] == 2 and counts[FilterStatus.INVALID_STATE] == 1
-    assert counts[FilterStatus.INFEASIBLE] == 1
-    assert strict.counters.calls == M + (M - len(bad))
-    assert strict.counters.interventions >= len(bad)
-    strict.reset_counters()
-    assert strict.counters.calls == 0
+def test_batch_isolates_bad_rows_and_brakes_them(robot: RobotModel, sf: SafetyFilter) -> None:
+    q = np.tile(_mid_configuration(), (4, 1))
+    u_prev = np.tile([0.1, -0.1, 0.1, 0.5, -0.5], (4, 1))
+    u_ref = u_prev.copy()
+    u_ref[1, 2] = np.nan
+    q[2, 4] = np.inf
+    batch = sf.filter_batch(q, u_ref, u_prev, half_space_offsets=np.full(4, TABLE))
+    assert list(batch.status) == [FilterStatus.OK, FilterStatus.INVALID_REFERENCE, FilterStatus.INVALID_STATE, FilterStatus.OK]
+    np.testing.assert_array_equal(batch.u[0], u_ref[0])
+    for i in (1, 2):  # braking: towards zero within the acceleration limit, the base radially
+        assert np.all(np.abs(batch.u[i] - u_prev[i]) <= sf.max_acceleration * DT + 1e-12)
+        assert np.all(np.abs(batch.u[i]) <= np.abs(u_prev[i]))
+        a, b = batch.u[i, :2], u_prev[i, :2]
+        assert a[0] * b[1] - a[1] * b[0] == pytest.approx(0.0, abs=1e-15)
+    single = [sf.filter(q[i], u_ref[i], u_prev[i], half_space_offset=TABLE) for i in (0, 3)]
+    np.testing.assert_array_equal(np.array([r.u for r in single]), batch.u[[0, 3]])
 
 
-def test_bad_input_raises_at_the_single_call_boundary(robot: RobotModel, sf: SafetyFilter) -> None:
+def test_a_wild_but_finite_state_gets_a_status_not_an_exception(robot: RobotModel, sf: SafetyFilter) -> None:
+    q = np.tile(_mid_configuration(), (2, 1))
+    q[1, 4] = 1e300
+    batch = sf.filter_batch(q, np.tile(U_MAX, (2, 1)), np.zeros((2, 5)), half_space_offsets=np.full(2, TABLE))
+    assert batch.status[1] != FilterStatus.OK
+    assert np.all(np.isfinite(batch.u))
+
+
+def test_bad_input_raises_at_the_single_call_boundary(sf: SafetyFilter) -> None:
     q = _mid_configuration()
-    with pytest.raises(ValueError, match="u_ref"):
-        sf.filter(q, np.zeros(4))
-    with pytest.raises(ValueError, match="u_ref"):
-        sf.filter(q, np.array([0.0, np.nan, 0.0, 0.0, 0.0]))
-    with pytest.raises(ValueError, match="u_prev"):
-        sf.filter(q, np.zeros(5), np.full(5, np.inf))
-    with pytest.raises(ValueError, match="q"):
-        sf.filter(q[:7], np.zeros(5))
-    with pytest.raises(ValueError, match="u_ref"):
+    with pytest.raises(ValueError, match="q must have shape"):
+        sf.filter(q[:5], np.zeros(5))
+    with pytest.raises(ValueError, match="u_ref must be finite"):
+        sf.filter(q, np.array([np.nan, 0, 0, 0, 0]))
+    with pytest.raises(ValueError, match="u_prev must have shape"):
+        sf.filter(q, np.zeros(5), np.zeros(4))
+    with pytest.raises(ValueError, match="u_ref must have shape"):
         sf.filter_batch(np.tile(q, (3, 1)), np.zeros((2, 5)))
-    with pytest.raises(ValueError, match="q"):
-        sf.filter_batch(q, np.zeros((1, 5)))
-    with pytest.raises(ValueError, match="joint_weight"):
-        SafetyFilterConfig(joint_weight=0.0)
     with pytest.raises(ValueError, match="max_acceleration"):
         SafetyFilterConfig(max_acceleration=(1.0, 1.0))
-    with pytest.raises(ValueError, match="dt"):
-        SafetyFilter(robot, dt=0.0)
+    with pytest.raises(ValueError, match="speed polygon"):
+        SafetyFilter(sf.robot, dt=DT, config=SafetyFilterConfig(base_speed_sides=3))
 
 
-def test_a_wild_but_finite_state_gets_a_status_not_an_exception(robot: RobotModel) -> None:
-    sf = SafetyFilter(robot, dt=DT)
-    q = np.full((2, robot.nq), 1e300)
-    q[1] = _mid_configuration()
-    batch = sf.filter_batch(q, np.tile(U_MAX, (2, 1)), np.zeros((2, 5)))
-    assert np.all(np.isfinite(batch.u))
-    assert batch.status[1] == FilterStatus.OK
+def test_disabled_filter_only_clips_to_the_actuator_ranges(robot: RobotModel) -> None:
+    off = SafetyFilter(robot, enabled=False, dt=DT)
+    q = _mid_configuration()
+    q[4] = robot.q_upper[4]  # at a limit: the disabled filter does not care
+    result = off.filter(q, np.array([0.3, 0.0, 0.5, 2.0, -0.1]), np.zeros(5))
+    np.testing.assert_allclose(result.u, [0.22, 0.0, 0.2, 1.2, -0.1])

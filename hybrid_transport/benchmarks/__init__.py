@@ -12,4 +12,5 @@ BENCHMARKS = {
     "mpc": "hybrid_transport.benchmarks.mpc",
     "train": "hybrid_transport.benchmarks.train",
     "noise": "hybrid_transport.benchmarks.noise",
+    "filter": "hybrid_transport.benchmarks.filter",
 }

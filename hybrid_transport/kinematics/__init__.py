@@ -10,13 +10,17 @@ from hybrid_transport.kinematics.command_space import BaseFrameCommand, CommandS
 from hybrid_transport.kinematics.limits import (
     UNBOUNDED,
     AccelerationLimit,
-    FrameHalfSpaceLimit,
+    HalfSpaceLimit,
     JointPositionLimit,
     JointVelocityLimit,
     KeepOutLimit,
     Limit,
+    PlanarSpeedLimit,
+    braking_speed,
     braking_velocity_bounds,
+    point_jacobian,
 )
+from hybrid_transport.kinematics.batch_kinematics import BatchKinematics, BodyPoint
 from hybrid_transport.kinematics.osqp_workspace import OSQPWorkspace
 from hybrid_transport.kinematics.qp import (
     DEFAULT_SOLVER,
@@ -45,6 +49,9 @@ from hybrid_transport.kinematics.safety_filter import (
     KeepOutConfig,
     SafetyFilter,
     SafetyFilterConfig,
+    TOLERANCE,
+    guard_points,
+    solve_box_qp,
 )
 from hybrid_transport.kinematics.state import KinematicState
 from hybrid_transport.kinematics.tasks import (
@@ -66,6 +73,8 @@ __all__ = [
     "UNBOUNDED",
     "AccelerationLimit",
     "BaseFrameCommand",
+    "BatchKinematics",
+    "BodyPoint",
     "BasePoseTask",
     "BatchFilterResult",
     "CommandSpace",
@@ -74,7 +83,7 @@ __all__ = [
     "FilterCounters",
     "FilterResult",
     "FilterStatus",
-    "FrameHalfSpaceLimit",
+    "HalfSpaceLimit",
     "FramePoseTask",
     "FramePositionTask",
     "HalfSpaceConfig",
@@ -87,6 +96,7 @@ __all__ = [
     "KinematicState",
     "Limit",
     "OSQPWorkspace",
+    "PlanarSpeedLimit",
     "PostureTask",
     "QPStatus",
     "QuadraticProgram",
@@ -94,8 +104,13 @@ __all__ = [
     "RobotModel",
     "SafetyFilter",
     "SafetyFilterConfig",
+    "TOLERANCE",
     "Task",
+    "braking_speed",
     "braking_velocity_bounds",
+    "guard_points",
     "make_solver",
+    "point_jacobian",
+    "solve_box_qp",
     "solve_or_none",
 ]

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +47,32 @@ def _finite_or_unbounded(values: np.ndarray) -> np.ndarray:
     return np.clip(np.nan_to_num(values, nan=UNBOUNDED, posinf=UNBOUNDED, neginf=-UNBOUNDED), -UNBOUNDED, UNBOUNDED)
 
 
+def braking_speed(gap, gain_over_dt: float, a_dt, scale, return_speed=math.inf):
+    r"""The largest speed towards a boundary at distance ``gap`` that can still stop in time
+    (vectorised over numpy arrays; scalars work too):
+
+    .. math::
+
+        \beta(d) = a\,dt\left(\sqrt{1 + \frac{2\alpha d}{a\,dt^2}} - 1\right) \ (d \ge 0),
+        \qquad \beta(d) = \max(\alpha d / dt,\ -c) \ (d < 0)
+
+    (:class:`JointPositionLimit` gives the viability argument). ``a_dt = inf`` (no deceleration
+    limit) gives :math:`\alpha d / dt` for every ``d``; a negative :math:`\beta` asks for a
+    return at that speed, capped at ``return_speed`` :math:`c`.
+
+    Args:
+        gap: distance to the boundary (``< 0``: already past it).
+        gain_over_dt: :math:`\alpha / dt`.
+        a_dt: :math:`a\,dt`, the speed that can be shed in one step.
+        scale: :math:`2\alpha / (a\,dt^2)`.
+        return_speed: cap :math:`c` on the return speed demanded past the boundary.
+    """
+    gap = np.asarray(gap, dtype=float)
+    inside = a_dt * (np.sqrt(1.0 + scale * np.maximum(gap, 0.0)) - 1.0) if np.all(np.isfinite(a_dt)) else gain_over_dt * gap
+    past = np.maximum(gain_over_dt * gap, -np.asarray(return_speed, dtype=float))
+    return np.where(gap >= 0.0, inside, past)
+
+
 def braking_velocity_bounds(
     q: float,
     q_min: float,
@@ -56,30 +83,9 @@ def braking_velocity_bounds(
     return_velocity: float = math.inf,
 ) -> tuple[float, float]:
     r"""The velocity bounds :math:`(-\beta(q - q_{min}),\ \beta(q_{max} - q))` of
-    :class:`JointPositionLimit` for one joint (scalar arithmetic: no numpy overhead).
-
-    Args:
-        q, q_min, q_max: the joint position and its (margin-adjusted) limits.
-        gain_over_dt: :math:`\alpha / dt`.
-        a_dt: :math:`a\,dt`, the velocity the joint may shed in one step (``inf``: no deceleration limit).
-        scale: :math:`2\alpha / (a\,dt^2)`.
-        return_velocity: cap on the return speed demanded past a limit (``inf``: none).
-    """
-    up = q_max - q
-    if up < 0.0:
-        upper = max(gain_over_dt * up, -return_velocity)
-    elif a_dt == math.inf:
-        upper = gain_over_dt * up
-    else:
-        upper = a_dt * (math.sqrt(1.0 + scale * up) - 1.0)
-    down = q - q_min
-    if down < 0.0:
-        lower = min(-gain_over_dt * down, return_velocity)
-    elif a_dt == math.inf:
-        lower = -gain_over_dt * down
-    else:
-        lower = a_dt * (1.0 - math.sqrt(1.0 + scale * down))
-    return lower, upper
+    :class:`JointPositionLimit` for one joint (:func:`braking_speed` of both gaps)."""
+    upper, lower = braking_speed(np.array([q_max - q, q - q_min]), gain_over_dt, a_dt, scale, return_velocity).tolist()
+    return -lower, upper
 
 
 class Limit(abc.ABC):
@@ -331,65 +337,146 @@ class AccelerationLimit(Limit):
         np.minimum(upper, high, out=upper)
 
 
-class FrameHalfSpaceLimit(Limit):
-    r"""Keep a frame's origin in the half-space :math:`n^T p \ge o` (e.g. the end-effector
-    above the table top plus a margin: ``n = (0, 0, 1)``, ``o = table_top + margin``).
+def point_jacobian(state: KinematicState, frame_id: int, point: np.ndarray) -> np.ndarray:
+    r"""Command-space linear Jacobian ``(3, dim)`` of a point fixed to a frame (world position
+    ``point``): :math:`J_v + \omega \times (p - p_f)`, i.e. :math:`J_v - [p - p_f]_\times J_\omega`."""
+    J = state.frame_jacobian(frame_id, LOCAL_WORLD_ALIGNED)
+    r = point - state.frame_placement(frame_id).translation
+    skew = np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
+    return J[:3] - skew @ J[3:]
 
-    Linearised over one step, with gain :math:`\alpha \in (0, 1]`:
+
+class HalfSpaceLimit(Limit):
+    r"""Keep points fixed to the robot (e.g. the corners of the finger pads and the palm) in the
+    half-space :math:`n^T p \ge o` (above the table top plus a clearance), braking-aware.
+
+    For point ``i`` with clearance :math:`d_i = n^T p_i - o` and normal speed
+    :math:`w_i = c_i^T u`, :math:`c_i = n^T J_{p,i} S` (command-space point Jacobian), one row
+    per point:
 
     .. math::
 
-        n^T (p + J_p S u\, dt) \ge o + (1 - \alpha)(n^T p - o)
-        \iff -dt\, n^T J_p S\, u \le \alpha (n^T p - o)
+        -c_i^T u \le \beta_i(d_i), \qquad
+        a_{n,i} = \rho \sum_k |c_{ik}|\, a_k\, f_k, \qquad
+        f_k = \min\big(1, g_k / \delta_k\big)
 
-    (:math:`\alpha = 1`: the predicted position stays in the half-space). One row. The
-    offset ``o`` is an attribute so it can change per call (per environment). If the frame is
-    already outside, the row asks for a return, which may be infeasible under velocity and
-    acceleration limits.
+    with :math:`\beta_i` the braking speed of :func:`braking_speed` for the normal
+    deceleration :math:`a_{n,i}`: the point may approach the plane only as fast as it can still
+    stop before it within the scaled gap :math:`\alpha d_i`. :math:`\sum_k |c_{ik}| a_k` is the
+    most the acceleration limits (:math:`a_k` per command component, ``max_acceleration``) let
+    the point's normal speed change per second; a joint counts only as far as it can move the
+    way that lifts the point: :math:`g_k` is its distance to its position limit in that
+    direction (``sign(c_ik)``), :math:`\delta_k = \dot q_{max,k}^2 / (2 a_k)` its stopping
+    distance from full speed (:math:`f_k = 1` for commands without a position limit, e.g. the
+    base). :math:`\rho` (``share``, default 0.1) of that capacity is assumed for braking.
+
+    Viability (why the next QP stays feasible): take a command ``u`` that meets every row and
+    the state it produces, :math:`d_i' \approx d_i + w_i dt`. The braking argument of
+    :class:`JointPositionLimit` applies to :math:`w_i`: if :math:`-w_i \le \beta_i(d_i)` then
+    :math:`-(w_i + a_{n,i} dt) \le \beta_i(d_i')`, so raising the normal speed by
+    :math:`a_{n,i}\,dt` restores the row; the acceleration window allows
+    :math:`\sum_k |c_{ik}| a_k\,dt`, :math:`1/\rho` times that. The rest is the reserve for what
+    the argument neglects: the change of :math:`c_i` over a step (the arm's rotation), joints
+    that their own limits force to brake while they were lifting the point, and several points
+    asking for different directions (the lift, :math:`c_{i,lift} = 1` for every point, raises
+    them all). The reserve is not a proof for arbitrary motion: a joint lifting the point while
+    it runs into its own limit is forced to brake by up to :math:`|c_{ik}| a_k dt` per step, which
+    no scalar form can cover in every state. Measured on random references driving the hand into
+    the table and the joints into their limits (64 robots x 600 steps): :math:`\rho = 0.5` left
+    0.17 % of the QPs infeasible and let a pad 16 mm into the clearance, :math:`\rho = 0.25`
+    0.08 % and 1.9 mm, :math:`\rho = 0.1` 0.04 % and 0.5 mm; the fallback ladder covers the rest.
+    With ``max_acceleration=None`` the row is the plain :math:`\alpha d_i / dt` (mink's form
+    over ``dt``), which is not viable under an acceleration limit. The offset is an attribute so
+    it can change per call (per environment).
     """
-
-    num_rows = 1
 
     def __init__(
         self,
         robot: RobotModel,
-        frame: str,
+        points: Sequence[tuple[str, npt.ArrayLike]],
         normal: npt.ArrayLike = (0.0, 0.0, 1.0),
         offset: float = 0.0,
         gain: float = 1.0,
+        max_acceleration: npt.ArrayLike | None = None,
+        share: float = 0.1,
+        command: CommandSpace | None = None,
     ) -> None:
         n = np.asarray(normal, dtype=float)
         if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0.0:
             raise ValueError(f"normal must be a finite non-zero (3,) vector, got {normal!r}")
         if not 0.0 < gain <= 1.0:
             raise ValueError(f"gain must be in (0, 1], got {gain}")
-        self.frame_id = robot.frame_id(frame)
+        if not 0.0 < share <= 1.0:
+            raise ValueError(f"share must be in (0, 1], got {share}")
+        if max_acceleration is not None and np.any(~(np.asarray(max_acceleration, dtype=float) > 0.0)):
+            raise ValueError(f"max_acceleration must be > 0, got {max_acceleration!r}")
+        if len(points) == 0:
+            raise ValueError("HalfSpaceLimit needs at least one point")
+        self.points = [(robot.frame_id(frame), np.asarray(offset_, dtype=float).reshape(3)) for frame, offset_ in points]
+        self.num_rows = len(self.points)
         self.normal = n / np.linalg.norm(n)
         self.offset = float(offset)
         self.gain = float(gain)
+        self.share = float(share)
+        self.max_acceleration = None if max_acceleration is None else np.asarray(max_acceleration, dtype=float)
+        if self.max_acceleration is not None:
+            if command is None or self.max_acceleration.shape != (command.dim,):
+                raise ValueError("a braking-aware HalfSpaceLimit needs the command space and one max_acceleration per command")
+            # Per command: its direct joint's position limits and full-speed stopping distance.
+            self.limited_joint = np.full(command.dim, -1, dtype=np.intp)
+            self.q_lower = np.full(command.dim, -np.inf)
+            self.q_upper = np.full(command.dim, np.inf)
+            self.stopping = np.ones(command.dim)
+            for j, k in enumerate(command.command_of_joint):
+                if k >= 0 and np.isfinite(robot.q_lower[j]) and np.isfinite(robot.q_upper[j]):
+                    v = min(robot.v_upper[j], -robot.v_lower[j])
+                    self.limited_joint[k] = j
+                    self.q_lower[k], self.q_upper[k] = robot.q_lower[j], robot.q_upper[j]
+                    self.stopping[k] = v * v / (2.0 * self.max_acceleration[k]) if np.isfinite(v) else np.inf
+
+    def rows(self, rates: np.ndarray, clearance: np.ndarray, q: np.ndarray, dt: float) -> np.ndarray:
+        """The rows' right-hand sides :math:`\beta_i(d_i)` for normal-rate rows ``rates`` ``(..., P, dim)``
+        (:math:`c_i`), clearances ``(..., P)`` and configurations ``q`` ``(..., nq)`` (shared by the
+        batched safety filter)."""
+        if self.max_acceleration is None:
+            return self.gain / dt * clearance
+        limited = self.limited_joint >= 0
+        q_cmd = np.where(limited, q[..., np.maximum(self.limited_joint, 0)], 0.0)[..., None, :]  # (..., 1, dim)
+        room = np.where(rates > 0.0, self.q_upper - q_cmd, q_cmd - self.q_lower)
+        usable = np.where(limited, np.clip(room / self.stopping, 0.0, 1.0), 1.0)
+        a_dt = self.share * np.sum(np.abs(rates) * usable * self.max_acceleration, axis=-1) * dt
+        a_dt = np.maximum(a_dt, 1e-12)
+        return braking_speed(clearance, self.gain / dt, a_dt, 2.0 * self.gain / (a_dt * dt))
 
     def compute_qp_inequalities(self, state: KinematicState, G: np.ndarray, h: np.ndarray) -> None:
-        J_p = state.frame_jacobian(self.frame_id, LOCAL_WORLD_ALIGNED)[:3]
-        p = state.frame_placement(self.frame_id).translation
-        np.matmul(self.normal, J_p, out=G[0])
-        G[0] *= -state.dt
-        h[0] = self.gain * (float(self.normal @ p) - self.offset)
+        clearance = np.empty(self.num_rows)
+        for i, (frame_id, offset) in enumerate(self.points):
+            p = state.frame_placement(frame_id).act(offset)
+            np.matmul(-self.normal, point_jacobian(state, frame_id, p), out=G[i])
+            clearance[i] = float(self.normal @ p) - self.offset
+        h[:] = self.rows(-G, clearance, state.q, state.dt)
 
 
 class KeepOutLimit(Limit):
-    r"""Keep a frame's origin at least a distance :math:`d_{min}` from a point :math:`c`
-    (e.g. this robot's base from the partner's base), linearised over one step.
+    r"""Keep a frame's origin (this robot's base) at least :math:`d_{min}` from a point
+    :math:`c` (the partner's base), braking-aware and sharing the gap.
 
-    With :math:`P` the identity or, for ``planar=True``, the projection onto the world
-    ``xy`` plane, :math:`\delta = P(p - c)`, :math:`d = \|\delta\|`, :math:`n = \delta / d`:
+    ``point`` is in the robot's own origin frame, the frame its configuration ``q`` (and every
+    Pinocchio placement) lives in; a caller with a world point transforms it first (robot 1 of
+    the environment is turned by pi). With :math:`P` the identity or, for ``planar=True``, the
+    projection on the ``xy`` plane, :math:`\delta = P(p - c)`, :math:`d = \|\delta\|`,
+    :math:`\hat n = \delta / d`:
 
-    .. math::
+    .. math::  -\hat n^T P J_p S\, u \le \beta\big(\sigma (d - d_{min})\big)
 
-        d + dt\, n^T P J_p S u \ge d_{min} + (1 - \alpha)(d - d_{min})
-        \iff -dt\, n^T P J_p S\, u \le \alpha (d - d_{min})
-
-    The point's own motion is not modelled. One row; inactive (zero row) while ``point`` is
-    ``None`` or when the frame is exactly at the point (the direction is undefined there).
+    with :math:`\beta` of :func:`braking_speed` for the deceleration ``deceleration`` and
+    :math:`\sigma` = ``share`` (default 1/2): both robots run the same filter against each
+    other, so each may close only its share of the gap and each brakes within it; together they
+    stop before :math:`d_{min}`. Viable like :class:`HalfSpaceLimit`: the base can change its
+    velocity by its acceleration limit in any planar direction, so ``deceleration`` at most the
+    base's acceleration limit keeps the next row satisfiable (the planar distance is convex, so
+    the linearisation is conservative). One row; inactive (zero row) while ``point`` is
+    ``None`` or when the frame is exactly at the point.
     """
 
     num_rows = 1
@@ -402,21 +489,29 @@ class KeepOutLimit(Limit):
         planar: bool = True,
         gain: float = 1.0,
         point: npt.ArrayLike | None = None,
+        deceleration: float | None = None,
+        share: float = 0.5,
     ) -> None:
         if not distance > 0.0:
             raise ValueError(f"distance must be > 0, got {distance}")
         if not 0.0 < gain <= 1.0:
             raise ValueError(f"gain must be in (0, 1], got {gain}")
+        if not 0.0 < share <= 1.0:
+            raise ValueError(f"share must be in (0, 1], got {share}")
+        if deceleration is not None and not deceleration > 0.0:
+            raise ValueError(f"deceleration must be > 0, got {deceleration}")
         self.frame_id = robot.frame_id(frame)
         self.distance = float(distance)
         self.gain = float(gain)
-        self._axes = np.array([1.0, 1.0, 0.0]) if planar else np.ones(3)
+        self.share = float(share)
+        self.deceleration = math.inf if deceleration is None else float(deceleration)
+        self.axes = np.array([1.0, 1.0, 0.0]) if planar else np.ones(3)
         self.point: np.ndarray | None = None
         if point is not None:
             self.set_point(point)
 
     def set_point(self, point: npt.ArrayLike | None) -> None:
-        """Set the point to keep away from (world, ``(3,)``), or ``None`` to deactivate."""
+        """Set the point to keep away from (robot origin frame, ``(3,)``), or ``None`` to deactivate."""
         if point is None:
             self.point = None
             return
@@ -427,13 +522,69 @@ class KeepOutLimit(Limit):
 
     def compute_qp_inequalities(self, state: KinematicState, G: np.ndarray, h: np.ndarray) -> None:
         if self.point is not None:
-            delta = self._axes * (state.frame_placement(self.frame_id).translation - self.point)
+            delta = self.axes * (state.frame_placement(self.frame_id).translation - self.point)
             d = float(np.sqrt(delta @ delta))
             if d > 0.0:
+                dt = state.dt
+                a_dt = self.deceleration * dt
+                scale = 2.0 * self.gain / (a_dt * dt) if math.isfinite(a_dt) else 0.0
                 J_p = state.frame_jacobian(self.frame_id, LOCAL_WORLD_ALIGNED)[:3]
                 np.matmul(delta, J_p, out=G[0])
-                G[0] *= -state.dt / d
-                h[0] = self.gain * (d - self.distance)
+                G[0] *= -1.0 / d
+                h[0] = float(braking_speed(self.share * (d - self.distance), self.gain / dt, a_dt, scale))
                 return
         G[0] = 0.0
         h[0] = UNBOUNDED
+
+
+class CommandBoundsLimit(Limit):
+    """Constant bounds on command components (e.g. the base's per-axis speed in its own frame)."""
+
+    def __init__(self, command: CommandSpace, lower: npt.ArrayLike, upper: npt.ArrayLike) -> None:
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        if self.lower.shape != (command.dim,) or self.upper.shape != (command.dim,) or np.any(~(self.lower <= self.upper)):
+            raise ValueError(f"command bounds must be ({command.dim},) each with lower <= upper, got {lower!r}, {upper!r}")
+
+    def compute_qp_bounds(self, state: KinematicState, lower: np.ndarray, upper: np.ndarray) -> None:
+        np.maximum(lower, self.lower, out=lower)
+        np.minimum(upper, self.upper, out=upper)
+
+
+class PlanarSpeedLimit(Limit):
+    r"""The base's planar speed :math:`\|(v_x, v_y)\| \le v_{max}` (base frame), as the ``sides``
+    rows of a regular polygon inscribed in that circle with a vertex on ``direction``:
+
+    .. math::  \cos\phi_k v_x + \sin\phi_k v_y \le v_{max} \cos(\pi / K),
+        \qquad \phi_k = \theta + \pi / K + 2\pi k / K
+
+    (:math:`\theta` = ``direction``, :math:`K` = ``sides``). The polygon lies inside the circle,
+    so every command it admits respects the speed limit; the safety filter puts the vertex on the
+    reference's own direction, so a reference within the circle (scaled into it, direction kept,
+    as nav2's velocity smoother does) passes unchanged. Rotation-invariant: no yaw dependence.
+    Viable: every polygon contains the disc of radius :math:`v_{max}\cos(\pi/K)`, so from any
+    command inside the circle the acceleration box (half-width :math:`a\,dt` per axis) reaches
+    the next polygon whenever :math:`a\,dt \ge v_{max}(1 - \cos(\pi/K))` (checked by the filter).
+    Commands ``0`` and ``1`` of the command space are the base's planar velocity.
+    """
+
+    def __init__(self, command: CommandSpace, max_speed: float, sides: int = 12) -> None:
+        if not max_speed > 0.0:
+            raise ValueError(f"max_speed must be > 0, got {max_speed}")
+        if sides < 3:
+            raise ValueError(f"sides must be >= 3, got {sides}")
+        self.max_speed = float(max_speed)
+        self.sides = int(sides)
+        self.num_rows = self.sides
+        self.direction = 0.0
+        self.inradius = self.max_speed * math.cos(math.pi / self.sides)
+
+    def normals(self, direction: npt.ArrayLike) -> np.ndarray:
+        """Face normals ``(..., K, 2)`` of the polygons with a vertex on each ``direction``."""
+        phi = np.asarray(direction, dtype=float)[..., None] + math.pi / self.sides * (1.0 + 2.0 * np.arange(self.sides))
+        return np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+
+    def compute_qp_inequalities(self, state: KinematicState, G: np.ndarray, h: np.ndarray) -> None:
+        G[:] = 0.0
+        G[:, :2] = self.normals(self.direction)
+        h[:] = self.inradius

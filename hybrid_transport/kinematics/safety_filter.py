@@ -2,133 +2,201 @@ r"""The safety filter: a whole-body QP between any controller's velocity referen
 
 Per robot, the reference and the output are the 5-D command of
 :class:`~.command_space.BaseFrameCommand`, ``u = [base v_x, base v_y (base frame),
-arm_lift rate, arm_flex rate, wrist_flex rate]``; base yaw rate is held at zero and the
-fingers are outside the QP (the gripper torque bypasses it). The filter solves
+arm_lift rate, arm_flex rate, wrist_flex rate]``; base yaw rate is not commanded (held at
+zero, so the yaw-rate limit holds trivially) and the fingers are outside the QP (the gripper
+torque bypasses it). The filter solves, for every robot of the batch,
 
 .. math::
 
-    \min_u\ \tfrac12 \|J_u (u - u_{ref})\|^2_{W_\nu} + \tfrac12 \|u - u_{ref}\|^2_{W_u}
+    \min_u\ \tfrac12 (u - r)^T H (u - r), \qquad H = J_u^T W_\nu J_u + W_u
     \quad\text{s.t.}\quad
     \begin{cases}
-      -\beta(q - q_{min}) \le \dot q_{arm} \le \beta(q_{max} - q) & \text{position, braking-aware} \\
-      \dot q_{min} \le S(q) u \le \dot q_{max} & \text{actuator velocity ranges} \\
-      |u - u_{prev}| \le a_{max}\, dt & \text{acceleration} \\
-      n^T (p_{ee} + J_p u\, dt) \ge o & \text{optional half-space} \\
-      \|P(p_f + J_p u\, dt - c)\| \ge d_{min} & \text{optional keep-out (linearised)}
+      l \le u \le h & \text{actuator velocity, joint position (braking-aware), acceleration}\\
+      \|(u_0, u_1)\| \le v_{max} & \text{base planar speed, base frame (polygon rows)}\\
+      -n^T J_{p,i} u \le \beta_n(n^T p_i - o) & \text{table half-space, every guard point } i\\
+      -\hat n^T P J_{p} u \le \beta_b(\sigma (d - d_{min})) & \text{optional keep-out}
     \end{cases}
 
-(:class:`~.tasks.ReferenceTrackingTask` and :mod:`.limits`). With no limit active the
-output is the reference itself (checked first, without a solve); when one joint saturates,
-the others (base included) take over its share of the end-effector twist.
+with :math:`r` the reference, its base part scaled into the speed circle first (both axes
+together, direction kept). The box is :class:`~.limits.JointVelocityLimit`,
+:class:`~.limits.JointPositionLimit` (braking form) and :class:`~.limits.AccelerationLimit`
+:math:`|u - u_{prev}| \le a\,dt`; the rows are :class:`~.limits.PlanarSpeedLimit`,
+:class:`~.limits.HalfSpaceLimit` and :class:`~.limits.KeepOutLimit`, whose docstrings give
+each row's viability argument: from a state the filter produced, the next QP is feasible
+under the acceleration limit. :meth:`SafetyFilter.reference_solve` composes exactly this QP
+from those generic pieces (Pinocchio kinematics, DAQP) and is the reference implementation;
+a test holds the batched filter to it.
+
+What can touch the table is guarded: the corners of the finger pads and of the palm
+(:func:`guard_points`), not only the end-effector site.
+
+**Batched evaluation.** :meth:`SafetyFilter.filter_batch` assembles every robot's QP with
+array arithmetic (:mod:`.batch_kinematics` for the positions and Jacobians), then
+
+1. a reference that meets every constraint (within :data:`TOLERANCE`) is the answer, clipped
+   into the box (exact pass-through);
+2. the others get the box-constrained QP solved by a batched active-set method (block
+   principal pivoting on the five components); where that solution meets the rows, it is the
+   optimum of the full QP (a relaxation's optimum that is feasible is optimal);
+3. the rest, and any row the active-set method did not settle, go one by one to the general
+   QP (DAQP) and, if it is infeasible, down the fallback ladder.
+
+**Fallback ladder** (per row; :class:`FilterStatus` says which rung gave the command):
+
+* ``OK``: the QP above.
+* ``SOFTENED``: the QP is infeasible (a contact pushed a guard point below the plane, a servo
+  lagged): the table and keep-out rows get slacks :math:`s \ge 0` with the exact penalty
+  :math:`\mu \sum s` (``softening_weight``, far above any multiplier), so they are violated
+  as little as possible; velocity, position, acceleration and speed limits stay hard.
+* ``ACCELERATION_RELAXED``: the box itself is empty (the acceleration window misses the joint
+  position/velocity bounds, after a tracking error): each such component is pinned to the
+  point of its position/velocity interval nearest to the window (the least acceleration they
+  allow), rows softened as above; if the base's window still misses the speed polygon (a
+  previous command faster than the speed limit), the base's acceleration limit is dropped too.
+* ``BRAKED``: no QP solution at all (solver failure): every component decelerates towards
+  zero at its acceleration limit (the base radially, keeping its direction), which keeps the
+  acceleration and velocity limits.
+
+A rung is used only when the ones above it have no solution, so no fallback breaks a limit
+that a gentler rung would have kept.
+
+**One tolerance.** :data:`TOLERANCE` (in m/s and rad/s): a reference whose excess over any
+constraint is below it is clipped (box) or accepted (rows), not solved, and not counted as an
+intervention; above it, it is solved and counted.
 
 Bad input:
 
 * :meth:`SafetyFilter.filter` (one robot) raises ``ValueError`` for a wrong-shaped or
   non-finite ``q``, ``u_ref`` or ``u_prev``.
-* :meth:`SafetyFilter.filter_batch` (many robots) raises ``ValueError`` only for wrong
-  *shapes* of the whole batch; it never raises for one row. A row with a non-finite
-  reference, previous command or configuration, and a row whose QP is infeasible or whose
-  solver fails, gets the safe stop ``u = 0`` and a status saying why
-  (:class:`FilterStatus`), so one bad environment does not poison the batch. The caller
-  counts statuses; the filter also keeps running totals (:class:`FilterCounters`).
+* :meth:`SafetyFilter.filter_batch` raises ``ValueError`` only for wrong *shapes*; a row with
+  a non-finite reference, previous command or configuration gets status
+  ``INVALID_REFERENCE`` / ``INVALID_STATE`` and the braking command (zero without a finite
+  previous command), so one bad environment does not poison the batch.
 
-A safe stop is a velocity jump to zero: it respects position and velocity limits but not
-the acceleration limit. The position limit brakes within the acceleration limit
-(:class:`~.limits.JointPositionLimit`), so as long as ``q`` follows the commands the
-constraints stay feasible; when ``q`` does not (tracking error), the acceleration limit
-gives way by default (status ``ACCELERATION_RELAXED``) rather than forcing a safe stop, and
-a joint found past its limit returns at most at its velocity limit.
-
-With ``enabled=False`` the reference is only clipped to the actuator velocity ranges (in
-joint space, so each base actuator's world-frame velocity is within its ``ctrlrange``).
+With ``enabled=False`` the reference is only clipped to the actuator ranges (arm components)
+and the base speed circle (direction kept).
 """
 
 from __future__ import annotations
 
 import enum
 import math
-import operator
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
+from hybrid_transport.kinematics.batch_kinematics import BatchKinematics, BodyPoint
 from hybrid_transport.kinematics.command_space import BaseFrameCommand
 from hybrid_transport.kinematics.limits import (
     UNBOUNDED,
     AccelerationLimit,
-    FrameHalfSpaceLimit,
+    CommandBoundsLimit,
+    HalfSpaceLimit,
     JointPositionLimit,
     JointVelocityLimit,
     KeepOutLimit,
     Limit,
-    braking_velocity_bounds,
+    PlanarSpeedLimit,
+    braking_speed,
 )
 from hybrid_transport.kinematics.qp import (
-    DAQP_INFEASIBLE,
     DEFAULT_SOLVER,
-    DaqpDirect,
     DifferentialIK,
+    IKResult,
+    QPStatus,
     QuadraticProgram,
     make_solver,
     solve_or_none,
 )
-from hybrid_transport.kinematics.robot_model import (
-    ARM_JOINTS,
-    BASE_FRAME,
-    BASE_JOINTS,
-    EE_FRAME,
-    LOCAL_WORLD_ALIGNED,
-    RobotModel,
-)
-from hybrid_transport.kinematics.state import KinematicState
+from hybrid_transport.kinematics.robot_model import ARM_JOINTS, BASE_FRAME, BASE_JOINTS, EE_FRAME, RobotModel
 from hybrid_transport.kinematics.tasks import ReferenceTrackingTask
 
 COMMAND_DIM = 5
-_COMMAND_SHAPE = (COMMAND_DIM,)
-_BASE_ROWS = 4  # +-(world x, world y) base velocity rows
 
-#: Slack on the feasibility test of the reference (constraint units: m/s, rad/s).
-_FEASIBILITY_TOL = 1e-12
+#: The filter's one tolerance (m/s, rad/s): see the module docstring.
+TOLERANCE = 1e-9
+
+#: Geoms whose corners are kept above the table (finger pads and palm of the HSR-like hand).
+GUARD_GEOMS = ("hand_l_pad", "hand_r_pad", "palm")
 
 
 class FilterStatus(enum.IntEnum):
-    """Per-call (per-row) outcome. Statuses from ``INFEASIBLE`` on come with the safe stop ``u = 0``."""
+    """Per-row outcome: the rung of the fallback ladder that gave the command (module docstring)."""
 
-    OK = 0  # u is the filter's answer (the reference itself when it was already safe)
-    ACCELERATION_RELAXED = 1  # u is the answer, but the acceleration limit had to give way to a position/velocity limit
-    INFEASIBLE = 2  # the limits admit no command (e.g. a half-space the end-effector cannot return to in one step)
-    SOLVER_FAILED = 3  # the QP solver returned no solution
-    INVALID_REFERENCE = 4  # batch only: non-finite u_ref or u_prev in this row
-    INVALID_STATE = 5  # batch only: non-finite q in this row
+    OK = 0
+    SOFTENED = 1
+    ACCELERATION_RELAXED = 2
+    BRAKED = 3
+    INVALID_REFERENCE = 4  # batch only: non-finite u_ref or u_prev (braking command)
+    INVALID_STATE = 5  # batch only: non-finite q (braking command)
 
 
-# Module-level aliases: the per-call code compares statuses without enum attribute lookups.
-_OK = FilterStatus.OK
-_ACCELERATION_RELAXED = FilterStatus.ACCELERATION_RELAXED
-_INFEASIBLE = FilterStatus.INFEASIBLE
-_SOLVER_FAILED = FilterStatus.SOLVER_FAILED
+def guard_points(robot: RobotModel, geoms: tuple[str, ...] = GUARD_GEOMS) -> list[BodyPoint]:
+    """The four corners of each box geom's face farthest along its body's ``+z`` (the hand's
+    axis, pointing to the fingertips), as points on the geom's body.
+
+    With the hand pointing down, as in every grasp, these are the lowest points of the pads
+    and of the palm; they stay the lowest for any hand tilt up to 90 degrees from vertical
+    (beyond it the hand points up and the wrist and arm are lower than the hand anyway).
+    A box is above a plane exactly when its corners are, so keeping these corners above the
+    table keeps the pads and the palm off it.
+
+    Raises:
+        ValueError: an unknown geom, or one that is not a box.
+    """
+    mj = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
+    points: list[BodyPoint] = []
+    for name in geoms:
+        gid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if gid < 0:
+            raise ValueError(f"unknown guard geom {name!r} in {robot.mjcf_path}")
+        if mj.geom_type[gid] != mujoco.mjtGeom.mjGEOM_BOX:
+            raise ValueError(f"guard geom {name!r} must be a box")
+        body = mj.body(int(mj.geom_bodyid[gid])).name
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, mj.geom_quat[gid])
+        rot = rot.reshape(3, 3)
+        size = mj.geom_size[gid]
+        corners = [rot @ (size * np.array(signs)) for signs in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)]
+        far = max(c[2] for c in corners)
+        for corner in corners:
+            if corner[2] >= far - 1e-12:
+                points.append(BodyPoint(body, tuple(float(x) for x in mj.geom_pos[gid] + corner)))
+    return points
 
 
 @dataclass(frozen=True)
 class HalfSpaceConfig:
-    """Keep ``frame`` in ``normal . p >= offset`` (see :class:`~.limits.FrameHalfSpaceLimit`)."""
+    """Keep the guard points of ``geoms`` in ``normal . p >= offset`` (:class:`~.limits.HalfSpaceLimit`).
 
-    frame: str = EE_FRAME
+    ``offset`` is the default; the environment passes its table top plus its clearance per row.
+    ``share`` is :math:`\rho`, the part of each point's normal acceleration capacity the braking
+    form counts on (the rest is the viability reserve).
+    """
+
+    geoms: tuple[str, ...] = GUARD_GEOMS
     normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
     offset: float = 0.0
     gain: float = 1.0
+    share: float = 0.1
 
 
 @dataclass(frozen=True)
 class KeepOutConfig:
-    """Keep ``frame`` at least ``distance`` from a per-call point (see :class:`~.limits.KeepOutLimit`)."""
+    """Keep ``frame`` at least ``distance`` from a per-call point (:class:`~.limits.KeepOutLimit`).
+
+    ``share`` of the gap is this robot's (the partner brakes in the rest); ``deceleration``
+    ``None`` takes half the base's acceleration limit.
+    """
 
     frame: str = BASE_FRAME
     distance: float = 0.6
     planar: bool = True
     gain: float = 1.0
+    share: float = 0.5
+    deceleration: float | None = None
 
 
 @dataclass(frozen=True)
@@ -141,15 +209,14 @@ class SafetyFilterConfig:
             weighs 1 rad/s like 0.2 m/s.
         joint_weight: weight(s) of the squared command error (``> 0``: keeps the QP strictly convex).
         max_acceleration: per command component (m/s^2 for the base and lift, rad/s^2 for flex, wrist).
-        acceleration_yields: where the acceleration limit and a position/velocity limit cannot
-            both hold (``q`` inconsistent with the previous command, e.g. after a tracking
-            error), brake with the least acceleration the others allow (status
-            ``ACCELERATION_RELAXED``) instead of declaring the QP infeasible (safe stop).
+        base_speed: the base's planar speed limit (m/s, base frame); ``None``: the base slide
+            actuators' range (the HSR's 0.22 m/s).
+        base_speed_sides: sides of the inscribed polygon that expresses the speed limit.
         position_gain: :math:`\\alpha` of :class:`~.limits.JointPositionLimit`.
         position_margin: distance kept from each joint limit (m or rad).
-        solver: QP solver name (:data:`~.qp.SOLVERS`).
-        intervention_tol: an output farther than this (max-norm) from the reference is an intervention.
-        half_space: optional end-effector half-space.
+        softening_weight: :math:`\\mu`, the exact-penalty weight of the ``SOFTENED`` rung.
+        solver: solver of the general QP (:data:`~.qp.SOLVERS`).
+        half_space: optional table half-space for the guard points.
         keep_out: optional keep-out distance from a point given per call.
     """
 
@@ -157,11 +224,12 @@ class SafetyFilterConfig:
     twist_weight: tuple[float, ...] = (1.0, 1.0, 1.0, 0.04, 0.04, 0.04)
     joint_weight: float | tuple[float, ...] = 0.01
     max_acceleration: tuple[float, ...] = (0.5, 0.5, 0.4, 2.5, 3.0)
-    acceleration_yields: bool = True
+    base_speed: float | None = None
+    base_speed_sides: int = 12
     position_gain: float = 0.95
     position_margin: float = 0.0
+    softening_weight: float = 1e3
     solver: str = DEFAULT_SOLVER
-    intervention_tol: float = 1e-6
     half_space: HalfSpaceConfig | None = None
     keep_out: KeepOutConfig | None = None
 
@@ -170,8 +238,14 @@ class SafetyFilterConfig:
             raise ValueError(f"joint_weight must be > 0, got {self.joint_weight!r}")
         if len(self.max_acceleration) != COMMAND_DIM:
             raise ValueError(f"max_acceleration needs {COMMAND_DIM} entries, got {self.max_acceleration!r}")
-        if not self.intervention_tol >= 0.0:
-            raise ValueError(f"intervention_tol must be >= 0, got {self.intervention_tol}")
+        if not all(a > 0.0 for a in self.max_acceleration):
+            raise ValueError(f"max_acceleration must be > 0, got {self.max_acceleration!r}")
+        if self.base_speed is not None and not self.base_speed > 0.0:
+            raise ValueError(f"base_speed must be > 0, got {self.base_speed}")
+        if not self.softening_weight > 0.0:
+            raise ValueError(f"softening_weight must be > 0, got {self.softening_weight}")
+        if not 0.0 < self.position_gain <= 1.0:
+            raise ValueError(f"position_gain must be in (0, 1], got {self.position_gain}")
 
 
 @dataclass(slots=True)
@@ -201,21 +275,62 @@ class FilterCounters:
     by_status: dict[FilterStatus, int] = field(default_factory=lambda: {s: 0 for s in FilterStatus})
 
 
+def solve_box_qp(
+    H: np.ndarray, r: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iterations: int = 12
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Batched :math:`\min_u \tfrac12 (u - r)^T H (u - r)` s.t. ``lower <= u <= upper``
+    (``H`` ``(M, n, n)`` positive definite; ``r``, ``lower``, ``upper`` ``(M, n)``).
+
+    Block principal pivoting, all rows at once: guess which components sit at which bound
+    (start: where ``r`` is outside), solve the free components' stationarity
+    :math:`H_{FF}(u_F - r_F) = -H_{FA}(u_A - r_A)` (the fixed ones at their bounds), then fix
+    the free components that left their bounds and free the fixed ones whose multiplier
+    :math:`\nabla_i = (H(u - r))_i` has the wrong sign (:math:`\nabla_i \ge 0` at a lower
+    bound, :math:`\le 0` at an upper one); repeat until neither happens, which is the KKT
+    point, *the* minimiser of the strictly convex QP. Returns ``(u, settled)``; a row not
+    settled within ``max_iterations`` (pivoting can cycle in degenerate cases) is for the
+    caller's general QP.
+    """
+    M, n = r.shape
+    u = np.clip(r, lower, upper)
+    at_lower = r < lower
+    at_upper = r > upper
+    settled = np.zeros(M, dtype=bool)
+    eye = np.eye(n)
+    Hr = np.einsum("mij,mj->mi", H, r)
+    rows = np.arange(M)
+    for _ in range(max_iterations):
+        fixed = at_lower[rows] | at_upper[rows]
+        K = np.where(fixed[:, :, None], eye, H[rows])
+        b = np.where(fixed, np.where(at_lower[rows], lower[rows], upper[rows]), Hr[rows])
+        x = np.linalg.solve(K, b[:, :, None])[:, :, 0]
+        grad = np.einsum("mij,mj->mi", H[rows], x - r[rows])
+        low, high = ~fixed & (x < lower[rows]), ~fixed & (x > upper[rows])
+        wrong_low, wrong_high = at_lower[rows] & (grad < 0.0), at_upper[rows] & (grad > 0.0)
+        done = ~(low | high | wrong_low | wrong_high).any(axis=1)
+        u[rows[done]] = x[done]
+        settled[rows[done]] = True
+        keep = ~done
+        rows = rows[keep]
+        if len(rows) == 0:
+            break
+        at_lower[rows] = (at_lower[rows] & ~wrong_low[keep]) | low[keep]
+        at_upper[rows] = (at_upper[rows] & ~wrong_high[keep]) | high[keep]
+    return np.clip(u, lower, upper), settled
+
+
 class SafetyFilter:
-    """Filter 5-D velocity references of one robot kind through the whole-body QP.
+    """Filter 5-D velocity references of one robot kind through the whole-body QP (module docstring).
 
     Args:
-        robot: the robot model (one :class:`RobotModel` can serve every robot of a batch; the
-            filter writes into its ``data``, so a model must not be shared across threads).
+        robot: the robot model.
         enabled: ``False`` passes references through, clipped to the actuator ranges only.
         dt: control period (s): commands are held this long.
         config: weights and limits (:class:`SafetyFilterConfig`).
 
-    The QP is the one :meth:`equivalent_ik` composes from :mod:`.tasks` and :mod:`.limits`;
-    the filter evaluates it with a fused kernel, because it runs for every robot at every
-    control step: the bounds are computed with scalar arithmetic on the five components, the
-    feasibility test of the reference needs no kinematics (a feasible reference is the
-    answer), and the base velocity rows change only with the yaw.
+    Raises:
+        ValueError: a non-positive ``dt``, an empty joint range after the margin, or a base
+            acceleration too small for the speed polygon to be viable.
     """
 
     def __init__(
@@ -233,123 +348,92 @@ class SafetyFilter:
         self.dt = float(dt)
         self.command = BaseFrameCommand(robot)
         self.max_acceleration = np.asarray(cfg.max_acceleration, dtype=float)
-        if np.any(~(self.max_acceleration > 0.0)):
-            raise ValueError(f"max_acceleration must be > 0, got {cfg.max_acceleration!r}")
-        self._tol = cfg.intervention_tol
+        self._a_dt = self.max_acceleration * self.dt
 
-        # Indices: base slides and yaw in q; the arm joints are the direct commands 2..4.
-        self._i_x = robot.joint_index(BASE_JOINTS[0])
-        self._i_y = robot.joint_index(BASE_JOINTS[1])
-        self._i_yaw = robot.joint_index(BASE_JOINTS[2])
+        base = [robot.joint_index(name) for name in BASE_JOINTS]
         arm = [robot.joint_index(name) for name in ARM_JOINTS]
-        if list(self.command.command_of_joint[arm]) != [2, 3, 4]:
-            raise ValueError("BaseFrameCommand must map the arm joints to commands 2, 3, 4")
-
-        # Constant per-component data as Python floats (scalar math beats numpy on 5 entries).
-        def finite(x: float) -> float:
-            return float(np.clip(x, -UNBOUNDED, UNBOUNDED))
-
-        v_lo, v_hi = robot.v_lower, robot.v_upper
-        self._v_lower = [-UNBOUNDED, -UNBOUNDED] + [finite(v_lo[j]) for j in arm]
-        self._v_upper = [UNBOUNDED, UNBOUNDED] + [finite(v_hi[j]) for j in arm]
-        # World-frame base slide ranges: (x_min, x_max, y_min, y_max).
-        self._base_v = [finite(v_lo[self._i_x]), finite(v_hi[self._i_x]), finite(v_lo[self._i_y]), finite(v_hi[self._i_y])]
-        self._accel_step = (self.max_acceleration * self.dt).tolist()
-        margin = cfg.position_margin
-        self._q_lower = [float(robot.q_lower[j]) + margin for j in arm]
-        self._q_upper = [float(robot.q_upper[j]) - margin for j in arm]
-        if not all(lo < hi for lo, hi in zip(self._q_lower, self._q_upper)):
-            raise ValueError(f"position_margin {margin} leaves an empty arm joint range")
-        if not 0.0 < cfg.position_gain <= 1.0:
-            raise ValueError(f"position_gain must be in (0, 1], got {cfg.position_gain}")
-        self._gain_dt = cfg.position_gain / self.dt
-        # Per arm joint: (command k, joint j, q_min, q_max, a dt, 2 alpha / (a dt^2), return cap),
-        # the cap past a limit being the joint's velocity limit.
-        self._arm_params = [
-            (
-                k,
-                j,
-                lo,
-                hi,
-                self._accel_step[k],
-                2.0 * cfg.position_gain / (self._accel_step[k] * self.dt),
-                min(self._v_upper[k], -self._v_lower[k]),
+        self._i_yaw = base[2]
+        self._arm = arm
+        v_base = float(min(robot.v_upper[base[0]], -robot.v_lower[base[0]], robot.v_upper[base[1]], -robot.v_lower[base[1]]))
+        self.base_speed = float(cfg.base_speed) if cfg.base_speed is not None else v_base
+        if not math.isfinite(self.base_speed):
+            raise ValueError("base_speed must be given when the base slides have no velocity limit")
+        self.speed_limit = PlanarSpeedLimit(self.command, self.base_speed, cfg.base_speed_sides)
+        slack = self.base_speed - self.speed_limit.inradius
+        if min(self._a_dt[0], self._a_dt[1]) < slack:
+            raise ValueError(
+                f"base acceleration {min(self.max_acceleration[:2])} m/s^2 cannot reach the {cfg.base_speed_sides}-sided "
+                f"speed polygon in one step (needs >= {slack / self.dt:.3f}); raise base_speed_sides"
             )
-            for k, j, lo, hi in zip(range(2, 5), arm, self._q_lower, self._q_upper)
-        ]
-        self._yields = cfg.acceleration_yields
 
-        # Cost: H_t = (W^1/2 J_u)^T (W^1/2 J_u) + W_u.
-        self._frame_id = robot.frame_id(cfg.frame)
-        self._sqrt_twist_weight = np.sqrt(np.asarray(cfg.twist_weight, dtype=float))[:, None]
+        def finite(x: np.ndarray) -> np.ndarray:
+            return np.clip(x, -UNBOUNDED, UNBOUNDED)
+
+        self._v_lower = np.concatenate([[-self.base_speed] * 2, finite(robot.v_lower[arm])])
+        self._v_upper = np.concatenate([[self.base_speed] * 2, finite(robot.v_upper[arm])])
+        # The base's per-axis bound (implied by the speed circle) as a command bound for the reference QP.
+        self._v_lower_box = np.array([-self.base_speed, -self.base_speed, -UNBOUNDED, -UNBOUNDED, -UNBOUNDED])
+        self._v_upper_box = -self._v_lower_box
+        margin = cfg.position_margin
+        self._q_lower = robot.q_lower[arm] + margin
+        self._q_upper = robot.q_upper[arm] - margin
+        if not np.all(self._q_lower < self._q_upper):
+            raise ValueError(f"position_margin {margin} leaves an empty arm joint range")
+        self._gain_dt = cfg.position_gain / self.dt
+        self._arm_scale = 2.0 * cfg.position_gain / (self._a_dt[2:] * self.dt)
+        self._arm_return = np.minimum(self._v_upper[2:], -self._v_lower[2:])
+
+        # Cost weights.
+        self._sqrt_twist_weight = np.sqrt(np.asarray(cfg.twist_weight, dtype=float))
         self._joint_weight = np.broadcast_to(np.asarray(cfg.joint_weight, dtype=float), (COMMAND_DIM,)).copy()
-        if self._sqrt_twist_weight.shape != (6, 1) or np.any(~np.isfinite(self._sqrt_twist_weight)):
-            raise ValueError(f"twist_weight must be 6 finite weights >= 0, got {cfg.twist_weight!r}")
-        # B = [W_nu^1/2 J_u; W_u^1/2], so that H_t = B^T B in one product.
-        self._B = np.zeros((6 + COMMAND_DIM, COMMAND_DIM))
-        self._B[6:] = np.diag(np.sqrt(self._joint_weight))
-        # Scale only the twist rows whose weight is not 1 (by default the angular block).
-        sw = self._sqrt_twist_weight[:, 0]
-        rows = np.flatnonzero(sw != 1.0)
-        self._weighted_rows = slice(0, 0)
-        self._row_scale: float | np.ndarray = 1.0
-        if len(rows) and np.all(sw[rows] == sw[rows[0]]) and np.array_equal(rows, np.arange(rows[0], rows[-1] + 1)):
-            self._weighted_rows = slice(int(rows[0]), int(rows[-1]) + 1)
-            self._row_scale = float(sw[rows[0]])
-        elif len(rows):
-            self._weighted_rows = slice(0, 6)
-            self._row_scale = self._sqrt_twist_weight
 
-        # Optional rows (generic limits writing into rows 4.. of G).
-        self.half_space: FrameHalfSpaceLimit | None = None
+        # Points: the cost frame, the guard points, the keep-out frame.
+        points = [BodyPoint(cfg.frame)]
+        self.guard_points: list[BodyPoint] = []
+        self.half_space: HalfSpaceLimit | None = None
         if cfg.half_space is not None:
             hs = cfg.half_space
-            self.half_space = FrameHalfSpaceLimit(robot, hs.frame, hs.normal, hs.offset, hs.gain)
+            self.guard_points = guard_points(robot, hs.geoms)
+            self.half_space = HalfSpaceLimit(
+                robot,
+                [(p.frame, p.offset) for p in self.guard_points],
+                hs.normal,
+                hs.offset,
+                hs.gain,
+                self.max_acceleration,
+                hs.share,
+                self.command,
+            )
+            points += self.guard_points
         self.keep_out: KeepOutLimit | None = None
         if cfg.keep_out is not None:
             ko = cfg.keep_out
-            self.keep_out = KeepOutLimit(robot, ko.frame, ko.distance, planar=ko.planar, gain=ko.gain)
-        self._row_limits: list[Limit] = [lim for lim in (self.half_space, self.keep_out) if lim is not None]
-        n_rows = _BASE_ROWS + sum(lim.num_rows for lim in self._row_limits)
-        self.qp = QuadraticProgram(COMMAND_DIM, n_rows)
-        self._solver = make_solver(cfg.solver, COMMAND_DIM, n_rows)
-        self._state = KinematicState(robot, self.command, self.dt)
-        self.qp.h[:_BASE_ROWS] = [self._base_v[1], self._base_v[3], -self._base_v[0], -self._base_v[2]]
-        self._G_extra = self.qp.G[_BASE_ROWS:]
-        self._h_extra = self.qp.h[_BASE_ROWS:]
-        self._S = self.command.selection(np.zeros(robot.nq)).copy()
-        self._yaw = math.nan
-        self.counters = FilterCounters()
+            decel = ko.deceleration if ko.deceleration is not None else 0.5 * float(min(self.max_acceleration[:2]))
+            self.keep_out = KeepOutLimit(
+                robot, ko.frame, ko.distance, planar=ko.planar, gain=ko.gain, deceleration=decel, share=ko.share
+            )
+            points.append(BodyPoint(ko.frame))
+        self._kinematics = BatchKinematics(robot, points)
+        self._columns = [robot.model.joints[robot.model.getJointId(name)].idx_v for name in (*BASE_JOINTS[:2], *ARM_JOINTS)]
+        self._n_guard = len(self.guard_points)
+        self._n_soft = self._n_guard + (1 if self.keep_out is not None else 0)
+        self._n_rows = self.speed_limit.num_rows + self._n_soft
 
-    def equivalent_ik(self, solver: str | None = None) -> DifferentialIK:
-        """The filter's QP composed from the generic pieces, over ``u`` (for checks and for
-        controllers that want to extend it); its :class:`~.tasks.ReferenceTrackingTask` is
-        ``tasks[0]`` (set its reference before solving). Half-space / keep-out limits are
-        shared with this filter (same offset and point)."""
-        cfg = self.config
-        deceleration = np.full(self.robot.nv, np.inf)
-        for j, k in enumerate(self.command.command_of_joint):
-            if k >= 0:
-                deceleration[j] = self.max_acceleration[k]
-        tracking = ReferenceTrackingTask(
-            self.robot, COMMAND_DIM, cfg.frame, twist_weight=cfg.twist_weight, joint_weight=cfg.joint_weight
-        )
-        limits: list[Limit] = [
-            JointPositionLimit(
-                self.robot,
-                self.command,
-                cfg.position_gain,
-                cfg.position_margin,
-                max_deceleration=deceleration,
-                return_velocity=np.minimum(self.robot.v_upper, -self.robot.v_lower),
-            ),
-            JointVelocityLimit(self.robot, self.command),
-            AccelerationLimit(self.command, self.max_acceleration, yielding=cfg.acceleration_yields),
-            *self._row_limits,
-        ]
-        return DifferentialIK(
-            self.robot, self.command, [tracking], limits, self.dt, solver=solver or cfg.solver, damping=0.0
-        )
+        # General QP (rung OK) and softened QP (slack per soft row), solved one row at a time.
+        self._qp = QuadraticProgram(COMMAND_DIM, self._n_rows)
+        self._solver = make_solver(cfg.solver, COMMAND_DIM, self._n_rows)
+        n_soft = COMMAND_DIM + self._n_soft
+        self._soft_qp = QuadraticProgram(n_soft, self._n_rows)
+        self._soft_solver = make_solver(cfg.solver, n_soft, self._n_rows)
+        self._soft_qp.lower[COMMAND_DIM:] = 0.0
+        self._soft_qp.g[COMMAND_DIM:] = cfg.softening_weight
+        self._soft_qp.H_diagonal[COMMAND_DIM:] = 1e-6  # keeps H positive definite; negligible next to the penalty
+        k = self.speed_limit.num_rows
+        self._soft_qp.G[k:, COMMAND_DIM:] = -np.eye(self._n_soft)
+        self._reference: tuple[DifferentialIK, DifferentialIK] | None = None
+        self._box_qp = QuadraticProgram(COMMAND_DIM, 0)
+        self._box_solver = make_solver(cfg.solver, COMMAND_DIM, 0)
+        self.counters = FilterCounters()
 
     # ------------------------------------------------------------------------ public API
     def filter(
@@ -361,7 +445,7 @@ class SafetyFilter:
         half_space_offset: float | None = None,
         keep_out_point: npt.ArrayLike | None = None,
     ) -> FilterResult:
-        """Filter one robot's reference.
+        """Filter one robot's reference (:meth:`filter_batch` with one row).
 
         Args:
             q: the robot's joint configuration ``(8,)``.
@@ -369,33 +453,32 @@ class SafetyFilter:
             u_prev: the previous command sent ``(5,)``; ``None`` (first step) disables the
                 acceleration limit for this call.
             half_space_offset: this call's half-space offset (default: the configured one).
-            keep_out_point: this call's keep-out point ``(3,)`` (``None``: no keep-out).
+            keep_out_point: this call's keep-out point ``(3,)``, robot origin frame (``None``: no keep-out).
 
         Raises:
-            ValueError: wrong shape or non-finite ``q``, ``u_ref`` or ``u_prev``.
+            ValueError: wrong shape or non-finite ``q``, ``u_ref``, ``u_prev`` or ``keep_out_point``.
         """
-        q_arr = np.asarray(q, dtype=float)
-        ref = np.asarray(u_ref, dtype=float)
-        prev = None if u_prev is None else np.asarray(u_prev, dtype=float)
-        if q_arr.shape != (self.robot.nq,) or ref.shape != _COMMAND_SHAPE or (prev is not None and prev.shape != _COMMAND_SHAPE):
-            _check_shape(q_arr, self.robot.nq, "q")
-            _check_shape(ref, COMMAND_DIM, "u_ref")
-            _check_shape(prev, COMMAND_DIM, "u_prev")
-        q_list, ref_list = q_arr.tolist(), ref.tolist()
-        prev_list = None if prev is None else prev.tolist()
-        if not all(map(math.isfinite, q_list + ref_list + (prev_list or []))):
-            for name, values in (("q", q_arr), ("u_ref", ref), ("u_prev", prev)):
-                if values is not None and not np.all(np.isfinite(values)):
-                    raise ValueError(f"{name} must be finite, got {values}")
-        if self._row_limits:
-            self._set_row_context(half_space_offset, keep_out_point)
-        u, status = self._filter_row(q_arr, q_list, ref, ref_list, prev, prev_list)
-        intervened = status >= _INFEASIBLE or max(map(abs, map(operator.sub, u.tolist(), ref_list))) > self._tol
-        counters = self.counters
-        counters.calls += 1
-        counters.interventions += intervened
-        counters.by_status[status] += 1
-        return FilterResult(u, status, intervened)
+        arrays = {"q": (q, self.robot.nq), "u_ref": (u_ref, COMMAND_DIM), "u_prev": (u_prev, COMMAND_DIM)}
+        if keep_out_point is not None:
+            arrays["keep_out_point"] = (keep_out_point, 3)
+        for name, (value, size) in arrays.items():
+            if value is None:
+                continue
+            a = np.asarray(value, dtype=float)
+            if a.shape != (size,):
+                raise ValueError(f"{name} must have shape ({size},), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name} must be finite, got {a}")
+        if half_space_offset is not None and not math.isfinite(half_space_offset):
+            raise ValueError(f"half_space_offset must be finite, got {half_space_offset}")
+        batch = self.filter_batch(
+            np.asarray(q, dtype=float)[None],
+            np.asarray(u_ref, dtype=float)[None],
+            None if u_prev is None else np.asarray(u_prev, dtype=float)[None],
+            half_space_offsets=None if half_space_offset is None else np.array([half_space_offset]),
+            keep_out_points=None if keep_out_point is None else np.asarray(keep_out_point, dtype=float)[None],
+        )
+        return FilterResult(batch.u[0], FilterStatus(int(batch.status[0])), bool(batch.intervened[0]))
 
     def filter_batch(
         self,
@@ -406,14 +489,15 @@ class SafetyFilter:
         half_space_offsets: npt.ArrayLike | None = None,
         keep_out_points: npt.ArrayLike | None = None,
     ) -> BatchFilterResult:
-        """Filter ``M`` robots' references; never raises for a single row (see the module docstring).
+        """Filter ``M`` robots' references in one batched evaluation; never raises for a single row.
 
         Args:
             q: ``(M, 8)`` configurations.
             u_ref: ``(M, 5)`` references.
             u_prev: ``(M, 5)`` previous commands, or ``None`` (no acceleration limit).
             half_space_offsets: ``(M,)`` per-row half-space offsets (default: the configured one).
-            keep_out_points: ``(M, 3)`` per-row keep-out points (rows of NaN: no keep-out for that row).
+            keep_out_points: ``(M, 3)`` per-row keep-out points in each robot's origin frame
+                (rows of NaN: no keep-out for that row).
 
         Raises:
             ValueError: only when an argument's shape does not fit ``M``.
@@ -439,25 +523,31 @@ class SafetyFilter:
         status = np.full(M, FilterStatus.OK, dtype=np.int8)
         valid_state = np.all(np.isfinite(q_arr), axis=1)
         valid_ref = np.all(np.isfinite(ref), axis=1)
-        if prev is not None:
-            valid_ref &= np.all(np.isfinite(prev), axis=1)
+        valid_prev = np.ones(M, dtype=bool) if prev is None else np.all(np.isfinite(prev), axis=1)
+        valid_ref &= valid_prev
         status[~valid_ref] = FilterStatus.INVALID_REFERENCE
         status[~valid_state] = FilterStatus.INVALID_STATE
-        has_row_limits = bool(self._row_limits)
-        q_lists, ref_lists = q_arr.tolist(), ref.tolist()
-        prev_lists = None if prev is None else prev.tolist()
-        for i in np.flatnonzero(valid_state & valid_ref).tolist():
-            if has_row_limits:
-                offset = None if offsets is None or not math.isfinite(offsets[i]) else float(offsets[i])
-                point = None if points is None or not np.all(np.isfinite(points[i])) else points[i]
-                self._set_row_context(offset, point)
-            if prev is None:
-                u[i], status[i] = self._filter_row(q_arr[i], q_lists[i], ref[i], ref_lists[i], None, None)
+        invalid = ~(valid_state & valid_ref)
+        if prev is not None and invalid.any():
+            braking = invalid & valid_prev
+            u[braking] = self._brake(prev[braking])
+        rows = np.flatnonzero(~invalid)
+        if len(rows):
+            sub = slice(None) if len(rows) == M else rows
+            if offsets is None:
+                row_offsets = np.full(len(rows), self.half_space.offset if self.half_space is not None else 0.0)
             else:
-                u[i], status[i] = self._filter_row(q_arr[i], q_lists[i], ref[i], ref_lists[i], prev[i], prev_lists[i])
+                row_offsets = np.nan_to_num(offsets[sub], nan=self.half_space.offset if self.half_space is not None else 0.0)
+            u[sub], status[sub] = self._filter_rows(
+                q_arr[sub],
+                ref[sub],
+                None if prev is None else prev[sub],
+                row_offsets,
+                None if points is None else points[sub],
+            )
         with np.errstate(invalid="ignore"):
-            intervened = np.max(np.abs(u - ref), axis=1) > self.config.intervention_tol
-        intervened |= status >= FilterStatus.INFEASIBLE
+            intervened = ~(np.max(np.abs(u - ref), axis=1) <= TOLERANCE)
+        intervened |= status != FilterStatus.OK
         self.counters.calls += M
         self.counters.interventions += int(np.count_nonzero(intervened))
         for s, n in zip(*np.unique(status, return_counts=True)):
@@ -468,117 +558,259 @@ class SafetyFilter:
         """Zero the running totals."""
         self.counters = FilterCounters()
 
-    # -------------------------------------------------------------------------- internals
-    def _set_row_context(self, half_space_offset: float | None, keep_out_point: npt.ArrayLike | None) -> None:
-        if self.half_space is not None:
-            default = self.config.half_space.offset if self.config.half_space is not None else 0.0
-            self.half_space.offset = default if half_space_offset is None else float(half_space_offset)
-        if self.keep_out is not None:
-            self.keep_out.set_point(keep_out_point)
+    def scale_to_speed_limit(self, u: np.ndarray) -> np.ndarray:
+        """``u`` ``(M, 5)`` with each base velocity scaled into the speed circle (direction kept)."""
+        out = np.array(u, dtype=float)
+        speed = np.hypot(out[:, 0], out[:, 1])
+        over = speed > self.base_speed
+        out[over, :2] *= (self.base_speed / speed[over])[:, None]
+        return out
 
-    def _command_bounds(self, q: list[float], u_prev: list[float] | None) -> tuple[list[float], list[float], bool]:
-        """Command bounds ``(lower, upper, acceleration_yielded)``: velocity, position (arm), acceleration."""
-        lower = self._v_lower[:]
-        upper = self._v_upper[:]
-        k_dt = self._gain_dt
-        for k, j, q_min, q_max, a_dt, scale, cap in self._arm_params:
-            lo, hi = braking_velocity_bounds(q[j], q_min, q_max, k_dt, a_dt, scale, cap)
-            if lo > lower[k]:
-                lower[k] = lo
-            if hi < upper[k]:
-                upper[k] = hi
-        if u_prev is None:
-            return lower, upper, False
-        yielded = False
-        for k, (p, step) in enumerate(zip(u_prev, self._accel_step)):
-            low = p - step
-            high = p + step
-            if self._yields:
-                # The acceleration interval gives way where it misses [lower, upper].
-                if high < lower[k]:
-                    high = lower[k]
-                    yielded = True
-                elif low > upper[k]:
-                    low = upper[k]
-                    yielded = True
-            if low > lower[k]:
-                lower[k] = low
-            if high < upper[k]:
-                upper[k] = high
-        return lower, upper, yielded
-
-    def _filter_row(
+    def reference_solve(
         self,
         q: np.ndarray,
-        ql: list[float],
         u_ref: np.ndarray,
-        r: list[float],
-        u_prev: np.ndarray | None,
-        u_prev_list: list[float] | None,
-    ) -> tuple[np.ndarray, FilterStatus]:
-        """Filter validated, finite inputs (each as an array and as a list); returns ``(u, status)``
-        and never raises for a bad row."""
+        u_prev: np.ndarray | None = None,
+        half_space_offset: float | None = None,
+        keep_out_point: np.ndarray | None = None,
+    ) -> IKResult:
+        """The filter's nominal QP for one robot, composed from :mod:`.tasks` and :mod:`.limits`
+        (Pinocchio kinematics, the configured solver): the reference implementation that the
+        batched filter is tested against. Its answer is the filter's where the filter's status
+        is ``OK``."""
+        box_ik, ik = self._reference_ik()
+        r = self.scale_to_speed_limit(np.asarray(u_ref, dtype=float)[None])[0]
+        q_arr = np.asarray(q, dtype=float)
+        prev = None if u_prev is None else np.asarray(u_prev, dtype=float)
+        box_ik.tasks[0].set_reference(r)
+        box = box_ik.solve(q_arr, prev)
+        if box.status != QPStatus.SOLVED:
+            return box
+        ik.tasks[0].set_reference(r)
+        self._reference_speed.direction = math.atan2(box.u[1], box.u[0])
+        if self._reference_half_space is not None:
+            default = self.config.half_space.offset if self.config.half_space is not None else 0.0
+            self._reference_half_space.offset = default if half_space_offset is None else float(half_space_offset)
+        if self._reference_keep_out is not None:
+            self._reference_keep_out.set_point(keep_out_point)
+        return ik.solve(q_arr, prev)
+
+    # -------------------------------------------------------------------------- internals
+    def _reference_ik(self) -> tuple[DifferentialIK, DifferentialIK]:
+        """The reference QPs: the box-constrained one (it orients the speed polygon) and the full one."""
+        if self._reference is None:
+            cfg, robot = self.config, self.robot
+            deceleration = np.full(robot.nv, np.inf)
+            for j, k in enumerate(self.command.command_of_joint):
+                if k >= 0:
+                    deceleration[j] = self.max_acceleration[k]
+            v_lower, v_upper = robot.v_lower.copy(), robot.v_upper.copy()
+            for name in BASE_JOINTS[:2]:  # the planar speed limit replaces the world-axis slide ranges
+                v_lower[robot.joint_index(name)], v_upper[robot.joint_index(name)] = -np.inf, np.inf
+            self._reference_speed = PlanarSpeedLimit(self.command, self.base_speed, cfg.base_speed_sides)
+            self._reference_half_space = None
+            self._reference_keep_out = None
+            box_limits: list[Limit] = [
+                JointPositionLimit(
+                    robot,
+                    self.command,
+                    cfg.position_gain,
+                    cfg.position_margin,
+                    max_deceleration=deceleration,
+                    return_velocity=np.minimum(robot.v_upper, -robot.v_lower),
+                ),
+                JointVelocityLimit(robot, self.command, v_lower, v_upper),
+                AccelerationLimit(self.command, self.max_acceleration),
+                CommandBoundsLimit(self.command, self._v_lower_box, self._v_upper_box),
+            ]
+            limits = [*box_limits, self._reference_speed]
+            if self.half_space is not None:
+                hs = self.half_space
+                self._reference_half_space = HalfSpaceLimit(
+                    robot, [(p.frame, p.offset) for p in self.guard_points], hs.normal, hs.offset, hs.gain, hs.max_acceleration, hs.share, self.command
+                )
+                limits.append(self._reference_half_space)
+            if self.keep_out is not None:
+                ko, kc = self.keep_out, self.config.keep_out
+                assert kc is not None
+                self._reference_keep_out = KeepOutLimit(
+                    robot, kc.frame, ko.distance, planar=kc.planar, gain=ko.gain, deceleration=ko.deceleration, share=ko.share
+                )
+                limits.append(self._reference_keep_out)
+            def tracking() -> ReferenceTrackingTask:
+                return ReferenceTrackingTask(
+                    robot, COMMAND_DIM, cfg.frame, twist_weight=cfg.twist_weight, joint_weight=cfg.joint_weight
+                )
+
+            self._reference = (
+                DifferentialIK(robot, self.command, [tracking()], box_limits, self.dt, solver=cfg.solver, damping=0.0),
+                DifferentialIK(robot, self.command, [tracking()], limits, self.dt, solver=cfg.solver, damping=0.0),
+            )
+        return self._reference
+
+    def _brake(self, prev: np.ndarray) -> np.ndarray:
+        """Every component towards zero at its acceleration limit; the base radially (direction kept)."""
+        out = prev - np.clip(prev, -self._a_dt, self._a_dt)
+        speed = np.hypot(prev[:, 0], prev[:, 1])
+        a_b = min(self._a_dt[0], self._a_dt[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            factor = np.where(speed > a_b, 1.0 - a_b / speed, 0.0)
+        out[:, :2] = prev[:, :2] * factor[:, None]
+        return out
+
+    def _filter_rows(
+        self,
+        q: np.ndarray,
+        ref: np.ndarray,
+        prev: np.ndarray | None,
+        offsets: np.ndarray,
+        points: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Filter finite rows: ``(u, status)``."""
+        M = q.shape[0]
+        status = np.zeros(M, dtype=np.int8)
+        r = self.scale_to_speed_limit(ref)
         if not self.enabled:
-            return self.command.clip_to_joint_velocity_limits(q, u_ref), FilterStatus.OK
-        lower, upper, yielded = self._command_bounds(ql, u_prev_list)
-        success = _ACCELERATION_RELAXED if yielded else _OK
+            return np.clip(r, self._v_lower, self._v_upper), status
 
-        # Base rows: the world-frame slide velocities R(yaw) [vx, vy] within the actuator ranges.
-        yaw = ql[self._i_yaw]
-        if yaw != self._yaw:
-            # The filter's own copy of S(q) (only the base block depends on q) and the base rows.
-            c, s = math.cos(yaw), math.sin(yaw)
-            S, G, ix, iy = self._S, self.qp.G, self._i_x, self._i_y
-            S[ix, 0], S[ix, 1], S[iy, 0], S[iy, 1] = c, -s, s, c
-            G[0, 0], G[0, 1], G[1, 0], G[1, 1] = c, -s, s, c
-            G[2, 0], G[2, 1], G[3, 0], G[3, 1] = -c, s, -s, -c
-            self.qp.G_changed = True
-            self._yaw, self._cos, self._sin = yaw, c, s
-        c, s = self._cos, self._sin
-        vx, vy = c * r[0] - s * r[1], s * r[0] + c * r[1]
-        vx_lo, vx_hi, vy_lo, vy_hi = self._base_v
-        tol = _FEASIBILITY_TOL
-        feasible = vx_lo - tol <= vx <= vx_hi + tol and vy_lo - tol <= vy <= vy_hi + tol
-        if feasible:
-            for lo, x, hi in zip(lower, r, upper):
-                if not lo - tol <= x <= hi + tol:
-                    feasible = False
-                    break
-        if self._row_limits:
-            self._state.update(q, u_prev)
-            start = 0
-            for limit in self._row_limits:
-                stop = start + limit.num_rows
-                limit.compute_qp_inequalities(self._state, self._G_extra[start:stop], self._h_extra[start:stop])
-                start = stop
-            self.qp.G_changed = True
-            if feasible and float(np.maximum.reduce(self._G_extra @ u_ref - self._h_extra)) > tol:
-                feasible = False
-        if feasible:
-            return u_ref.copy(), success
-        if any(map(operator.gt, lower, upper)):
-            return np.zeros(COMMAND_DIM), _INFEASIBLE
+        # Box: velocity ranges, braking-aware position bounds (arm), acceleration window.
+        arm_q = q[:, self._arm]
+        lower0 = np.tile(self._v_lower, (M, 1))
+        upper0 = np.tile(self._v_upper, (M, 1))
+        up = braking_speed(self._q_upper - arm_q, self._gain_dt, self._a_dt[2:], self._arm_scale, self._arm_return)
+        down = braking_speed(arm_q - self._q_lower, self._gain_dt, self._a_dt[2:], self._arm_scale, self._arm_return)
+        np.minimum(upper0[:, 2:], up, out=upper0[:, 2:])
+        np.maximum(lower0[:, 2:], -down, out=lower0[:, 2:])
+        if prev is None:
+            lower, upper = lower0, upper0
+        else:
+            lower = np.maximum(lower0, prev - self._a_dt)
+            upper = np.minimum(upper0, prev + self._a_dt)
+        crossed = np.any(lower > upper + TOLERANCE, axis=1)
+        upper = np.maximum(upper, lower)  # crossings below the tolerance: clipped
 
-        # The QP: H = B^T B, g = -H u_ref; bounds as computed; the base rows' h is constant.
-        qp = self.qp
-        J = pin.computeFrameJacobian(self.robot.model, self.robot.data, q, self._frame_id, LOCAL_WORLD_ALIGNED)
-        B = self._B
-        Ju = B[:6]
-        np.dot(J, self._S, out=Ju)
-        Ju[self._weighted_rows] *= self._row_scale
-        np.dot(B.T, B, out=qp.H)
-        np.dot(qp.H, u_ref, out=qp.g)
-        np.negative(qp.g, out=qp.g)
-        qp.lower[:] = lower
-        qp.upper[:] = upper
-        u = solve_or_none(self._solver, qp)
-        if u is None:
-            daqp_infeasible = isinstance(self._solver, DaqpDirect) and self._solver.last_exitflag == DAQP_INFEASIBLE
-            return np.zeros(COMMAND_DIM), _INFEASIBLE if daqp_infeasible else _SOLVER_FAILED
-        return u, success
+        H, guard_rows, guard_h = self._assemble(q, offsets, points)
+        K = self.speed_limit.num_rows
 
+        # 1. pass-through: the reference is in the box and meets the table / keep-out rows (the
+        #    speed polygon, with its vertex on the reference's direction, contains it).
+        inside = np.all((r >= lower - TOLERANCE) & (r <= upper + TOLERANCE), axis=1)
+        if self._n_soft:
+            inside &= np.all(np.einsum("mrk,mk->mr", guard_rows, r) <= guard_h + TOLERANCE, axis=1)
+        u = np.clip(r, lower, upper)
+        # 2. the box-constrained QP, batched; its optimum fixes the speed polygon's orientation.
+        todo = np.flatnonzero(~inside & ~crossed)
+        general = crossed.copy()
+        if len(todo):
+            ub, settled = solve_box_qp(H[todo], r[todo], lower[todo], upper[todo])
+            for k in np.flatnonzero(~settled).tolist():  # pivoting cycled: the general solver settles it
+                qp, i = self._box_qp, todo[k]
+                qp.H[:], qp.g[:], qp.lower[:], qp.upper[:] = H[i], -(H[i] @ r[i]), lower[i], upper[i]
+                x = solve_or_none(self._box_solver, qp)
+                ub[k] = ub[k] if x is None else np.clip(x, lower[i], upper[i])
+            u[todo] = ub
+        G = np.zeros((M, self._n_rows, COMMAND_DIM))
+        h = np.empty((M, self._n_rows))
+        G[:, :K, :2] = self.speed_limit.normals(np.arctan2(u[:, 1], u[:, 0]))
+        h[:, :K] = self.speed_limit.inradius
+        G[:, K:], h[:, K:] = guard_rows, guard_h
+        if len(todo):
+            ok = np.all(np.einsum("mrk,mk->mr", G[todo], u[todo]) <= h[todo] + TOLERANCE, axis=1)
+            general[todo[~ok]] = True
+        # 3. general QP and the fallback ladder, row by row
+        for i in np.flatnonzero(general).tolist():
+            u[i], status[i] = self._ladder(
+                H[i], r[i], lower[i], upper[i], lower0[i], upper0[i], None if prev is None else prev[i], G[i], h[i], crossed[i]
+            )
+        return u, status
 
-def _check_shape(array: np.ndarray | None, size: int, name: str) -> None:
-    """ValueError naming ``name`` if ``array`` (when given) does not have shape ``(size,)``."""
-    if array is not None and array.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got {array.shape}")
+    def _assemble(
+        self, q: np.ndarray, offsets: np.ndarray, points: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hessians ``H`` ``(M, 5, 5)`` and the table / keep-out rows ``G`` ``(M, S, 5)``, ``h`` ``(M, S)``."""
+        M = q.shape[0]
+        positions, linear, angular = self._kinematics.compute(q, self._columns)
+        # World-slide columns -> base-frame command columns (u_0, u_1) through the yaw.
+        c, s = np.cos(q[:, self._i_yaw])[:, None, None], np.sin(q[:, self._i_yaw])[:, None, None]
+        jx, jy = linear[..., 0].copy(), linear[..., 1].copy()
+        linear[..., 0] = c * jx + s * jy
+        linear[..., 1] = c * jy - s * jx
+        angular_ee = angular[:, 0]
+        ax, ay = angular_ee[..., 0].copy(), angular_ee[..., 1].copy()
+        angular_ee[..., 0] = c[:, 0] * ax + s[:, 0] * ay
+        angular_ee[..., 1] = c[:, 0] * ay - s[:, 0] * ax
+        B = np.concatenate([linear[:, 0], angular_ee], axis=1) * self._sqrt_twist_weight[:, None]
+        H = np.swapaxes(B, 1, 2) @ B
+        H[:, range(COMMAND_DIM), range(COMMAND_DIM)] += self._joint_weight
+
+        G = np.zeros((M, self._n_soft, COMMAND_DIM))
+        h = np.full((M, self._n_soft), UNBOUNDED)
+        if self.half_space is not None:
+            hs = self.half_space
+            P = self._n_guard
+            guard = slice(1, 1 + P)
+            rates = np.einsum("a,mpak->mpk", hs.normal, linear[:, guard])
+            G[:, :P] = -rates
+            h[:, :P] = hs.rows(rates, positions[:, guard] @ hs.normal - offsets[:, None], q, self.dt)
+        if self.keep_out is not None and points is not None:
+            ko = self.keep_out
+            delta = ko.axes * (positions[:, -1] - points)
+            d = np.linalg.norm(delta, axis=1)
+            active = np.isfinite(d) & (d > 0.0)
+            if active.any():
+                n_hat = delta[active] / d[active, None]
+                G[active, -1] = -np.einsum("ma,mak->mk", n_hat, linear[active, -1])
+                a_dt = ko.deceleration * self.dt
+                h[active, -1] = braking_speed(
+                    ko.share * (d[active] - ko.distance), ko.gain / self.dt, a_dt, 2.0 * ko.gain / (a_dt * self.dt)
+                )
+        return H, G, h
+
+    def _ladder(
+        self,
+        H: np.ndarray,
+        r: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        lower0: np.ndarray,
+        upper0: np.ndarray,
+        prev: np.ndarray | None,
+        G: np.ndarray,
+        h: np.ndarray,
+        crossed: bool,
+    ) -> tuple[np.ndarray, int]:
+        """One row through the general QP and, where it has no solution, the fallback ladder."""
+        g = -(H @ r)
+        if not crossed:
+            qp = self._qp
+            qp.H[:], qp.g[:], qp.lower[:], qp.upper[:], qp.G[:], qp.h[:] = H, g, lower, upper, G, h
+            qp.G_changed = True
+            x = solve_or_none(self._solver, qp)
+            if x is not None:
+                return np.clip(x, lower, upper), FilterStatus.OK
+            x = self._softened(H, g, lower, upper, G, h)
+            if x is not None:
+                return x, FilterStatus.SOFTENED
+        if prev is not None:
+            # The acceleration window gives way where it misses the position/velocity interval.
+            low = np.minimum(prev - self._a_dt, upper0)
+            high = np.maximum(prev + self._a_dt, lower0)
+            x = self._softened(H, g, np.maximum(lower0, low), np.minimum(upper0, high), G, h)
+            if x is None:  # the base's window misses the speed polygon (previous command too fast)
+                low[:2], high[:2] = lower0[:2], upper0[:2]
+                x = self._softened(H, g, np.maximum(lower0, low), np.minimum(upper0, high), G, h)
+            if x is not None:
+                return x, FilterStatus.ACCELERATION_RELAXED
+            return self._brake(prev[None])[0], FilterStatus.BRAKED
+        return np.zeros(COMMAND_DIM), FilterStatus.BRAKED
+
+    def _softened(
+        self, H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.ndarray, G: np.ndarray, h: np.ndarray
+    ) -> np.ndarray | None:
+        """The QP with a slack on every table / keep-out row (exact penalty), or None."""
+        qp, n = self._soft_qp, COMMAND_DIM
+        qp.H[:n, :n], qp.g[:n], qp.lower[:n], qp.upper[:n] = H, g, lower, upper
+        qp.G[:, :n], qp.h[:] = G, h
+        qp.G_changed = True
+        x = solve_or_none(self._soft_solver, qp)
+        return None if x is None else np.clip(x[:n], lower, upper)
