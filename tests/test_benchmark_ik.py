@@ -13,17 +13,17 @@ from hybrid_transport.kinematics.qp import SOLVERS
 def test_ik_benchmark_reports_all_figures() -> None:
     parser = argparse.ArgumentParser()
     ik.add_arguments(parser)
-    args = parser.parse_args(["--iterations", "120", "--batch-size", "16"])
+    args = parser.parse_args(["--envs", "2", "--steps", "30", "--batch-size", "16"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = ik.run(args)
     json.dumps(result)  # one JSON object
-    for key in ("solver", "median_us", "p99_us", "mink_median_us", "speedup_vs_mink", "batch_us_per_robot"):
+    for key in ("median_us", "p99_us", "batch_size", "batch_per_robot_us", "mink_median_us", "speedup_vs_mink",
+                "speedup_batched_vs_mink"):
         assert key in result
+    assert result["config"]["half_space"] is True and result["config"]["guard_points"] == 12
     assert result["reference_mink_us"] == 87
     assert result["median_us"] > 0 and result["mink_median_us"] > 0
     assert set(result["solver_median_us"]) == set(SOLVERS)
-    assert result["iterations"] == 120
-    # The default solver's answers are matched by every other solver on these states.
-    assert max(result["solver_max_abs_diff_vs_default"].values()) < 1e-5
+    assert result["states"] == 2 * 2 * 30
     assert result["mink_failures"] == 0

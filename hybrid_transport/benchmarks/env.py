@@ -58,12 +58,24 @@ def run(args: argparse.Namespace) -> dict:
         actions.append(action.copy())
     for a in actions[:10]:
         env.step(a)
+    # Time spent inside the safety filter's batched call, as a share of the environment step.
+    filter_seconds = [0.0]
+    batched = env.safety.filter_batch
+
+    def timed_filter(*call_args, **call_kwargs):
+        t0 = time.perf_counter()
+        result = batched(*call_args, **call_kwargs)
+        filter_seconds[0] += time.perf_counter() - t0
+        return result
+
+    env.safety.filter_batch = timed_filter
     begin = time.perf_counter()
     interventions = 0
     for a in actions[10:]:
         out = env.step(a)
         interventions += int(out.info["interventions"].sum())
     elapsed = time.perf_counter() - begin
+    env.safety.filter_batch = batched
     env_rate = env.num_envs * args.steps / elapsed
     raw_rate = _raw_rollout_steps_per_s(env, args.steps)
     result = {
@@ -79,7 +91,10 @@ def run(args: argparse.Namespace) -> dict:
         "ratio": env_rate / raw_rate,
         "physics_steps_per_s": env_rate * env.substeps,
         "safety_filter_interventions_per_robot_step": interventions / (args.steps * env.num_envs * 2),
-        "target_ratio": 0.7,
+        "safety_filter_share_of_step": filter_seconds[0] / elapsed,
+        "safety_filter_us_per_robot": filter_seconds[0] / (args.steps * env.num_envs * 2) * 1e6,
+        "target_safety_filter_share": 0.15,
+        "target_ratio": 0.8,
     }
     env.close()
     return result

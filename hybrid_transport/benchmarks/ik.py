@@ -1,28 +1,34 @@
-"""Safety-filter QP solve time per robot, per solver, against mink's solve_ik on the same task.
+"""Safety-filter time per robot in the environment's configuration, against mink's solve_ik on the same states.
 
-States come from a rollout: random piecewise-constant references (each held for a random
-0.1 to 1 s, uniform over the actuator ranges) go through the filter, and the robot's
-configuration integrates the filtered command (``q += S(q) u dt``), so every recorded
-``(q, u_ref, u_prev)`` is one the filter meets in operation: joint limits, velocity limits
-and acceleration limits are active in a good share of them. Every solver's filter and mink
-are timed on the same states, block by block in a rotating order (the machine is shared).
-Each timed call is one ``SafetyFilter.filter`` (validation, constraints, feasibility check of
-the reference, and the QP solve where the reference is not feasible). ``batch_us_per_robot``
-is the environment's call, ``filter_batch`` over ``--batch-size`` robots, divided by that
-number (median over batches); compare it with ``mink_mean_us``, a per-call mean as well.
+Configuration: the safety filter exactly as ``scenarios/train.toml`` builds it (table half-space
+on for the 12 guard corners of the pads and palm, the scenario's position margin and clearance).
+States: recorded from environment episodes of that scenario (``--envs`` environments, smooth
+random actions, each robot's ``(q, u_ref, u_prev, table offset)`` as the environment handed it
+to the filter), so joint, velocity, acceleration and table limits are active as often as they
+are in operation.
+
+Figures: ``median_us`` / ``p99_us`` are one robot's ``SafetyFilter.filter`` call (validation,
+assembly, pass-through test, QP where needed); ``batch_per_robot_us`` is the environment's
+call, ``filter_batch`` over ``--batch-size`` robots (the whole batch in one evaluation), divided
+by that number (median over batches). ``speedup_vs_mink`` and ``speedup_batched_vs_mink`` divide
+mink's median by those. ``solver_median_us`` times the single-robot call per solver of the
+general QP (which only the rows that the batched path does not settle reach).
 
 mink solves the same task on the same states: the MuJoCo model of the same MJCF, decision
 variable the 8-D joint velocity with base yaw and fingers frozen (equality constraints), a
 custom task with the filter's cost ``w_twist |J (v - v_ref)|^2 + w_joint |v - v_ref|^2``
 (Jacobian from ``mj_jacSite``), mink's ``ConfigurationLimit`` (gain 0.95) and
-``VelocityLimit`` (actuator ranges), and a custom acceleration limit written in the
-filter's base-frame command, solver ``"daqp"``. The one difference is the position limit's
-form (mink's ``gain * gap``; the filter's braking-aware bound): same rows, same cost.
+``VelocityLimit`` (actuator ranges), a custom acceleration limit written in the filter's
+base-frame command and a custom half-space limit with one row per guard corner (``mj_jac`` at
+the corner), solver ``"daqp"``. What mink cannot express the same way: the braking forms of the
+position and table rows (mink's rows are ``gain * gap``), the base's planar speed polygon (mink
+bounds the world-axis slides) and the fallback ladder.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 import warnings
 
@@ -30,41 +36,44 @@ import mink
 import mujoco
 import numpy as np
 
+from hybrid_transport.env import TransportEnv
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import BASE_JOINTS, FINGER_JOINTS, RobotModel
-from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter, SafetyFilterConfig
+from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
 
 NAME = "ik"
 REFERENCE_MINK_US = 87.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--iterations", type=int, default=2000, help="timed states per solver")
+    parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
+    parser.add_argument("--envs", type=int, default=16, help="environments recorded (2 robots each)")
+    parser.add_argument("--steps", type=int, default=125, help="control steps recorded per environment")
     parser.add_argument("--batch-size", type=int, default=64, help="robots per filter_batch call")
-    parser.add_argument("--dt", type=float, default=0.05, help="control period (s)")
     parser.add_argument("--seed", type=int, default=0)
 
 
-def _rollout_states(
-    robot: RobotModel, sf: SafetyFilter, n: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``n`` consistent ``(q, u_ref, u_prev)`` states from a random-reference rollout."""
-    u_max = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
-    q = robot.random_configuration(rng, margin=0.01)
-    u_prev = np.zeros(5)
-    u_ref = rng.uniform(-u_max, u_max)
-    hold = 0
-    qs, refs, prevs = np.empty((n, robot.nq)), np.empty((n, 5)), np.empty((n, 5))
-    for i in range(n):
-        if hold == 0:
-            u_ref = rng.uniform(-u_max, u_max)
-            hold = int(rng.integers(2, 21))
-        hold -= 1
-        qs[i], refs[i], prevs[i] = q, u_ref, u_prev
-        u = sf.filter(q, u_ref, u_prev).u
-        q = q + sf.command.joint_velocity(q, u) * sf.dt
-        u_prev = u
-    return qs, refs, prevs
+def _environment_states(scenario, envs: int, steps: int, seed: int) -> tuple[np.ndarray, ...]:
+    """``(q, u_ref, u_prev, offset)`` of every robot-step of ``envs`` environments x ``steps``."""
+    env = TransportEnv(scenario, num_envs=envs)
+    original = env.safety.filter_batch
+    recorded: list[tuple[np.ndarray, ...]] = []
+
+    def record(q, u_ref, u_prev=None, **kwargs):
+        recorded.append((q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy()))
+        return original(q, u_ref, u_prev, **kwargs)
+
+    env.safety.filter_batch = record
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    action = np.zeros((envs, 2, 6))
+    for _ in range(steps):
+        action = 0.9 * action + 0.1 * rng.uniform(-1, 1, action.shape)  # smooth random exploration
+        env.step(action)
+    env.close()
+    return tuple(np.concatenate([r[k] for r in recorded]) for k in range(4))
 
 
 def _percentiles_us(seconds: np.ndarray) -> tuple[float, float]:
@@ -112,6 +121,28 @@ class _MinkAccelerationLimit(mink.Limit):
         return mink.limits.Constraint(G=np.vstack([St, -St]), h=np.concatenate([center + step, step - center]))
 
 
+class _MinkHalfSpaceLimit(mink.Limit):
+    r"""``n . (p_i + J_i dq) >= o`` as mink's ``gain * gap`` row, one per guard corner of the filter."""
+
+    def __init__(self, model: mujoco.MjModel, sf: SafetyFilter) -> None:
+        self.model = model
+        self.points = [(model.body(p.frame).id, np.asarray(p.offset)) for p in sf.guard_points]
+        self.gain = sf.half_space.gain
+        self.offset = 0.0
+        self._jacp = np.zeros((3, model.nv))
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.limits.Constraint:
+        data = configuration.data
+        G = np.zeros((len(self.points), self.model.nv))
+        h = np.zeros(len(self.points))
+        for i, (body, offset) in enumerate(self.points):
+            p = data.xpos[body] + data.xmat[body].reshape(3, 3) @ offset
+            mujoco.mj_jac(self.model, data, self._jacp, None, p, body)
+            G[i] = -self._jacp[2]
+            h[i] = self.gain * (p[2] - self.offset)
+        return mink.limits.Constraint(G=G, h=h)
+
+
 class _MinkProblem:
     """mink's solve_ik on the filter's task (see the module docstring), one state at a time."""
 
@@ -128,23 +159,36 @@ class _MinkProblem:
             if np.isfinite(robot.v_upper[robot.joint_index(name)])
         }
         self.acceleration = _MinkAccelerationLimit(sf.max_acceleration)
+        self.half_space = _MinkHalfSpaceLimit(model, sf)
         self.limits = [
             mink.ConfigurationLimit(model, gain=cfg.position_gain),
             mink.VelocityLimit(model, velocities),
             self.acceleration,
+            self.half_space,
         ]
         frozen = [int(model.joint(name).dofadr[0]) for name in (BASE_JOINTS[2], *FINGER_JOINTS)]
+        self.q_lower = np.full(robot.nq, -np.inf)
+        self.q_upper = np.full(robot.nq, np.inf)
+        for name in FINGER_JOINTS:
+            j = robot.joint_index(name)
+            self.q_lower[j], self.q_upper[j] = robot.q_lower[j], robot.q_upper[j]
         self.freeze = mink.DofFreezingTask(model, dof_indices=frozen)
 
-    def prepare(self, q: np.ndarray, u_ref: np.ndarray, u_prev: np.ndarray) -> None:
-        """Per-state data that the filter gets as its input (u_ref, u_prev) in mink's variable."""
+    def prepare(self, q: np.ndarray, u_ref: np.ndarray, u_prev: np.ndarray, offset: float) -> None:
+        """Per-state data that the filter gets as its input (u_ref, u_prev, table) in mink's variable."""
+        self.half_space.offset = offset
         S = self.sf.command.selection(q)
         self.v_ref = S @ u_ref
         self.acceleration.S[:] = S
         self.acceleration.u_prev[:] = u_prev
 
     def solve(self, q: np.ndarray) -> bool:
-        """One timed step: update the configuration, set the reference, solve. False if mink found no solution."""
+        """One timed step: update the configuration, set the reference, solve. False if mink found no solution.
+
+        The fingers are outside the filter's QP; the gripper's torque can push them a little past
+        their range, where mink's ConfigurationLimit would ask frozen joints to move (infeasible),
+        so mink sees them clipped into their range."""
+        q = np.clip(q, self.q_lower, self.q_upper)
         self.configuration.update(q)
         self.task.v_ref[:] = self.v_ref
         try:
@@ -157,12 +201,14 @@ class _MinkProblem:
 
 
 def run(args: argparse.Namespace) -> dict:
-    rng = np.random.default_rng(args.seed)
+    scenario = load_scenario(args.scenario)
     robot = RobotModel()
-    default = SafetyFilter(robot, dt=args.dt)
-    qs, refs, prevs = _rollout_states(robot, default, args.iterations, rng)
+    config = scenario.safety_filter_config()
+    dt = scenario.sim.control_period
+    qs, refs, prevs, offsets = _environment_states(scenario, args.envs, args.steps, args.seed)
     n = len(qs)
-    filters = {name: SafetyFilter(robot, dt=args.dt, config=SafetyFilterConfig(solver=name)) for name in SOLVERS}
+    default = SafetyFilter(robot, dt=dt, config=config)
+    filters = {name: SafetyFilter(robot, dt=dt, config=dataclasses.replace(config, solver=name)) for name in SOLVERS}
     mink_problem = _MinkProblem(robot, default)
     # qpsolvers' OSQP path warns on every call that it converts dense matrices to sparse.
     warnings.filterwarnings("ignore", module="qpsolvers")
@@ -172,15 +218,14 @@ def run(args: argparse.Namespace) -> dict:
     # each keeps its caches warm within a block.
     names = [*SOLVERS, "mink"]
     times = {name: np.empty(n) for name in names}
-    outputs = {name: np.empty((n, 5)) for name in SOLVERS}
-    statuses = {name: np.empty(n, dtype=int) for name in SOLVERS}
+    statuses = np.empty(n, dtype=int)
     intervened = np.empty(n, dtype=bool)
     mink_failures = 0
     clock = time.perf_counter
     for i in range(min(50, n)):  # warm-up
         for name in SOLVERS:
-            filters[name].filter(qs[i], refs[i], prevs[i])
-        mink_problem.prepare(qs[i], refs[i], prevs[i])
+            filters[name].filter(qs[i], refs[i], prevs[i], half_space_offset=offsets[i])
+        mink_problem.prepare(qs[i], refs[i], prevs[i], offsets[i])
         mink_problem.solve(qs[i])
     block = 100
     for b, start in enumerate(range(0, n, block)):
@@ -188,7 +233,7 @@ def run(args: argparse.Namespace) -> dict:
         for name in names[b % len(names) :] + names[: b % len(names)]:
             if name == "mink":
                 for i in rows:
-                    mink_problem.prepare(qs[i], refs[i], prevs[i])
+                    mink_problem.prepare(qs[i], refs[i], prevs[i], offsets[i])
                     t0 = clock()
                     solved = mink_problem.solve(qs[i])
                     times[name][i] = clock() - t0
@@ -197,59 +242,47 @@ def run(args: argparse.Namespace) -> dict:
             sf = filters[name]
             for i in rows:
                 t0 = clock()
-                result = sf.filter(qs[i], refs[i], prevs[i])
+                result = sf.filter(qs[i], refs[i], prevs[i], half_space_offset=offsets[i])
                 times[name][i] = clock() - t0
-                outputs[name][i] = result.u
-                statuses[name][i] = result.status
                 if name == DEFAULT_SOLVER:
+                    statuses[i] = result.status
                     intervened[i] = result.intervened
 
     median_us, p99_us = _percentiles_us(times[DEFAULT_SOLVER])
     mink_median_us, mink_p99_us = _percentiles_us(times["mink"])
-    solved = {name: statuses[name] <= FilterStatus.ACCELERATION_RELAXED for name in SOLVERS}
-    reference = outputs[DEFAULT_SOLVER]
-    solver_max_abs_diff = {}
-    for name in SOLVERS:
-        both = solved[name] & solved[DEFAULT_SOLVER]
-        solver_max_abs_diff[name] = float(np.max(np.abs(outputs[name][both] - reference[both]), initial=0.0))
 
     # The environment's call: filter_batch over M robots; per-robot time = batch time / M.
     M = args.batch_size
     per_robot = []
-    for start in range(0, n - M + 1, M):
-        rows = slice(start, start + M)
-        t0 = clock()
-        default.filter_batch(qs[rows], refs[rows], prevs[rows])
-        per_robot.append((clock() - t0) / M)
-    batch_us_per_robot = _percentiles_us(np.array(per_robot))[0] if per_robot else None
-    mink_mean_us = float(np.mean(times["mink"]) * 1e6)
-
-    qp_rows = intervened
-    median_qp = _percentiles_us(times[DEFAULT_SOLVER][qp_rows])[0] if qp_rows.any() else None
+    for _ in range(3):
+        for start in range(0, n - M + 1, M):
+            rows = slice(start, start + M)
+            t0 = clock()
+            default.filter_batch(qs[rows], refs[rows], prevs[rows], half_space_offsets=offsets[rows])
+            per_robot.append((clock() - t0) / M)
+    batch_per_robot_us = _percentiles_us(np.array(per_robot))[0] if per_robot else None
     return {
-        "solver": DEFAULT_SOLVER,
-        "iterations": n,
-        "dt": args.dt,
+        "config": {
+            "scenario": scenario.name,
+            "half_space": default.half_space is not None,
+            "guard_points": len(default.guard_points),
+            "table_clearance": scenario.safety_filter.table_clearance,
+            "position_margin": config.position_margin,
+            "solver": config.solver,
+            "dt": dt,
+        },
+        "states": n,
         "median_us": median_us,
         "p99_us": p99_us,
         "intervention_fraction": float(np.mean(intervened)),
-        "median_us_interventions": median_qp,
-        "median_us_passthrough": _percentiles_us(times[DEFAULT_SOLVER][~qp_rows])[0] if (~qp_rows).any() else None,
-        "status_counts": {s.name: int(np.count_nonzero(statuses[DEFAULT_SOLVER] == s)) for s in FilterStatus},
-        "mean_us": float(np.mean(times[DEFAULT_SOLVER]) * 1e6),
+        "status_counts": {s.name: int(np.count_nonzero(statuses == s)) for s in FilterStatus},
         "batch_size": M,
-        "batch_us_per_robot": batch_us_per_robot,
-        "batch_speedup_vs_mink_mean": mink_mean_us / batch_us_per_robot if batch_us_per_robot else None,
+        "batch_per_robot_us": batch_per_robot_us,
         "solver_median_us": {name: _percentiles_us(times[name])[0] for name in SOLVERS},
-        "solver_median_us_interventions": {
-            name: _percentiles_us(times[name][qp_rows])[0] if qp_rows.any() else None for name in SOLVERS
-        },
-        "solver_max_abs_diff_vs_default": solver_max_abs_diff,
         "mink_median_us": mink_median_us,
         "mink_p99_us": mink_p99_us,
-        "mink_mean_us": mink_mean_us,
         "mink_failures": mink_failures,
         "speedup_vs_mink": mink_median_us / median_us,
-        "speedup_vs_mink_interventions": mink_median_us / median_qp if median_qp else None,
+        "speedup_batched_vs_mink": mink_median_us / batch_per_robot_us if batch_per_robot_us else None,
         "reference_mink_us": REFERENCE_MINK_US,
     }

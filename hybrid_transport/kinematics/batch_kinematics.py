@@ -120,48 +120,58 @@ class BatchKinematics:
         q = np.asarray(q, dtype=float)
         columns = np.asarray(columns, dtype=np.intp)
         M = q.shape[0]
-        R: list[np.ndarray] = []
         t: list[np.ndarray] = []
         qj = q[:, self._v_index]
         # Rot(a_j, q_j) for every revolute joint at once: I + sin q [a]x + (1 - cos q) [a]x^2.
         rev = self._revolute_index
         x = qj[:, rev, None, None]
         rot = np.eye(3) + np.sin(x) * self._skew[rev] + (1.0 - np.cos(x)) * self._skew2[rev]
+        # None stands for an identity rotation (a chain of prismatic joints from the root): no product.
+        R: list[np.ndarray | None] = []
         for j in range(self.num_joints):
             p = self._parents[j]
-            if p < 0:
-                R_pre = np.broadcast_to(self._R0[j], (M, 3, 3))
-                t_pre = np.broadcast_to(self._t0[j], (M, 3))
+            R_par = None if p < 0 else R[p]
+            t_par = np.zeros((M, 3)) if p < 0 else t[p]
+            if R_par is None:
+                R_pre = None if self._R0_identity[j] else np.broadcast_to(self._R0[j], (M, 3, 3))
+                t_pre = t_par + self._t0[j] if self._t0_nonzero[j] else t_par
             else:
-                R_pre = R[p] if self._R0_identity[j] else R[p] @ self._R0[j]
-                t_pre = t[p] + np.einsum("mab,b->ma", R[p], self._t0[j]) if self._t0_nonzero[j] else t[p]
+                R_pre = R_par if self._R0_identity[j] else R_par @ self._R0[j]
+                t_pre = t_par + R_par @ self._t0[j] if self._t0_nonzero[j] else t_par
             if self._revolute[j]:
-                R.append(R_pre @ rot[:, self._revolute_slot[j]])
+                turn = rot[:, self._revolute_slot[j]]
+                R.append(turn if R_pre is None else R_pre @ turn)
                 t.append(t_pre)
             else:
                 R.append(R_pre)
-                t.append(t_pre + np.einsum("mab,b->ma", R_pre, self._axis[j]) * qj[:, j, None])
+                axis = self._axis[j] if R_pre is None else R_pre @ self._axis[j]
+                t.append(t_pre + axis * qj[:, j, None])
+        eye = np.broadcast_to(np.eye(3), (M, 3, 3))
+        R = [eye if Rj is None else Rj for Rj in R]
         P = len(self.points)
         positions = np.empty((M, P, 3))
         for j, rows, offsets_T in self._groups:
             positions[:, rows] = t[j][:, None, :] + np.swapaxes(R[j] @ offsets_T, 1, 2)
         C = len(columns)
-        linear = np.zeros((M, P, 3, C))
-        angular = np.zeros((M, P, 3, C))
+        # Filled column by column in (C, M, P, 3) (contiguous slices), returned as (M, P, 3, C) views.
+        linear = np.zeros((C, M, P, 3))
+        angular = np.zeros((C, M, P, 3))
         for c, v in enumerate(columns.tolist()):
             j = self._joint_of_v[v]
             on = self._support[:, j]
             if not on.any():
                 continue
-            w = np.einsum("mab,b->ma", R[j], self._axis[j])  # (M, 3) world axis
+            w = R[j] @ self._axis[j]  # (M, 3) world axis
             if self._revolute[j]:
                 # [w]x = R [a]x R^T; column = [w]x (p - t_j) for every point at once.
                 W_T = R[j] @ self._skew[j].T @ np.swapaxes(R[j], 1, 2)
-                linear[:, :, :, c] = (positions - t[j][:, None, :]) @ W_T
-                angular[:, :, :, c] = w[:, None, :]
+                np.matmul(positions - t[j][:, None, :], W_T, out=linear[c])
+                angular[c] = w[:, None, :]
             else:
-                linear[:, :, :, c] = w[:, None, :]
+                linear[c] = w[:, None, :]
             if not on.all():
-                linear[:, ~on, :, c] = 0.0
-                angular[:, ~on, :, c] = 0.0
+                linear[c][:, ~on] = 0.0
+                angular[c][:, ~on] = 0.0
+        linear = np.moveaxis(linear, 0, -1)
+        angular = np.moveaxis(angular, 0, -1)
         return positions, linear, angular

@@ -297,14 +297,14 @@ def solve_box_qp(
     at_upper = r > upper
     settled = np.zeros(M, dtype=bool)
     eye = np.eye(n)
-    Hr = np.einsum("mij,mj->mi", H, r)
+    Hr = (H @ r[:, :, None])[:, :, 0]
     rows = np.arange(M)
     for _ in range(max_iterations):
         fixed = at_lower[rows] | at_upper[rows]
         K = np.where(fixed[:, :, None], eye, H[rows])
         b = np.where(fixed, np.where(at_lower[rows], lower[rows], upper[rows]), Hr[rows])
         x = np.linalg.solve(K, b[:, :, None])[:, :, 0]
-        grad = np.einsum("mij,mj->mi", H[rows], x - r[rows])
+        grad = (H[rows] @ (x - r[rows])[:, :, None])[:, :, 0]
         low, high = ~fixed & (x < lower[rows]), ~fixed & (x > upper[rows])
         wrong_low, wrong_high = at_lower[rows] & (grad < 0.0), at_upper[rows] & (grad > 0.0)
         done = ~(low | high | wrong_low | wrong_high).any(axis=1)
@@ -696,7 +696,7 @@ class SafetyFilter:
         #    speed polygon, with its vertex on the reference's direction, contains it).
         inside = np.all((r >= lower - TOLERANCE) & (r <= upper + TOLERANCE), axis=1)
         if self._n_soft:
-            inside &= np.all(np.einsum("mrk,mk->mr", guard_rows, r) <= guard_h + TOLERANCE, axis=1)
+            inside &= np.all((guard_rows @ r[:, :, None])[:, :, 0] <= guard_h + TOLERANCE, axis=1)
         u = np.clip(r, lower, upper)
         # 2. the box-constrained QP, batched; its optimum fixes the speed polygon's orientation.
         todo = np.flatnonzero(~inside & ~crossed)
@@ -715,7 +715,7 @@ class SafetyFilter:
         h[:, :K] = self.speed_limit.inradius
         G[:, K:], h[:, K:] = guard_rows, guard_h
         if len(todo):
-            ok = np.all(np.einsum("mrk,mk->mr", G[todo], u[todo]) <= h[todo] + TOLERANCE, axis=1)
+            ok = np.all((G[todo] @ u[todo][:, :, None])[:, :, 0] <= h[todo] + TOLERANCE, axis=1)
             general[todo[~ok]] = True
         # 3. general QP and the fallback ladder, row by row
         for i in np.flatnonzero(general).tolist():
@@ -749,7 +749,7 @@ class SafetyFilter:
             hs = self.half_space
             P = self._n_guard
             guard = slice(1, 1 + P)
-            rates = np.einsum("a,mpak->mpk", hs.normal, linear[:, guard])
+            rates = hs.normal @ linear[:, guard]
             G[:, :P] = -rates
             h[:, :P] = hs.rows(rates, positions[:, guard] @ hs.normal - offsets[:, None], q, self.dt)
         if self.keep_out is not None and points is not None:
@@ -759,7 +759,7 @@ class SafetyFilter:
             active = np.isfinite(d) & (d > 0.0)
             if active.any():
                 n_hat = delta[active] / d[active, None]
-                G[active, -1] = -np.einsum("ma,mak->mk", n_hat, linear[active, -1])
+                G[active, -1] = -(n_hat[:, None, :] @ linear[active, -1])[:, 0]
                 a_dt = ko.deceleration * self.dt
                 h[active, -1] = braking_speed(
                     ko.share * (d[active] - ko.distance), ko.gain / self.dt, a_dt, 2.0 * ko.gain / (a_dt * self.dt)
