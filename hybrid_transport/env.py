@@ -189,6 +189,10 @@ class TransportEnv:
         self._ee_pos_adr = np.stack([robot.ee_pose_sensor_adr[0] + np.arange(3) for robot in self.scene.robots])
         self._ee_quat_adr = np.stack([robot.ee_pose_sensor_adr[1] + np.arange(4) for robot in self.scene.robots])
         self._velocity_actuators = np.stack([robot.velocity_actuators for robot in self.scene.robots])
+        # The arm servos' position targets (intvelocity activations) in the state vector: the
+        # safety filter's joint position limits act on them (they integrate the command exactly).
+        act_offset = 1 + model.nq + model.nv
+        self._arm_target_adr = act_offset + model.actuator_actadr[self._velocity_actuators[:, 3:6]]  # (2, 3)
         self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
         self._obj_adr = self.scene.object_qpos_adr
 
@@ -248,7 +252,11 @@ class TransportEnv:
         if self._table_clearance is not None:
             offsets = np.repeat(self._table_height + self._table_clearance, NUM_AGENTS)
         result = self.safety.filter_batch(
-            q.reshape(-1, 8), reference.reshape(-1, 5), self._prev_command, half_space_offsets=offsets
+            q.reshape(-1, 8),
+            reference.reshape(-1, 5),
+            self._prev_command,
+            half_space_offsets=offsets,
+            position_targets=self._state[:, self._arm_target_adr].reshape(-1, 3),
         )
         command = result.u.reshape(self.num_envs, NUM_AGENTS, 5)
         filter_status = result.status.reshape(self.num_envs, NUM_AGENTS)

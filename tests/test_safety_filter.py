@@ -165,7 +165,10 @@ def test_batched_filter_equals_the_reference_qp_on_environment_states() -> None:
 
         def record(q, u_ref, u_prev=None, **kwargs):
             result = original(q, u_ref, u_prev, **kwargs)
-            recorded.append((q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(), result.u, result.status))
+            recorded.append(
+                (q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(), kwargs["position_targets"].copy(),
+                 result.u, result.status)
+            )
             return result
 
         safety.filter_batch = record
@@ -184,9 +187,9 @@ def test_batched_filter_equals_the_reference_qp_on_environment_states() -> None:
         env.close()
     compared = intervened = 0
     worst = 0.0
-    for q, u_ref, u_prev, offsets, u, status in recorded:
+    for q, u_ref, u_prev, offsets, targets, u, status in recorded:
         for i in np.flatnonzero(status == FilterStatus.OK):
-            reference = safety.reference_solve(q[i], u_ref[i], u_prev[i], offsets[i])
+            reference = safety.reference_solve(q[i], u_ref[i], u_prev[i], offsets[i], position_targets=targets[i])
             assert reference.status is QPStatus.SOLVED
             worst = max(worst, float(np.max(np.abs(reference.u - u[i]))))
             compared += 1

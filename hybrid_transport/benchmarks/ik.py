@@ -4,8 +4,8 @@ Configuration: the safety filter exactly as ``scenarios/train.toml`` builds it (
 on for the 12 guard corners of the pads and palm, the scenario's position margin and clearance).
 States: recorded from environment episodes of that scenario (``--envs`` environments, smooth
 random actions, each robot's ``(q, u_ref, u_prev, table offset)`` as the environment handed it
-to the filter), so joint, velocity, acceleration and table limits are active as often as they
-are in operation.
+to the filter, with the arm servos' position targets), so joint, velocity, acceleration and
+table limits are active as often as they are in operation.
 
 Figures: ``median_us`` / ``p99_us`` are one robot's ``SafetyFilter.filter`` call (validation,
 assembly, pass-through test, QP where needed); ``batch_per_robot_us`` is the environment's
@@ -56,13 +56,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _environment_states(scenario, envs: int, steps: int, seed: int) -> tuple[np.ndarray, ...]:
-    """``(q, u_ref, u_prev, offset)`` of every robot-step of ``envs`` environments x ``steps``."""
+    """``(q, u_ref, u_prev, offset, arm position targets)`` of every robot-step of ``envs`` environments x ``steps``."""
     env = TransportEnv(scenario, num_envs=envs)
     original = env.safety.filter_batch
     recorded: list[tuple[np.ndarray, ...]] = []
 
     def record(q, u_ref, u_prev=None, **kwargs):
-        recorded.append((q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy()))
+        recorded.append(
+            (q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(), kwargs["position_targets"].copy())
+        )
         return original(q, u_ref, u_prev, **kwargs)
 
     env.safety.filter_batch = record
@@ -73,7 +75,7 @@ def _environment_states(scenario, envs: int, steps: int, seed: int) -> tuple[np.
         action = 0.9 * action + 0.1 * rng.uniform(-1, 1, action.shape)  # smooth random exploration
         env.step(action)
     env.close()
-    return tuple(np.concatenate([r[k] for r in recorded]) for k in range(4))
+    return tuple(np.concatenate([r[k] for r in recorded]) for k in range(5))
 
 
 def _percentiles_us(seconds: np.ndarray) -> tuple[float, float]:
@@ -205,7 +207,7 @@ def run(args: argparse.Namespace) -> dict:
     robot = RobotModel()
     config = scenario.safety_filter_config()
     dt = scenario.sim.control_period
-    qs, refs, prevs, offsets = _environment_states(scenario, args.envs, args.steps, args.seed)
+    qs, refs, prevs, offsets, targets = _environment_states(scenario, args.envs, args.steps, args.seed)
     n = len(qs)
     default = SafetyFilter(robot, dt=dt, config=config)
     filters = {name: SafetyFilter(robot, dt=dt, config=dataclasses.replace(config, solver=name)) for name in SOLVERS}
@@ -224,7 +226,7 @@ def run(args: argparse.Namespace) -> dict:
     clock = time.perf_counter
     for i in range(min(50, n)):  # warm-up
         for name in SOLVERS:
-            filters[name].filter(qs[i], refs[i], prevs[i], half_space_offset=offsets[i])
+            filters[name].filter(qs[i], refs[i], prevs[i], half_space_offset=offsets[i], position_targets=targets[i])
         mink_problem.prepare(qs[i], refs[i], prevs[i], offsets[i])
         mink_problem.solve(qs[i])
     block = 100
@@ -242,7 +244,7 @@ def run(args: argparse.Namespace) -> dict:
             sf = filters[name]
             for i in rows:
                 t0 = clock()
-                result = sf.filter(qs[i], refs[i], prevs[i], half_space_offset=offsets[i])
+                result = sf.filter(qs[i], refs[i], prevs[i], half_space_offset=offsets[i], position_targets=targets[i])
                 times[name][i] = clock() - t0
                 if name == DEFAULT_SOLVER:
                     statuses[i] = result.status
@@ -258,7 +260,9 @@ def run(args: argparse.Namespace) -> dict:
         for start in range(0, n - M + 1, M):
             rows = slice(start, start + M)
             t0 = clock()
-            default.filter_batch(qs[rows], refs[rows], prevs[rows], half_space_offsets=offsets[rows])
+            default.filter_batch(
+                qs[rows], refs[rows], prevs[rows], half_space_offsets=offsets[rows], position_targets=targets[rows]
+            )
             per_robot.append((clock() - t0) / M)
     batch_per_robot_us = _percentiles_us(np.array(per_robot))[0] if per_robot else None
     return {

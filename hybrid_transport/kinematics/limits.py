@@ -261,7 +261,7 @@ class JointPositionLimit(Limit):
         ``upper = beta(d+)``, ``lower = -beta(d-)``."""
         if state.dt != self._dt:
             self._set_dt(state.dt)
-        q = state.q[self._joints].tolist()
+        q = state.q_limits[self._joints].tolist()
         k_dt = self._gain_dt
         bounds = [
             braking_velocity_bounds(qi, lo, hi, k_dt, a_dt, scale, cap)

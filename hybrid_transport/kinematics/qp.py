@@ -280,9 +280,11 @@ class DifferentialIK:
                 self._row_limits.append((limit, self.qp.G[start:stop], self.qp.h[start:stop]))
                 start = stop
 
-    def build_constraints(self, q: np.ndarray, u_prev: np.ndarray | None = None) -> None:
-        """Point the state at ``q`` / ``u_prev`` and rebuild bounds and rows."""
-        self.state.update(q, u_prev)
+    def build_constraints(
+        self, q: np.ndarray, u_prev: np.ndarray | None = None, q_limits: np.ndarray | None = None
+    ) -> None:
+        """Point the state at ``q`` / ``u_prev`` / ``q_limits`` (:class:`~.state.KinematicState`) and rebuild bounds and rows."""
+        self.state.update(q, u_prev, q_limits)
         qp = self.qp
         qp.reset_bounds()
         for limit in self.limits:
@@ -313,8 +315,9 @@ class DifferentialIK:
             return IKResult(np.zeros(qp.n), QPStatus.INFEASIBLE if infeasible else QPStatus.FAILED)
         return IKResult(u, QPStatus.SOLVED)
 
-    def solve(self, q: np.ndarray, u_prev: np.ndarray | None = None) -> IKResult:
-        """One differential-IK step at configuration ``q`` (``u_prev``: previous command, for rate limits)."""
-        self.build_constraints(q, u_prev)
+    def solve(self, q: np.ndarray, u_prev: np.ndarray | None = None, q_limits: np.ndarray | None = None) -> IKResult:
+        """One differential-IK step at configuration ``q`` (``u_prev``: previous command, for rate
+        limits; ``q_limits``: what the position limits read, default ``q``)."""
+        self.build_constraints(q, u_prev, q_limits)
         self.build_objective()
         return self.solve_built()

@@ -444,6 +444,7 @@ class SafetyFilter:
         *,
         half_space_offset: float | None = None,
         keep_out_point: npt.ArrayLike | None = None,
+        position_targets: npt.ArrayLike | None = None,
     ) -> FilterResult:
         """Filter one robot's reference (:meth:`filter_batch` with one row).
 
@@ -454,11 +455,15 @@ class SafetyFilter:
                 acceleration limit for this call.
             half_space_offset: this call's half-space offset (default: the configured one).
             keep_out_point: this call's keep-out point ``(3,)``, robot origin frame (``None``: no keep-out).
+            position_targets: the arm joints' servo position targets ``(3,)`` (``None``: ``q``'s).
 
         Raises:
-            ValueError: wrong shape or non-finite ``q``, ``u_ref``, ``u_prev`` or ``keep_out_point``.
+            ValueError: wrong shape or non-finite ``q``, ``u_ref``, ``u_prev``, ``keep_out_point``
+                or ``position_targets``.
         """
         arrays = {"q": (q, self.robot.nq), "u_ref": (u_ref, COMMAND_DIM), "u_prev": (u_prev, COMMAND_DIM)}
+        if position_targets is not None:
+            arrays["position_targets"] = (position_targets, len(ARM_JOINTS))
         if keep_out_point is not None:
             arrays["keep_out_point"] = (keep_out_point, 3)
         for name, (value, size) in arrays.items():
@@ -477,6 +482,7 @@ class SafetyFilter:
             None if u_prev is None else np.asarray(u_prev, dtype=float)[None],
             half_space_offsets=None if half_space_offset is None else np.array([half_space_offset]),
             keep_out_points=None if keep_out_point is None else np.asarray(keep_out_point, dtype=float)[None],
+            position_targets=None if position_targets is None else np.asarray(position_targets, dtype=float)[None],
         )
         return FilterResult(batch.u[0], FilterStatus(int(batch.status[0])), bool(batch.intervened[0]))
 
@@ -488,6 +494,7 @@ class SafetyFilter:
         *,
         half_space_offsets: npt.ArrayLike | None = None,
         keep_out_points: npt.ArrayLike | None = None,
+        position_targets: npt.ArrayLike | None = None,
     ) -> BatchFilterResult:
         """Filter ``M`` robots' references in one batched evaluation; never raises for a single row.
 
@@ -498,6 +505,10 @@ class SafetyFilter:
             half_space_offsets: ``(M,)`` per-row half-space offsets (default: the configured one).
             keep_out_points: ``(M, 3)`` per-row keep-out points in each robot's origin frame
                 (rows of NaN: no keep-out for that row).
+            position_targets: ``(M, 3)`` the arm joints' servo position targets (``ARM_JOINTS``
+                order), which the braking-aware position bounds then read instead of the measured
+                joints: a velocity servo integrates its command exactly into its target, so the
+                bounds are exactly viable on it (non-finite rows: the measured joints).
 
         Raises:
             ValueError: only when an argument's shape does not fit ``M``.
@@ -518,6 +529,9 @@ class SafetyFilter:
         points = None if keep_out_points is None else np.asarray(keep_out_points, dtype=float)
         if points is not None and points.shape != (M, 3):
             raise ValueError(f"keep_out_points must have shape ({M}, 3), got {points.shape}")
+        targets = None if position_targets is None else np.asarray(position_targets, dtype=float)
+        if targets is not None and targets.shape != (M, len(ARM_JOINTS)):
+            raise ValueError(f"position_targets must have shape ({M}, {len(ARM_JOINTS)}), got {targets.shape}")
 
         u = np.zeros((M, COMMAND_DIM))
         status = np.full(M, FilterStatus.OK, dtype=np.int8)
@@ -544,6 +558,7 @@ class SafetyFilter:
                 None if prev is None else prev[sub],
                 row_offsets,
                 None if points is None else points[sub],
+                None if targets is None else targets[sub],
             )
         with np.errstate(invalid="ignore"):
             intervened = ~(np.max(np.abs(u - ref), axis=1) <= TOLERANCE)
@@ -573,6 +588,7 @@ class SafetyFilter:
         u_prev: np.ndarray | None = None,
         half_space_offset: float | None = None,
         keep_out_point: np.ndarray | None = None,
+        position_targets: np.ndarray | None = None,
     ) -> IKResult:
         """The filter's nominal QP for one robot, composed from :mod:`.tasks` and :mod:`.limits`
         (Pinocchio kinematics, the configured solver): the reference implementation that the
@@ -582,8 +598,12 @@ class SafetyFilter:
         r = self.scale_to_speed_limit(np.asarray(u_ref, dtype=float)[None])[0]
         q_arr = np.asarray(q, dtype=float)
         prev = None if u_prev is None else np.asarray(u_prev, dtype=float)
+        q_limits = None
+        if position_targets is not None and np.all(np.isfinite(position_targets)):
+            q_limits = q_arr.copy()
+            q_limits[self._arm] = position_targets
         box_ik.tasks[0].set_reference(r)
-        box = box_ik.solve(q_arr, prev)
+        box = box_ik.solve(q_arr, prev, q_limits)
         if box.status != QPStatus.SOLVED:
             return box
         ik.tasks[0].set_reference(r)
@@ -593,7 +613,7 @@ class SafetyFilter:
             self._reference_half_space.offset = default if half_space_offset is None else float(half_space_offset)
         if self._reference_keep_out is not None:
             self._reference_keep_out.set_point(keep_out_point)
-        return ik.solve(q_arr, prev)
+        return ik.solve(q_arr, prev, q_limits)
 
     # -------------------------------------------------------------------------- internals
     def _reference_ik(self) -> tuple[DifferentialIK, DifferentialIK]:
@@ -665,6 +685,7 @@ class SafetyFilter:
         prev: np.ndarray | None,
         offsets: np.ndarray,
         points: np.ndarray | None,
+        targets: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Filter finite rows: ``(u, status)``."""
         M = q.shape[0]
@@ -675,6 +696,8 @@ class SafetyFilter:
 
         # Box: velocity ranges, braking-aware position bounds (arm), acceleration window.
         arm_q = q[:, self._arm]
+        if targets is not None:
+            arm_q = np.where(np.all(np.isfinite(targets), axis=1)[:, None], targets, arm_q)
         lower0 = np.tile(self._v_lower, (M, 1))
         upper0 = np.tile(self._v_upper, (M, 1))
         up = braking_speed(self._q_upper - arm_q, self._gain_dt, self._a_dt[2:], self._arm_scale, self._arm_return)

@@ -24,6 +24,10 @@ class KinematicState:
         q: the configuration of the last :meth:`update`.
         S: ``S(q)``, ``(nv, dim)``.
         u_prev: the previous command ``(dim,)``, or ``None`` when there is none (first step).
+        q_limits: the configuration the joint position limits read: the actuators' position
+            targets where the caller has them (a velocity servo integrates its command exactly
+            into its target, so braking-aware bounds on the target are exactly viable, while the
+            measured joint lags or overshoots it), else ``q``.
     """
 
     def __init__(self, robot: RobotModel, command: CommandSpace, dt: float) -> None:
@@ -35,15 +39,18 @@ class KinematicState:
         self.q = np.zeros(robot.nq)
         self.S = command.selection(self.q)
         self.u_prev: np.ndarray | None = None
+        self.q_limits = self.q
         self._kinematics_current = False
         self._jacobians: dict[tuple[int, pin.ReferenceFrame], np.ndarray] = {}
         self._jacobians_current: set[tuple[int, pin.ReferenceFrame]] = set()
 
-    def update(self, q: np.ndarray, u_prev: np.ndarray | None = None) -> None:
-        """Point the state at configuration ``q`` (copied) and previous command ``u_prev``."""
+    def update(self, q: np.ndarray, u_prev: np.ndarray | None = None, q_limits: np.ndarray | None = None) -> None:
+        """Point the state at configuration ``q`` (copied), previous command ``u_prev`` and the
+        configuration the position limits read (``q_limits``, default ``q``)."""
         self.q[:] = q
         self.S = self.command.selection(self.q)
         self.u_prev = u_prev
+        self.q_limits = self.q if q_limits is None else np.asarray(q_limits, dtype=float)
         self._kinematics_current = False
         self._jacobians_current.clear()
 
