@@ -191,6 +191,9 @@ class TransportEnv:
         self._velocity_actuators = np.stack([robot.velocity_actuators for robot in self.scene.robots])
         # The arm servos' position targets (intvelocity activations) in the state vector: the
         # safety filter's joint position limits act on them (they integrate the command exactly).
+        # Keep-out (when configured): each robot keeps its base away from its partner's, the point
+        # given in its own origin frame (robot 1's is turned by pi).
+        self._world_from_robot = [robot.world_from_robot() for robot in self.scene.robots]
         act_offset = 1 + model.nq + model.nv
         self._arm_target_adr = act_offset + model.actuator_actadr[self._velocity_actuators[:, 3:6]]  # (2, 3)
         self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
@@ -257,6 +260,7 @@ class TransportEnv:
             self._prev_command,
             half_space_offsets=offsets,
             position_targets=self._state[:, self._arm_target_adr].reshape(-1, 3),
+            keep_out_points=None if self.safety.keep_out is None else self.partner_bases(q).reshape(-1, 3),
         )
         command = result.u.reshape(self.num_envs, NUM_AGENTS, 5)
         filter_status = result.status.reshape(self.num_envs, NUM_AGENTS)
@@ -435,6 +439,19 @@ class TransportEnv:
         """(N, 2, 8) joint configurations of both robots in ``state`` (default: the current state)."""
         qpos = (self._state if state is None else state)[:, self._qpos_offset :]
         return qpos[:, self._robot_qpos_adr]
+
+    def partner_bases(self, q: np.ndarray) -> np.ndarray:
+        """(N, 2, 3): for robot r, the partner's base origin in robot r's own origin frame (the frame
+        its configuration and the safety filter's keep-out point live in), from configurations (N, 2, 8)."""
+        world = np.empty((self.num_envs, NUM_AGENTS, 3))
+        for r, (rotation, origin) in enumerate(self._world_from_robot):
+            local = np.zeros((self.num_envs, 3))
+            local[:, :2] = q[:, r, :2]
+            world[:, r] = local @ rotation.T + origin
+        out = np.empty_like(world)
+        for r, (rotation, origin) in enumerate(self._world_from_robot):
+            out[:, r] = (world[:, 1 - r] - origin) @ rotation
+        return out
 
     def _write_controls(self, q: np.ndarray, command: np.ndarray, gripper: np.ndarray) -> None:
         """Base-frame (vx, vy) -> the base's slide joints (robot origin frame), arm rates as they are."""

@@ -192,13 +192,15 @@ class Scenario:
 
     def safety_filter_config(self) -> "SafetyFilterConfig":
         """The kinematic layer's configuration for this scenario's safety filter."""
-        from hybrid_transport.kinematics.safety_filter import HalfSpaceConfig, SafetyFilterConfig
+        from hybrid_transport.kinematics.safety_filter import HalfSpaceConfig, KeepOutConfig, SafetyFilterConfig
 
         section = self.safety_filter
         options = dict(section.options)
         for key, value in options.items():
             if isinstance(value, list):
                 options[key] = tuple(value)
+        if isinstance(options.get("keep_out"), dict):  # [safety_filter.options.keep_out] table
+            options["keep_out"] = KeepOutConfig(**options["keep_out"])
         half_space = HalfSpaceConfig() if section.table_clearance >= 0 else None
         options.setdefault("position_margin", section.position_margin)
         return SafetyFilterConfig(solver=section.solver, half_space=half_space, **options)

@@ -3,6 +3,7 @@ ladder, the batched filter held to the reference QP, and the guarded hand agains
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -279,3 +280,26 @@ def test_disabled_filter_only_clips_to_the_actuator_ranges(robot: RobotModel) ->
     q[4] = robot.q_upper[4]  # at a limit: the disabled filter does not care
     result = off.filter(q, np.array([0.3, 0.0, 0.5, 2.0, -0.1]), np.zeros(5))
     np.testing.assert_allclose(result.u, [0.22, 0.0, 0.2, 1.2, -0.1])
+
+
+def test_the_environment_gives_each_robot_its_partner_in_its_own_frame() -> None:
+    scenario = load_scenario(scenarios_dir() / "train.toml")
+    options = {"keep_out": {"distance": 0.6}}
+    scenario = scenario.replace(safety_filter=dataclasses.replace(scenario.safety_filter, options=options))
+    env = TransportEnv(scenario, num_envs=2)
+    env.reset(seed=0)
+    q = env._robot_q().copy()
+    (R0, p0), (R1, p1) = (robot.world_from_robot() for robot in env.scene.robots)
+    home = env.partner_bases(q)
+    # at home the robots face each other: each sees the other's origin where the placement puts it
+    np.testing.assert_allclose(home[:, 0], np.tile(R0.T @ (p1 - p0), (2, 1)), atol=1e-9)
+    np.testing.assert_allclose(home[:, 1], np.tile(R1.T @ (p0 - p1), (2, 1)), atol=1e-9)
+    assert home[0, 0, 0] == pytest.approx(2.0 * scenario.robots.standoff)  # straight ahead, across the table
+    np.testing.assert_allclose(home[:, 0], home[:, 1], atol=1e-9)  # the placement is symmetric under the turn by pi
+    q[:, 0, 1] = 0.1  # robot 0 slides 0.1 m to its left: robot 1 (turned by pi) sees it 0.1 m further right
+    moved = env.partner_bases(q)
+    np.testing.assert_allclose(moved[:, 1] - home[:, 1], np.tile([0.0, -0.1, 0.0], (2, 1)), atol=1e-9)
+    np.testing.assert_allclose(moved[:, 0], home[:, 0], atol=1e-12)  # robot 0's own origin frame did not move
+    out = env.step(np.zeros((2, 2, 6)))
+    assert np.all(out.info["filter_status"] == FilterStatus.OK)
+    env.close()
