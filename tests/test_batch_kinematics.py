@@ -17,7 +17,7 @@ def test_positions_and_jacobians_match_pinocchio() -> None:
     rng = np.random.default_rng(0)
     q = np.array([robot.random_configuration(rng) for _ in range(25)])
     columns = np.arange(robot.nv)
-    positions, linear, angular = kinematics.compute(q, columns)
+    positions, linear, angular = kinematics.compute(q, columns, angular_of=range(len(points)))
     for m in range(len(q)):
         robot.update(q[m])
         for i, point in enumerate(points):

@@ -113,10 +113,13 @@ class BatchKinematics:
             for j in sorted(set(owner))
         ]
 
-    def compute(self, q: npt.ArrayLike, columns: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def compute(
+        self, q: npt.ArrayLike, columns: npt.ArrayLike, angular_of: npt.ArrayLike = ()
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions ``(M, P, 3)`` of the points at the configurations ``q`` ``(M, nq)``, and the
-        Jacobian columns of the velocity indices ``columns`` ``(C,)``: linear ``(M, P, 3, C)`` and
-        angular ``(M, P, 3, C)`` (world axes, Pinocchio's ``LOCAL_WORLD_ALIGNED``)."""
+        Jacobian columns of the velocity indices ``columns`` ``(C,)``: linear ``(M, P, 3, C)`` for
+        every point and angular ``(M, A, 3, C)`` for the points ``angular_of`` ``(A,)`` (world axes,
+        Pinocchio's ``LOCAL_WORLD_ALIGNED``)."""
         q = np.asarray(q, dtype=float)
         columns = np.asarray(columns, dtype=np.intp)
         M = q.shape[0]
@@ -154,8 +157,9 @@ class BatchKinematics:
             positions[:, rows] = t[j][:, None, :] + np.swapaxes(R[j] @ offsets_T, 1, 2)
         C = len(columns)
         # Filled column by column in (C, M, P, 3) (contiguous slices), returned as (M, P, 3, C) views.
+        angular_of = np.asarray(angular_of, dtype=np.intp)
         linear = np.zeros((C, M, P, 3))
-        angular = np.zeros((C, M, P, 3))
+        angular = np.zeros((C, M, len(angular_of), 3))
         for c, v in enumerate(columns.tolist()):
             j = self._joint_of_v[v]
             on = self._support[:, j]
@@ -166,12 +170,11 @@ class BatchKinematics:
                 # [w]x = R [a]x R^T; column = [w]x (p - t_j) for every point at once.
                 W_T = R[j] @ self._skew[j].T @ np.swapaxes(R[j], 1, 2)
                 np.matmul(positions - t[j][:, None, :], W_T, out=linear[c])
-                angular[c] = w[:, None, :]
+                angular[c] = w[:, None, :] * on[angular_of, None]
             else:
                 linear[c] = w[:, None, :]
             if not on.all():
                 linear[c][:, ~on] = 0.0
-                angular[c][:, ~on] = 0.0
         linear = np.moveaxis(linear, 0, -1)
         angular = np.moveaxis(angular, 0, -1)
         return positions, linear, angular

@@ -433,6 +433,7 @@ class HalfSpaceLimit(Limit):
                     self.limited_joint[k] = j
                     self.q_lower[k], self.q_upper[k] = robot.q_lower[j], robot.q_upper[j]
                     self.stopping[k] = v * v / (2.0 * self.max_acceleration[k]) if np.isfinite(v) else np.inf
+            self._limited_commands = np.flatnonzero(self.limited_joint >= 0)
 
     def rows(self, rates: np.ndarray, clearance: np.ndarray, q: np.ndarray, dt: float) -> np.ndarray:
         """The rows' right-hand sides :math:`\beta_i(d_i)` for normal-rate rows ``rates`` ``(..., P, dim)``
@@ -440,12 +441,12 @@ class HalfSpaceLimit(Limit):
         batched safety filter)."""
         if self.max_acceleration is None:
             return self.gain / dt * clearance
-        limited = self.limited_joint >= 0
-        q_cmd = np.where(limited, q[..., np.maximum(self.limited_joint, 0)], 0.0)[..., None, :]  # (..., 1, dim)
-        room = np.where(rates > 0.0, self.q_upper - q_cmd, q_cmd - self.q_lower)
-        usable = np.where(limited, np.clip(room / self.stopping, 0.0, 1.0), 1.0)
-        a_dt = self.share * np.sum(np.abs(rates) * usable * self.max_acceleration, axis=-1) * dt
-        a_dt = np.maximum(a_dt, 1e-12)
+        capacity = np.abs(rates) * self.max_acceleration  # (..., P, dim)
+        k = self._limited_commands
+        q_cmd = q[..., self.limited_joint[k]][..., None, :]  # (..., 1, L)
+        room = np.where(rates[..., k] > 0.0, self.q_upper[k] - q_cmd, q_cmd - self.q_lower[k])
+        capacity[..., k] *= np.clip(room / self.stopping[k], 0.0, 1.0)
+        a_dt = np.maximum(self.share * dt * capacity.sum(axis=-1), 1e-12)
         return braking_speed(clearance, self.gain / dt, a_dt, 2.0 * self.gain / (a_dt * dt))
 
     def compute_qp_inequalities(self, state: KinematicState, G: np.ndarray, h: np.ndarray) -> None:

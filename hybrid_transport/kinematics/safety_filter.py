@@ -293,29 +293,33 @@ def solve_box_qp(
     """
     M, n = r.shape
     u = np.clip(r, lower, upper)
-    at_lower = r < lower
-    at_upper = r > upper
     settled = np.zeros(M, dtype=bool)
     eye = np.eye(n)
-    Hr = (H @ r[:, :, None])[:, :, 0]
     rows = np.arange(M)
+    # The rows still pivoting, as their own arrays (re-indexed only when some settle).
+    H_, r_, lo_, hi_ = H, r, lower, upper
+    at_lower, at_upper = r < lower, r > upper
+    Hr = (H @ r[:, :, None])[:, :, 0]
     for _ in range(max_iterations):
-        fixed = at_lower[rows] | at_upper[rows]
-        K = np.where(fixed[:, :, None], eye, H[rows])
-        b = np.where(fixed, np.where(at_lower[rows], lower[rows], upper[rows]), Hr[rows])
+        fixed = at_lower | at_upper
+        K = np.where(fixed[:, :, None], eye, H_)
+        b = np.where(at_lower, lo_, np.where(at_upper, hi_, Hr))
         x = np.linalg.solve(K, b[:, :, None])[:, :, 0]
-        grad = (H[rows] @ (x - r[rows])[:, :, None])[:, :, 0]
-        low, high = ~fixed & (x < lower[rows]), ~fixed & (x > upper[rows])
-        wrong_low, wrong_high = at_lower[rows] & (grad < 0.0), at_upper[rows] & (grad > 0.0)
+        grad = (H_ @ (x - r_)[:, :, None])[:, :, 0]
+        low, high = ~fixed & (x < lo_), ~fixed & (x > hi_)
+        wrong_low, wrong_high = at_lower & (grad < 0.0), at_upper & (grad > 0.0)
         done = ~(low | high | wrong_low | wrong_high).any(axis=1)
+        if done.all():
+            u[rows] = x
+            settled[rows] = True
+            break
         u[rows[done]] = x[done]
         settled[rows[done]] = True
         keep = ~done
         rows = rows[keep]
-        if len(rows) == 0:
-            break
-        at_lower[rows] = (at_lower[rows] & ~wrong_low[keep]) | low[keep]
-        at_upper[rows] = (at_upper[rows] & ~wrong_high[keep]) | high[keep]
+        at_lower = (at_lower[keep] & ~wrong_low[keep]) | low[keep]
+        at_upper = (at_upper[keep] & ~wrong_high[keep]) | high[keep]
+        H_, r_, lo_, hi_, Hr = H_[keep], r_[keep], lo_[keep], hi_[keep], Hr[keep]
     return np.clip(u, lower, upper), settled
 
 
@@ -380,12 +384,14 @@ class SafetyFilter:
         if not np.all(self._q_lower < self._q_upper):
             raise ValueError(f"position_margin {margin} leaves an empty arm joint range")
         self._gain_dt = cfg.position_gain / self.dt
-        self._arm_scale = 2.0 * cfg.position_gain / (self._a_dt[2:] * self.dt)
-        self._arm_return = np.minimum(self._v_upper[2:], -self._v_lower[2:])
+        # Braking parameters of the arm's upper then lower position bounds, (6,).
+        self._brake_a_dt = np.tile(self._a_dt[2:], 2)
+        self._brake_scale = 2.0 * cfg.position_gain / (self._brake_a_dt * self.dt)
+        self._brake_return = np.tile(np.minimum(self._v_upper[2:], -self._v_lower[2:]), 2)
 
         # Cost weights.
         self._sqrt_twist_weight = np.sqrt(np.asarray(cfg.twist_weight, dtype=float))
-        self._joint_weight = np.broadcast_to(np.asarray(cfg.joint_weight, dtype=float), (COMMAND_DIM,)).copy()
+        self._joint_weight_matrix = np.diag(np.broadcast_to(np.asarray(cfg.joint_weight, dtype=float), (COMMAND_DIM,)))
 
         # Points: the cost frame, the guard points, the keep-out frame.
         points = [BodyPoint(cfg.frame)]
@@ -565,8 +571,9 @@ class SafetyFilter:
         intervened |= status != FilterStatus.OK
         self.counters.calls += M
         self.counters.interventions += int(np.count_nonzero(intervened))
-        for s, n in zip(*np.unique(status, return_counts=True)):
-            self.counters.by_status[FilterStatus(int(s))] += int(n)
+        for s, n in enumerate(np.bincount(status, minlength=len(FilterStatus)).tolist()):
+            if n:
+                self.counters.by_status[FilterStatus(s)] += n
         return BatchFilterResult(u, status, intervened)
 
     def reset_counters(self) -> None:
@@ -698,12 +705,12 @@ class SafetyFilter:
         arm_q = q[:, self._arm]
         if targets is not None:
             arm_q = np.where(np.all(np.isfinite(targets), axis=1)[:, None], targets, arm_q)
-        lower0 = np.tile(self._v_lower, (M, 1))
-        upper0 = np.tile(self._v_upper, (M, 1))
-        up = braking_speed(self._q_upper - arm_q, self._gain_dt, self._a_dt[2:], self._arm_scale, self._arm_return)
-        down = braking_speed(arm_q - self._q_lower, self._gain_dt, self._a_dt[2:], self._arm_scale, self._arm_return)
-        np.minimum(upper0[:, 2:], up, out=upper0[:, 2:])
-        np.maximum(lower0[:, 2:], -down, out=lower0[:, 2:])
+        lower0 = np.broadcast_to(self._v_lower, (M, COMMAND_DIM)).copy()
+        upper0 = np.broadcast_to(self._v_upper, (M, COMMAND_DIM)).copy()
+        gaps = np.concatenate([self._q_upper - arm_q, arm_q - self._q_lower], axis=1)  # (M, 6): up, down
+        speeds = braking_speed(gaps, self._gain_dt, self._brake_a_dt, self._brake_scale, self._brake_return)
+        np.minimum(upper0[:, 2:], speeds[:, :3], out=upper0[:, 2:])
+        np.maximum(lower0[:, 2:], -speeds[:, 3:], out=lower0[:, 2:])
         if prev is None:
             lower, upper = lower0, upper0
         else:
@@ -721,6 +728,8 @@ class SafetyFilter:
         if self._n_soft:
             inside &= np.all((guard_rows @ r[:, :, None])[:, :, 0] <= guard_h + TOLERANCE, axis=1)
         u = np.clip(r, lower, upper)
+        if inside.all():
+            return u, status
         # 2. the box-constrained QP, batched; its optimum fixes the speed polygon's orientation.
         todo = np.flatnonzero(~inside & ~crossed)
         general = crossed.copy()
@@ -732,18 +741,20 @@ class SafetyFilter:
                 x = solve_or_none(self._box_solver, qp)
                 ub[k] = ub[k] if x is None else np.clip(x, lower[i], upper[i])
             u[todo] = ub
-        G = np.zeros((M, self._n_rows, COMMAND_DIM))
-        h = np.empty((M, self._n_rows))
-        G[:, :K, :2] = self.speed_limit.normals(np.arctan2(u[:, 1], u[:, 0]))
+        # Every row of the rows that were solved: the speed polygon, the table and keep-out rows.
+        solved = np.flatnonzero(~inside)
+        G = np.zeros((len(solved), self._n_rows, COMMAND_DIM))
+        h = np.empty((len(solved), self._n_rows))
+        G[:, :K, :2] = self.speed_limit.normals(np.arctan2(u[solved, 1], u[solved, 0]))
         h[:, :K] = self.speed_limit.inradius
-        G[:, K:], h[:, K:] = guard_rows, guard_h
-        if len(todo):
-            ok = np.all((G[todo] @ u[todo][:, :, None])[:, :, 0] <= h[todo] + TOLERANCE, axis=1)
-            general[todo[~ok]] = True
+        G[:, K:], h[:, K:] = guard_rows[solved], guard_h[solved]
+        ok = np.all((G @ u[solved][:, :, None])[:, :, 0] <= h + TOLERANCE, axis=1)
+        general[solved[~ok]] = True
         # 3. general QP and the fallback ladder, row by row
-        for i in np.flatnonzero(general).tolist():
+        for k in np.flatnonzero(general[solved]).tolist():
+            i = solved[k]
             u[i], status[i] = self._ladder(
-                H[i], r[i], lower[i], upper[i], lower0[i], upper0[i], None if prev is None else prev[i], G[i], h[i], crossed[i]
+                H[i], r[i], lower[i], upper[i], lower0[i], upper0[i], None if prev is None else prev[i], G[k], h[k], crossed[i]
             )
         return u, status
 
@@ -752,7 +763,7 @@ class SafetyFilter:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Hessians ``H`` ``(M, 5, 5)`` and the table / keep-out rows ``G`` ``(M, S, 5)``, ``h`` ``(M, S)``."""
         M = q.shape[0]
-        positions, linear, angular = self._kinematics.compute(q, self._columns)
+        positions, linear, angular = self._kinematics.compute(q, self._columns, angular_of=[0])
         # World-slide columns -> base-frame command columns (u_0, u_1) through the yaw.
         c, s = np.cos(q[:, self._i_yaw])[:, None, None], np.sin(q[:, self._i_yaw])[:, None, None]
         jx, jy = linear[..., 0].copy(), linear[..., 1].copy()
@@ -764,7 +775,7 @@ class SafetyFilter:
         angular_ee[..., 1] = c[:, 0] * ay - s[:, 0] * ax
         B = np.concatenate([linear[:, 0], angular_ee], axis=1) * self._sqrt_twist_weight[:, None]
         H = np.swapaxes(B, 1, 2) @ B
-        H[:, range(COMMAND_DIM), range(COMMAND_DIM)] += self._joint_weight
+        H += self._joint_weight_matrix
 
         G = np.zeros((M, self._n_soft, COMMAND_DIM))
         h = np.full((M, self._n_soft), UNBOUNDED)
