@@ -63,6 +63,7 @@ class TrackingMPC:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         self.horizon = horizon
         self.dt = dt
+        self.respect_joint_limits = bool(respect_joint_limits)
         joints = [robot.joint_index(name) for name in STATE_JOINTS]
         self.u_max = np.array([robot.v_upper[j] for j in joints])
         self.a_max = np.asarray(max_acceleration, dtype=float)
@@ -121,7 +122,7 @@ class MPCRobot(PlanFollowingRobot):
     """One robot: plan -> reference over the horizon -> MPC -> first command -> action."""
 
     def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, mpc: TrackingMPC) -> None:
-        super().__init__(robot, plan, dt)
+        super().__init__(robot, plan, dt, rate_limit_from_applied=mpc.respect_joint_limits)
         self.mpc = mpc
         self.command = BaseFrameCommand(robot)
         self._ee = robot.frame_id(EE_FRAME)

@@ -65,7 +65,7 @@ class ScriptedRobot(PlanFollowingRobot):
         respect_joint_limits: bool = True,
         solver: str | None = None,
     ) -> None:
-        super().__init__(robot, plan, dt)
+        super().__init__(robot, plan, dt, rate_limit_from_applied=respect_joint_limits)
         self.gain = gain
         self.command = BaseFrameCommand(robot)
         self.pose_task = FramePoseTask(robot, EE_FRAME, position_weight=1.0, orientation_weight=orientation_weight, gain=gain)

@@ -136,10 +136,21 @@ class PlanFollowingController(DecentralizedController):
 
 
 class PlanFollowingRobot(RobotController):
-    """Base of one robot's model-based controller: its plan, its failure count, reset at episode start."""
+    """Base of one robot's model-based controller: its plan, its failure count, reset at episode start.
 
-    def __init__(self, robot: RobotModel, plan: PlanParameters, dt: float) -> None:
+    ``rate_limit_from_applied``: rate-limit from the command the environment applied (when it is
+    handed over) rather than from the own previous action. Right where the controller's own QP
+    models the limits the safety filter enforces (then the two differ by float32 rounding
+    only). A controller that leaves the joint limits to the filter keeps its own previous
+    action: fed the filter's clipped command, its unconstrained QP re-plans around a saturation
+    it does not model; in ``scenarios/safety_filter_demo.toml`` both robots then back away from
+    each other once lift and wrist saturate and drop the object (scripted and MPC 0 of 16 with
+    the applied command, see the issue-10 notes in the README).
+    """
+
+    def __init__(self, robot: RobotModel, plan: PlanParameters, dt: float, rate_limit_from_applied: bool = True) -> None:
         self.robot = robot
+        self.rate_limit_from_applied = rate_limit_from_applied
         self.dt = dt
         self.plan = GraspAndCarryPlan(plan, dt)
         self.failures = 0  # tracking-layer solves that did not succeed (a zero command was sent)
@@ -152,6 +163,6 @@ class PlanFollowingRobot(RobotController):
         """The previous command ``(5,)`` to rate-limit from: the one the environment applied when it
         was handed over (float64, what the safety filter measures acceleration from), else the
         previous action read back from the observation (float32)."""
-        if self.previous_command is not None:
+        if self.previous_command is not None and self.rate_limit_from_applied:
             return self.previous_command
         return view.prev_action[:5] * VELOCITY_SCALE

@@ -18,11 +18,15 @@ torque bypasses it). The filter solves, for every robot of the batch,
     \end{cases}
 
 with :math:`r` the reference, its base part scaled into the speed circle first (both axes
-together, direction kept). The box is :class:`~.limits.JointVelocityLimit`,
-:class:`~.limits.JointPositionLimit` (braking form) and :class:`~.limits.AccelerationLimit`
-:math:`|u - u_{prev}| \le a\,dt`; the rows are :class:`~.limits.PlanarSpeedLimit`,
-:class:`~.limits.HalfSpaceLimit` and :class:`~.limits.KeepOutLimit`, whose docstrings give
-each row's viability argument: from a state the filter produced, the next QP is feasible
+together, direction kept). The box is :class:`~.limits.JointVelocityLimit` (the base's per-axis
+bound :math:`|u_{0,1}| \le v_{max}` included), :class:`~.limits.JointPositionLimit` (braking
+form, on the arm servos' position targets where the caller gives them) and
+:class:`~.limits.AccelerationLimit` :math:`|u - u_{prev}| \le a\,dt`; the speed circle is the
+inscribed polygon of :class:`~.limits.PlanarSpeedLimit` with a vertex on the direction of the
+box-constrained optimum (the polygon is inside the circle whatever its orientation; this one
+binds only where that optimum leaves the circle); the other rows are
+:class:`~.limits.HalfSpaceLimit` and :class:`~.limits.KeepOutLimit`. The docstrings of the
+limits give each row's viability argument: from a state the filter produced, the next QP is feasible
 under the acceleration limit. :meth:`SafetyFilter.reference_solve` composes exactly this QP
 from those generic pieces (Pinocchio kinematics, DAQP) and is the reference implementation;
 a test holds the batched filter to it.
@@ -36,8 +40,9 @@ array arithmetic (:mod:`.batch_kinematics` for the positions and Jacobians), the
 1. a reference that meets every constraint (within :data:`TOLERANCE`) is the answer, clipped
    into the box (exact pass-through);
 2. the others get the box-constrained QP solved by a batched active-set method (block
-   principal pivoting on the five components); where that solution meets the rows, it is the
-   optimum of the full QP (a relaxation's optimum that is feasible is optimal);
+   principal pivoting on the five components), which also orients the speed polygon; where
+   that solution meets the rows, it is the optimum of the full QP (a relaxation's optimum
+   that is feasible is optimal);
 3. the rest, and any row the active-set method did not settle, go one by one to the general
    QP (DAQP) and, if it is infeasible, down the fallback ladder.
 
