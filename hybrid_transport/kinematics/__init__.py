@@ -10,6 +10,7 @@ from hybrid_transport.kinematics.command_space import BaseFrameCommand, CommandS
 from hybrid_transport.kinematics.limits import (
     UNBOUNDED,
     AccelerationLimit,
+    CommandBoundsLimit,
     HalfSpaceLimit,
     JointPositionLimit,
     JointVelocityLimit,
@@ -77,6 +78,7 @@ __all__ = [
     "BodyPoint",
     "BasePoseTask",
     "BatchFilterResult",
+    "CommandBoundsLimit",
     "CommandSpace",
     "DaqpDirect",
     "DifferentialIK",

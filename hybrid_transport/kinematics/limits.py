@@ -68,7 +68,10 @@ def braking_speed(gap, gain_over_dt: float, a_dt, scale, return_speed=math.inf):
         return_speed: cap :math:`c` on the return speed demanded past the boundary.
     """
     gap = np.asarray(gap, dtype=float)
-    inside = a_dt * (np.sqrt(1.0 + scale * np.maximum(gap, 0.0)) - 1.0) if np.all(np.isfinite(a_dt)) else gain_over_dt * gap
+    a_dt = np.asarray(a_dt, dtype=float)
+    limited = np.isfinite(a_dt)
+    finite_a_dt = np.where(limited, a_dt, 0.0)
+    inside = np.where(limited, finite_a_dt * (np.sqrt(1.0 + scale * np.maximum(gap, 0.0)) - 1.0), gain_over_dt * gap)
     past = np.maximum(gain_over_dt * gap, -np.asarray(return_speed, dtype=float))
     return np.where(gap >= 0.0, inside, past)
 
