@@ -34,7 +34,7 @@ import numpy as np
 
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
-from controllers.transport_plan import PlanFollowingController, PlanFollowingRobot, PlanParameters
+from controllers.transport_plan import WORKING_ARM_FLEX, PlanFollowingController, PlanFollowingRobot, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
 from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
@@ -51,6 +51,8 @@ class MPCOptions:
     horizon: int = field(default=10, metadata=bounded(1, 50))
     position_weight: float = field(default=1.0, metadata=bounded(0.0, math.inf))
     orientation_weight: float = field(default=0.05, metadata=bounded(0.0, math.inf))
+    #: pull of arm_flex towards the working pose (arm near horizontal), so the base is not driven into the table
+    posture_weight: float = field(default=0.05, metadata=bounded(0.0, math.inf))
     effort_weight: float = field(default=1e-4, metadata=bounded(0.0, math.inf))
     smoothness_weight: float = field(default=1e-3, metadata=bounded(0.0, math.inf))
     #: per command component: m/s^2 for the base and lift, rad/s^2 for flex and wrist
@@ -74,6 +76,7 @@ class TrackingMPC:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         self.horizon = horizon
         self.dt = dt
+        self.respect_joint_limits = bool(options.respect_joint_limits)
         joints = [robot.joint_index(name) for name in STATE_JOINTS]
         self.u_max = np.array([robot.v_upper[j] for j in joints])
         self.a_max = np.asarray(options.max_acceleration, dtype=float)
@@ -100,6 +103,7 @@ class TrackingMPC:
             p = p0 + jac @ (x - x0)
             cost += options.position_weight * ca.sumsqr(p - ref[:, k])
             cost += options.orientation_weight * (x[3] + x[4] + math.pi) ** 2
+            cost += options.posture_weight * (x[3] - WORKING_ARM_FLEX) ** 2
             cost += options.effort_weight * ca.sumsqr(uk) + options.smoothness_weight * ca.sumsqr(uk - previous)
             opti.subject_to(opti.bounded(-self.u_max, uk, self.u_max))
             opti.subject_to(opti.bounded(-self.a_max * dt, uk - previous, self.a_max * dt))
@@ -134,7 +138,7 @@ class MPCRobot(PlanFollowingRobot):
     """One robot: plan -> reference over the horizon -> MPC -> first command -> action."""
 
     def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, mpc: TrackingMPC) -> None:
-        super().__init__(robot, plan, dt)
+        super().__init__(robot, plan, dt, rate_limit_from_applied=mpc.respect_joint_limits)
         self.mpc = mpc
         self.command = BaseFrameCommand(robot)
         self._ee = robot.frame_id(EE_FRAME)
@@ -152,7 +156,7 @@ class MPCRobot(PlanFollowingRobot):
         self.robot.update(view.q)
         jac = self.robot.frame_jacobian(self._ee, LOCAL_WORLD_ALIGNED)[:3] @ self.command.selection(view.q)
         x0 = view.q[self._state_joints]
-        u_prev = view.prev_action[:5] * VELOCITY_SCALE
+        u_prev = self.command_before(view)
         try:
             u = self.mpc.solve(x0, p0, jac, u_prev, ref)[:, 0]
         except RuntimeError:

@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
-from controllers.transport_plan import PlanFollowingController, PlanFollowingRobot, PlanParameters
+from controllers.transport_plan import WORKING_ARM_FLEX, PlanFollowingController, PlanFollowingRobot, PlanParameters
 from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import (
     AccelerationLimit,
@@ -35,8 +35,6 @@ from hybrid_transport.kinematics.robot_model import EE_FRAME
 from hybrid_transport.scenario_schema import bounded, one_of
 from hybrid_transport.scene import HOME_QPOS
 
-#: arm_flex angle the posture task pulls towards (arm near horizontal, good reach and lift range)
-WORKING_ARM_FLEX = -1.4
 
 
 def hand_down_rotation(robot: RobotModel) -> np.ndarray:
@@ -74,7 +72,7 @@ class ScriptedRobot(PlanFollowingRobot):
     """
 
     def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, options: ScriptedOptions) -> None:
-        super().__init__(robot, plan, dt)
+        super().__init__(robot, plan, dt, rate_limit_from_applied=options.respect_joint_limits)
         self.gain = options.gain
         self.command = BaseFrameCommand(robot)
         self.pose_task = FramePoseTask(
@@ -104,7 +102,7 @@ class ScriptedRobot(PlanFollowingRobot):
             ee = view.ee.translation
             target = ee + (target - ee) / self.gain
         self.pose_task.set_target(pin.SE3(self.hand_down, target))
-        u_prev = view.prev_action[:5] * VELOCITY_SCALE
+        u_prev = self.command_before(view)
         result = self.ik.solve(view.q, u_prev)
         if result.status != QPStatus.SOLVED:
             self.failures += 1

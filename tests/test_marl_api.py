@@ -55,7 +55,7 @@ def test_parallel_episode_spaces_state_and_infos(short_scenario):
         steps += 1
         assert all(isinstance(r, float) and np.isfinite(r) for r in rewards.values())
         for agent in AGENTS:
-            assert {"interventions", "solver_failures", "limit_violations", "success", "outcome"} <= set(infos[agent])
+            assert {"interventions", "filter_status", "limit_violations", "success", "outcome"} <= set(infos[agent])
         # The last observation of the episode carries the action just taken, not the next episode's zeros.
         np.testing.assert_allclose(obs["robot_1"][:6], actions["robot_1"], atol=1e-6)
     assert steps == short_scenario.episode_steps

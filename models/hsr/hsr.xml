@@ -15,7 +15,10 @@ Actuators: base and arm joints use integrated-velocity servos (ctrl is a velocit
 the activation is the integrated position setpoint, as on the real robot's velocity
 interface); the gripper is one motor on a fixed tendon over the two fingers, which an equality
 constraint links to move symmetrically like a parallel gripper's mechanism, so a positive
-control squeezes both fingers with equal force and the grip resists sideways loads. Ranges: base 0.22 m/s, 1.0 rad/s yaw, arm_lift 0.2 m/s,
+control squeezes both fingers with equal force and the grip resists sideways loads. The finger slides carry 0.2 kg of
+armature (the reflected inertia of the hand motor's gearing): a 60 g finger alone makes its soft joint
+limit yield by centimetres when the hand is pressed onto an object's edge (seen: the pads spread to
+0.081 m around the 0.16 m wide board and held it), with it the limit holds. Ranges: base 0.22 m/s, 1.0 rad/s yaw, arm_lift 0.2 m/s,
 arm_flex 1.2 rad/s, wrist_flex 1.5 rad/s, gripper 14.3 N per finger (the HSR hand: 1 N m of grasp effort over a 0.07 m moment arm, as hsrb_interface converts it). The servos' setpoints
 (activations) may run 0.1 m / 0.2 rad past the joint limits, like a naive velocity
 interface: without the safety filter a command that keeps pushing drives the joint into
@@ -58,7 +61,7 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
                       contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
                 <site name="ee_site" pos="0 0 0.19" size="0.008" rgba="1 0 0 1"/>
                 <body name="hand_l_finger_link" pos="0 0 0.14" gravcomp="1">
-                  <joint name="hand_l_finger_joint" type="slide" axis="0 1 0" range="0 0.065" damping="5" solreflimit="0.005 1"/>
+                  <joint name="hand_l_finger_joint" type="slide" axis="0 1 0" range="0 0.065" damping="5" armature="0.2" solreflimit="0.005 1"/>
                   <inertial pos="0 0.01 0.04" mass="0.05" diaginertia="2e-5 2e-5 1e-5"/>
                   <geom name="hand_l_finger" type="box" size="0.012 0.004 0.035" pos="0 0.016 0.035"
                         contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
@@ -70,7 +73,7 @@ its hard stop (a measurable limit violation); the safety filter is what keeps it
                   </body>
                 </body>
                 <body name="hand_r_finger_link" pos="0 0 0.14" gravcomp="1">
-                  <joint name="hand_r_finger_joint" type="slide" axis="0 -1 0" range="0 0.065" damping="5" solreflimit="0.005 1"/>
+                  <joint name="hand_r_finger_joint" type="slide" axis="0 -1 0" range="0 0.065" damping="5" armature="0.2" solreflimit="0.005 1"/>
                   <inertial pos="0 -0.01 0.04" mass="0.05" diaginertia="2e-5 2e-5 1e-5"/>
                   <geom name="hand_r_finger" type="box" size="0.012 0.004 0.035" pos="0 -0.016 0.035"
                         contype="2" conaffinity="1" rgba="0.3 0.3 0.3 1"/>
