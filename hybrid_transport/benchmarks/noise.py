@@ -1,6 +1,8 @@
-"""Noise tolerance of the cooperative grasp: the scripted controller with Gaussian noise on its executed commands.
+"""Noise tolerance of the cooperative grasp: the object-aware ``oracle`` with Gaussian noise on its executed commands.
 
-For each configuration, the scripted controller runs ``--trials`` episodes per object of the scenario (through
+The oracle (the scripted plan told each object's grasp points, :mod:`controllers.oracle`) is the controller that
+solves every object noise-free, so what the noise costs is the grasp's tolerance, not a wrong grasp point.
+For each configuration, it runs ``--trials`` episodes per object of the scenario (through
 :func:`hybrid_transport.evaluation.run_episodes`, as ``run`` does); every control step
 its actions (in [-1, 1]) get independent noise N(0, sigma^2) on the named action dimensions before they are
 clipped and executed (the controller sees the noisy previous action in its next observation, as a policy does).
@@ -32,12 +34,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class NoisyController:
-    """Another controller's commands plus Gaussian noise N(0, diag(sigma^2)), clipped to [-1, 1]."""
+    """Another controller's commands plus Gaussian noise N(0, diag(sigma^2)), clipped to [-1, 1]; what the
+    evaluation loop tells the wrapped controller (its objects, the applied previous command) reaches it."""
 
     def __init__(self, controller, sigma: np.ndarray, seed: int) -> None:
         self.controller = controller
         self.sigma = np.asarray(sigma, dtype=float)
         self.rng = np.random.default_rng(seed)
+        self.uses_object_knowledge = getattr(controller, "uses_object_knowledge", False)
+        self.uses_previous_command = getattr(controller, "uses_previous_command", False)
+
+    def inform(self, knowledge, mask: np.ndarray | None = None) -> None:
+        self.controller.inform(knowledge, mask)
+
+    def set_previous_command(self, command: np.ndarray) -> None:
+        self.controller.set_previous_command(command)
 
     def reset(self, num_envs: int, mask: np.ndarray | None = None) -> None:
         self.controller.reset(num_envs, mask)
@@ -48,7 +59,7 @@ class NoisyController:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from controllers.scripted import ScriptedController
+    from controllers.oracle import OracleController
     from hybrid_transport.evaluation import run_episodes
     from hybrid_transport.rewards import OUTCOMES
     from hybrid_transport.scenario import load_scenario
@@ -66,7 +77,7 @@ def run(args: argparse.Namespace) -> dict:
         sigma[dims] = level
         outcomes = []
         for i, object_name in enumerate(objects):
-            make = lambda: NoisyController(ScriptedController(scenario.sim.control_period), sigma, args.seed + i)  # noqa: B023,E731
+            make = lambda: NoisyController(OracleController(scenario.sim.control_period), sigma, args.seed + i)  # noqa: B023,E731
             records, _ = run_episodes(scenario, make, object_name, args.trials, args.seed)
             outcomes += [r.outcome for r in records]
         for outcome in OUTCOMES:
