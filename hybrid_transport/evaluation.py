@@ -4,7 +4,10 @@ Protocol: for each object of the scenario, ``trials`` episodes with the mass, fr
 height randomized over the scenario's ranges. The environments are seeded from
 ``evaluation.seed`` and the object's index, so two controllers evaluated on the same scenario meet
 exactly the same episodes (paired seeds): episode parameters are drawn from per-environment
-generators that the controllers never touch, and episodes have a fixed length.
+generators that the controllers never touch, and episodes have a fixed length. Each episode is
+identified by (object, ``seed``, ``env_index``, ``episode_index``): the batch seed, the environment of
+the batch and its how-manieth episode; the results list every episode's record under the object
+(``episodes``), so that two controllers can be compared pair by pair.
 """
 
 from __future__ import annotations
@@ -30,6 +33,9 @@ FAILURES = OUTCOMES[1:]
 @dataclass(frozen=True)
 class EpisodeRecord:
     object_name: str
+    seed: int
+    env_index: int
+    episode_index: int
     mass: float
     friction: float
     table_height: float
@@ -122,6 +128,7 @@ def run_episodes(
         controller.reset(num_envs)
         tell_object_knowledge(controller, env, None)
         params = list(env.episode_params)
+        episode_index = np.zeros(num_envs, dtype=np.int64)
         if video is not None:
             video.capture()
         while len(records) < trials:
@@ -136,6 +143,9 @@ def run_episodes(
                     records.append(
                         EpisodeRecord(
                             object_name=object_name,
+                            seed=seed,
+                            env_index=int(k),
+                            episode_index=int(episode_index[k]),
                             mass=p.mass,
                             friction=p.friction,
                             table_height=p.table_height,
@@ -147,6 +157,7 @@ def run_episodes(
                         )
                     )
                     params[k] = env.episode_params[k]
+                    episode_index[k] += 1
                     if progress is not None and len(records) <= trials:
                         progress.update(1)
                 controller.reset(num_envs, out.done)
@@ -170,6 +181,7 @@ def summarize(records: list[EpisodeRecord], split: str) -> dict:
         "interventions_per_episode": float(np.mean([r.interventions for r in records])),
         "limit_violations_per_episode": float(np.mean([r.limit_violations for r in records])),
         "mean_return": float(np.mean([r.episode_return for r in records])),
+        "episodes": [dataclasses.asdict(r) for r in records],
     }
 
 
@@ -181,12 +193,13 @@ def evaluate(
     safety_filter: bool | None = None,
     video_path: Path | None = None,
     description: str = "evaluate",
+    progress: bool = True,
 ) -> dict:
     """Evaluate over every object of the scenario; returns the per-object summaries and split averages."""
     trials = trials if trials is not None else scenario.evaluation.trials
     names = scenario.objects.names
     objects: dict[str, dict] = {}
-    with tqdm(total=trials * len(names), desc=description, unit="episode") as progress:
+    with tqdm(total=trials * len(names), desc=description, unit="episode", disable=not progress) as bar:
         for index, name in enumerate(names):
             seed = scenario.evaluation.seed + 1009 * index
             records, _ = run_episodes(
@@ -197,7 +210,7 @@ def evaluate(
                 seed,
                 safety_filter=safety_filter,
                 video_path=video_path if index == 0 else None,
-                progress=progress,
+                progress=bar,
             )
             objects[name] = summarize(records, scenario.catalog[name].split)
     result: dict = {"objects": objects}

@@ -10,16 +10,26 @@ vocabulary (dataclasses are stored with ``dataclasses.asdict``).
 
 A run folder (``hybrid-transport train ... --out DIR``) holds::
 
-    run.json            the command's settings; a rerun must agree with them (see :func:`check_run_settings`)
+    run.json            the run's settings (method, seed, the experiment's content); a rerun must agree with
+                        them (see :func:`check_run_settings`)
+    experiment.toml     a copy of the experiment file the run was started from
     latest.pt           the in-progress MAPPO stage: trainer state, saved every ``checkpoint_every`` iterations
-    stage1.pt           DeReCo only: the finished stage-1 teacher (a policy checkpoint + trainer state)
-    stage2.pt           DeReCo only: the finished stage-2 adaptive encoder and its losses
+                        (after the stage's last iteration it is the stage's *last* iterate)
+    <stage>_best.pt     the stage's best iterate by held-out success so far (with trainer state)
+    <stage>_selection.json   best against last on the end-of-stage held-out seeds, and which one was kept
+    stage1.pt           DeReCo only: the finished stage-1 teacher (the kept iterate, with trainer state)
+    stage2.pt           DeReCo only: the finished stage-2 adaptive encoder, its errors and the pipeline report
+    stage2_report.json  the same errors and evaluations, readable
     policy.pt           the finished policy (stage 3 for DeReCo): what ``hybrid-transport evaluate`` reads
     <stage>_log.csv     per-iteration training log (see :mod:`learning.training_log`)
+    tensorboard/        TensorBoard event files, one folder per stage (see :mod:`learning.tensorboard_log`)
 
 A *policy checkpoint* (``stage1.pt``, ``policy.pt``, and ``latest.pt`` too) is a dict with at least
 ``format``, ``method``, ``stage``, ``actor`` (state dict), ``actor_spec`` (how to rebuild the actor: see
-:func:`learning.methods.actor_spec`), ``one_hot_shapes``, ``priv_dim``, ``seed``, ``scenario`` and ``env_steps``.
+:func:`learning.methods.actor_spec`), ``one_hot_shapes``, ``priv_dim``, ``seed``, ``scenario`` and ``env_steps``;
+checkpoints written since issue 12 add ``provenance`` (:mod:`learning.provenance`) and, where the iterate was
+evaluated on held-out seeds, ``held_out`` (its summary). Older checkpoints (the format string is unchanged) load
+as before: every key added since is optional for a reader.
 """
 
 from __future__ import annotations
@@ -28,9 +38,13 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
+
+if TYPE_CHECKING:
+    from learning.mappo import MAPPOTrainer
+    from learning.networks import Actor
 
 CHECKPOINT_FORMAT = "hybrid_transport.checkpoint/1"
 RUN_SETTINGS = "run.json"
@@ -38,6 +52,15 @@ LATEST = "latest.pt"
 STAGE1 = "stage1.pt"
 STAGE2 = "stage2.pt"
 POLICY = "policy.pt"
+EXPERIMENT_COPY = "experiment.toml"
+
+
+def best_name(stage: str) -> str:
+    return f"{stage}_best.pt"
+
+
+def selection_name(stage: str) -> str:
+    return f"{stage}_selection.json"
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
@@ -97,6 +120,53 @@ def check_run_settings(run_dir: Path, settings: dict[str, Any], free_keys: tuple
                     f"{run_dir} was started with {key} = {recorded.get(key)!r}, this command has "
                     f"{settings.get(key)!r}: use another --out folder or the original settings"
                 )
-    temporary = file.with_suffix(".json.tmp")
-    temporary.write_text(json.dumps(settings, indent=2, sort_keys=True) + "\n")
-    os.replace(temporary, file)
+    write_json(file, settings)
+
+
+def policy_state(
+    *,
+    method: str,
+    stage: str,
+    actor: Actor,
+    spec: dict[str, Any],
+    one_hot_shapes: tuple[str, ...],
+    scenario_name: str,
+    seed: int,
+    env_steps: int,
+    total_env_steps: int,
+    seed_ranges: list[list[int]] | list[tuple[int, int]],
+    wall_time_s: float,
+    trainer: MAPPOTrainer | None = None,
+    **extra: Any,
+) -> dict[str, Any]:
+    """A policy checkpoint (module doc), with the trainer's state for resuming if given."""
+    state: dict[str, Any] = {
+        "method": method,
+        "stage": stage,
+        "actor": actor.state_dict(),
+        "actor_spec": dict(spec),
+        "one_hot_shapes": list(one_hot_shapes),
+        "priv_dim": int(spec["priv_dim"]),
+        "scenario": scenario_name,
+        "seed": seed,
+        "env_steps": int(env_steps),
+        "total_env_steps": int(total_env_steps),
+        "training_seed_ranges": [list(map(int, r)) for r in seed_ranges],
+        "wall_time_s": float(wall_time_s),
+        **extra,
+    }
+    if trainer is not None:
+        state["trainer"] = trainer.state_dict()
+    return state
+
+
+def without_trainer(state: dict[str, Any]) -> dict[str, Any]:
+    """A policy checkpoint without the trainer's state (what is shipped)."""
+    return {key: value for key, value in state.items() if key not in ("trainer", "format")}
+
+
+def write_json(path: Path, record: dict[str, Any]) -> None:
+    """Write ``record`` as indented JSON atomically."""
+    temporary = path.with_suffix(path.suffix + ".tmp")
+    temporary.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    os.replace(temporary, path)

@@ -1,9 +1,11 @@
 """``hybrid-transport train``, ``evaluate`` and ``plot-training``: the learning side of the command line.
 
-``train --method M --scenario S --seed K --steps N [--out DIR]`` trains (or resumes) one method in a run folder
-(default ``runs/<method>_seed<K>``; layout in :mod:`learning.checkpoints`, stages in :mod:`learning.stages`).
+``train EXPERIMENT [--method M] [--seed K] [--out DIR] [--set section.key=value ...]`` trains (or resumes) one
+run of an experiment file (:mod:`learning.experiment`) in a run folder (default
+``runs/<experiment>/<method>_seed<K>``; layout in :mod:`learning.checkpoints`, stages in :mod:`learning.stages`).
 Rerunning the same command after a kill continues from the last checkpoint; for DeReCo, from the last finished
-stage. ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
+stage. The evaluation results name the checkpoint relative to the repository and carry its provenance and
+the evaluation's own (:mod:`learning.provenance`). ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
 success over the scenario's trials, failure types, on evaluation seeds that the command checks are disjoint
 from the checkpoint's training seeds. ``plot-training RUN...`` draws learning curves (and, given evaluation
 JSON files, the success table and the failure-type bars).
@@ -30,33 +32,14 @@ TRAIN_TORCH_THREADS = 1
 
 
 def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train a MARL method (DeReCo or a baseline); resumable")
-    train.add_argument("--method", required=True, choices=list(METHODS))
-    train.add_argument("--scenario", required=True, help="training scenario TOML file, e.g. scenarios/train.toml")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--steps", type=int, required=True,
-                       help="environment steps of MAPPO training (DeReCo: stage 1 + stage 3)")
-    train.add_argument("--out", help="run folder (default: runs/<method>_seed<seed>)")
-    train.add_argument("--num-envs", type=int, help="parallel environments (default: the scenario's)")
-    train.add_argument("--rollout-length", type=int, default=None, help="MAPPO steps per env per iteration")
-    train.add_argument("--ppo-epochs", type=int, default=None)
-    train.add_argument("--num-minibatches", type=int, default=None)
-    train.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (default 0, see stages.py)")
-    train.add_argument("--checkpoint-every", type=int, default=1, help="iterations between checkpoints")
-    train.add_argument("--stage3-fraction", type=float, default=None,
-                       help="DeReCo: share of --steps given to stage 3 (the rest to stage 1)")
-    train.add_argument("--stage2-episodes", type=int, default=None, help="DeReCo: episodes collected in stage 2")
-    train.add_argument("--stage2-epochs", type=int, default=None, help="DeReCo: encoder training epochs")
-    train.add_argument("--stage2-batch-size", type=int, default=None, help="DeReCo: robot sequences per step")
-    train.add_argument("--stage2-lr", type=float, default=None, help="DeReCo: encoder learning rate")
-    train.add_argument("--init-log-std", type=float, default=None,
-                       help="initial log-std of the actor's Gaussian (default -1.6; the reference's is 0; see stages.py)")
-    train.add_argument("--expert-starts", type=float, default=None, dest="expert_start_fraction",
-                       help="share of training episodes (end-to-end runs, DeReCo stage 1) started from states along "
-                            "successful scripted-controller episodes (default 0.5, 0 turns it off; see "
-                            "learning/expert_starts.py)")
-    train.add_argument("--expert-start-episodes", type=int, default=None,
-                       help="scripted episodes recorded for --expert-starts (default 64)")
+    train = subparsers.add_parser("train", help="train a MARL method (DeReCo or a baseline) from an experiment "
+                                               "file; resumable")
+    train.add_argument("experiment", help="experiment TOML file, e.g. scenarios/experiments/dereco.toml")
+    train.add_argument("--method", choices=list(METHODS), help="default: the experiment's, if it lists one")
+    train.add_argument("--seed", type=int, help="run seed (default: the experiment's, if it lists one)")
+    train.add_argument("--out", help="run folder (default: runs/<experiment>/<method>_seed<seed>)")
+    train.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                       help="override an experiment setting, e.g. --set mappo.actor_lr=3e-4 (repeatable)")
     train.add_argument("--no-progress", action="store_true", help="no progress bars")
     train.set_defaults(func=_cmd_train)
 
@@ -87,26 +70,31 @@ def _scenario(path: str) -> Scenario:
         raise SystemExit(f"error: {error}") from error
 
 
-def _settings_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    names = ("num_envs", "rollout_length", "ppo_epochs", "num_minibatches", "entropy_coef", "stage3_fraction",
-             "stage2_episodes", "stage2_epochs", "stage2_batch_size", "stage2_lr", "init_log_std",
-             "expert_start_fraction", "expert_start_episodes")
-    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+def _only(values: tuple, given: Any, option: str) -> Any:
+    if given is not None:
+        return given
+    if len(values) != 1:
+        raise SystemExit(f"error: the experiment lists {list(values)}: choose one with {option}")
+    return values[0]
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
-    from learning.stages import TrainSettings, train
+    from learning.experiment import load_experiment
+    from learning.stages import train
 
     torch.set_num_threads(TRAIN_TORCH_THREADS)
-    scenario = _scenario(args.scenario)
-    out = Path(args.out or f"runs/{args.method}_seed{args.seed}")
     try:
-        settings = TrainSettings(method=args.method, steps=args.steps, seed=args.seed,
-                                 checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
-                                 **_settings_overrides(args))
-        policy = train(scenario, settings, out)
+        experiment = load_experiment(args.experiment, args.overrides)
+        scenario = experiment.load_scenario()
+    except ScenarioError as error:
+        raise SystemExit(f"error: {error}") from error
+    method = _only(experiment.methods, args.method, "--method")
+    seed = _only(experiment.seeds, args.seed, "--seed")
+    out = Path(args.out or f"runs/{experiment.name}/{method}_seed{seed}")
+    try:
+        policy = train(scenario, experiment, out, method=method, seed=seed, progress=not args.no_progress)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error
     print(f"trained policy: {policy}")
@@ -125,6 +113,7 @@ def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int |
     from hybrid_transport.evaluation import evaluate
     from learning.checkpoints import load_checkpoint, resolve_policy_path
     from learning.policy_controller import PolicyController
+    from learning.provenance import provenance, repo_relative
 
     path = resolve_policy_path(checkpoint)
     state = load_checkpoint(path)
@@ -140,9 +129,11 @@ def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int |
         return PolicyController(state, seed=seed, name=label)
 
     result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=label)
-    result.update(checkpoint=str(path), method=state["method"], stage=state["stage"],
+    result.update(checkpoint=repo_relative(path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
-                  safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter)
+                  safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter,
+                  checkpoint_provenance=state.get("provenance"),
+                  provenance=provenance(scenario_file=scenario.source or None))
     return {"scenario": scenario.name, "controllers": {label: result}}
 
 

@@ -17,6 +17,21 @@ One iteration, top to bottom:
    output space, so that renormalizing the targets cannot put the window far from the current prediction
    (where the clipped term would bind everywhere and freeze the critic).
 
+Step size (``lr_schedule``, ``kl_stop``, ``min_log_std``; :class:`PPOSettings`). With ``kl_adaptive`` the actor's
+learning rate eta follows rsl_rl's rule: before each actor step the approximate KL of the minibatch,
+KL ~ mean((rho - 1) - log rho), rho = pi / pi_old, moves it
+
+    eta <- max(eta / 1.5, min_lr)   if KL > 2 kl_target,        eta <- min(1.5 eta, max_lr)   if KL < kl_target / 2,
+
+and the step is taken with the new eta, so a policy that moved too far is stopped by ever smaller steps within
+the same iteration. eta persists across iterations (it is in the checkpoint). ``kl_stop`` (independent, off at 0)
+ends an iteration's epochs once one epoch's mean KL exceeds it. The stage runner multiplies the rates by a
+factor per iteration (:meth:`MAPPOTrainer.set_lr_factors`: the linear schedule, stage 3's warm-up). After every
+actor step the log-std is clamped to at least ``min_log_std``.
+
+Input normalization: after the epochs of an iteration the actor's and the critic's running input statistics
+(:mod:`learning.input_norm`) absorb the rollout's inputs; the actor's do not with ``freeze_actor_encoder``.
+
 Recurrent state: the actor state of every row persists across steps and iterations; a row's state is reset to
 zero when its episode starts (the encoder does this from the ``episode_starts`` mask).
 
@@ -38,11 +53,13 @@ import copy
 import dataclasses
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
+
+from hybrid_transport.scenario import _range
 
 from learning.env_protocol import (
     FINAL_CRITIC_OBS_KEY,
@@ -54,53 +71,76 @@ from learning.env_protocol import (
 from learning.networks import Actor, Critic
 from learning.ppo_losses import clipped_surrogate_loss, clipped_value_loss, policy_update_diagnostics
 from learning.returns import compute_gae
+from learning.validation import ExperimentError, check_fields
 from learning.rollout_buffer import Minibatch, RolloutBuffer, shuffled_minibatches
 from learning.value_norm import ValueNorm
 
 _ADVANTAGE_EPS = 1e-8
 
 
-@dataclass(frozen=True)
-class MAPPOConfig:
-    """Hyper-parameters; defaults are the MAPPO reference implementation's (marlbenchmark/on-policy)."""
+LR_SCHEDULES = ("constant", "linear", "kl_adaptive")
+KL_ADAPT_FACTOR = 1.5  # rsl_rl's step: lr / 1.5 above 2 x target, lr * 1.5 below target / 2
 
-    rollout_length: int = 200  # steps per environment per iteration ("episode_length")
-    ppo_epochs: int = 15
-    num_minibatches: int = 1
-    chunk_length: int = 10  # BPTT chunk length L of recurrent actors ("data_chunk_length")
-    actor_lr: float = 5e-4
-    critic_lr: float = 5e-4
-    adam_eps: float = 1e-5
-    clip_eps: float = 0.2  # ratio clip and value clip
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """Hyper-parameters of the update: the ``[mappo]`` table of an experiment file (:mod:`learning.experiment`).
+
+    Defaults are the MAPPO reference implementation's (marlbenchmark/on-policy), with no learning-rate schedule,
+    no KL guard and no floor on the log-std; the training defaults of this project are
+    :data:`learning.experiment.TRAIN_MAPPO`. Ranges are checked on construction (message names the key).
+    """
+
+    rollout_length: int = field(default=200, metadata=_range(1, 100_000))  # steps per env per iteration
+    ppo_epochs: int = field(default=15, metadata=_range(1, 1000))
+    num_minibatches: int = field(default=1, metadata=_range(1, 100_000))
+    chunk_length: int = field(default=10, metadata=_range(1, 10_000))  # BPTT chunk length L of recurrent actors
+    actor_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
+    critic_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
+    adam_eps: float = field(default=1e-5, metadata=_range(0.0, 1.0, lo_open=True))
+    clip_eps: float = field(default=0.2, metadata=_range(0.0, 1.0, lo_open=True))  # ratio clip and value clip
     use_clipped_value_loss: bool = True
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    entropy_coef: float = 0.01
-    value_loss_coef: float = 1.0
-    max_grad_norm: float = 10.0
+    gamma: float = field(default=0.99, metadata=_range(0.0, 1.0))
+    gae_lambda: float = field(default=0.95, metadata=_range(0.0, 1.0))
+    entropy_coef: float = field(default=0.01, metadata=_range(0.0, 100.0))
+    value_loss_coef: float = field(default=1.0, metadata=_range(0.0, 100.0))
+    max_grad_norm: float = field(default=10.0, metadata=_range(0.0, 1e6, lo_open=True))
     use_huber_loss: bool = True
-    huber_delta: float = 10.0
+    huber_delta: float = field(default=10.0, metadata=_range(0.0, 1e6, lo_open=True))
     use_value_norm: bool = True
     normalize_advantages: bool = True
     team_reward: bool = True  # critic target R_hat = mean over agents (paper); False: each agent's own reward
-    freeze_actor_encoder: bool = False  # stage 3
-    seed: int = 0
+    #: "constant"; "linear": both rates fall linearly to final_lr_fraction of their value over the stage;
+    #: "kl_adaptive": the actor's rate follows the approximate KL (module doc, "Step size")
+    lr_schedule: str = field(default="constant", metadata={"choices": LR_SCHEDULES})
+    final_lr_fraction: float = field(default=0.1, metadata=_range(0.0, 1.0))
+    kl_target: float = field(default=0.01, metadata=_range(0.0, 1.0, lo_open=True))
+    min_lr: float = field(default=1e-5, metadata=_range(0.0, 1.0, lo_open=True))
+    max_lr: float = field(default=1e-2, metadata=_range(0.0, 1.0, lo_open=True))
+    #: stop an iteration's epochs once an epoch's mean approximate KL exceeds this; 0: never
+    kl_stop: float = field(default=0.0, metadata=_range(0.0, 10.0))
+    #: floor of the actor's log-std, applied after every Adam step (-20: none in practice)
+    min_log_std: float = field(default=-20.0, metadata=_range(-20.0, 2.0))
 
     def __post_init__(self) -> None:
-        positive_ints = ("rollout_length", "ppo_epochs", "num_minibatches", "chunk_length")
-        for name in positive_ints:
-            if getattr(self, name) <= 0:
-                raise ValueError(f"MAPPOConfig.{name} must be positive, got {getattr(self, name)}")
-        positive_floats = ("actor_lr", "critic_lr", "adam_eps", "clip_eps", "max_grad_norm", "huber_delta")
-        for name in positive_floats:
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"MAPPOConfig.{name} must be positive, got {getattr(self, name)}")
-        for name in ("gamma", "gae_lambda"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"MAPPOConfig.{name} must be in [0, 1], got {getattr(self, name)}")
-        for name in ("entropy_coef", "value_loss_coef"):
-            if getattr(self, name) < 0.0:
-                raise ValueError(f"MAPPOConfig.{name} must be >= 0, got {getattr(self, name)}")
+        check_fields(self, "mappo")
+        if self.lr_schedule == "kl_adaptive" and not self.min_lr <= self.actor_lr <= self.max_lr:
+            raise ExperimentError(f"experiment key 'mappo.actor_lr' = {self.actor_lr} must lie in "
+                                  f"[mappo.min_lr, mappo.max_lr] = [{self.min_lr}, {self.max_lr}] with kl_adaptive")
+
+
+@dataclass(frozen=True)
+class MAPPOConfig(PPOSettings):
+    """:class:`PPOSettings` plus what a training stage fixes itself: the seed and stage 3's frozen encoder."""
+
+    #: stage 3: the actor's encoder and its input normalization stay fixed
+    freeze_actor_encoder: bool = False
+    seed: int = field(default=0, metadata=_range(0, 2**63 - 1))
+
+    @classmethod
+    def from_settings(cls, settings: PPOSettings, *, seed: int, freeze_actor_encoder: bool = False) -> MAPPOConfig:
+        values = {f.name: getattr(settings, f.name) for f in dataclasses.fields(PPOSettings)}
+        return cls(**values, seed=seed, freeze_actor_encoder=freeze_actor_encoder)
 
 
 class MAPPOTrainer:
@@ -126,6 +166,9 @@ class MAPPOTrainer:
         self.actor_optimizer = torch.optim.Adam(actor.trainable_parameters(), lr=config.actor_lr, eps=config.adam_eps)
         self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, eps=config.adam_eps)
         self.value_norm = ValueNorm() if config.use_value_norm else None
+        self.actor_lr = config.actor_lr  # adapted by the KL rule with lr_schedule "kl_adaptive"
+        self.actor_lr_factor = 1.0
+        self.critic_lr_factor = 1.0
         self.generator = torch.Generator().manual_seed(config.seed)
         self.num_rows = env.num_envs * env.num_agents
         self.buffer = RolloutBuffer(config.rollout_length, self.num_rows, env.obs_dim, env.priv_dim,
@@ -164,6 +207,22 @@ class MAPPOTrainer:
         self._episode_return[:] = 0.0
         self._episode_length[:] = 0
         return output
+
+    def set_lr_factors(self, actor: float, critic: float) -> None:
+        """Scale the next iteration's learning rates (schedule and warm-up of the stage runner)."""
+        if not (0.0 <= actor <= 1.0 and 0.0 <= critic <= 1.0):
+            raise ValueError(f"learning-rate factors must lie in [0, 1], got {actor}, {critic}")
+        self.actor_lr_factor, self.critic_lr_factor = actor, critic
+
+    def adapt_actor_lr(self, approx_kl: float) -> None:
+        """The KL rule of the module doc ("Step size"); no-op unless lr_schedule is "kl_adaptive"."""
+        config = self.config
+        if config.lr_schedule != "kl_adaptive":
+            return
+        if approx_kl > 2.0 * config.kl_target:
+            self.actor_lr = max(self.actor_lr / KL_ADAPT_FACTOR, config.min_lr)
+        elif approx_kl < 0.5 * config.kl_target:
+            self.actor_lr = min(self.actor_lr * KL_ADAPT_FACTOR, config.max_lr)
 
     # ---------------------------------------------------------------------------------------------- rollout
 
@@ -265,13 +324,24 @@ class MAPPOTrainer:
             normalized = (advantages - advantages.mean()) / (advantages.std() + _ADVANTAGE_EPS)
             data = dataclasses.replace(data, advantages=normalized)
         totals = {key: 0.0 for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
-                                       "actor_grad_norm", "critic_grad_norm")}
+                                       "actor_grad_norm", "critic_grad_norm", "actor_lr")}
         updates = 0
+        epochs_run = 0
         value_clip = config.clip_eps if config.use_clipped_value_loss else None
         huber_delta = config.huber_delta if config.use_huber_loss else None
+        critic_lr = config.critic_lr * self.critic_lr_factor
+        for group in self.critic_optimizer.param_groups:
+            group["lr"] = critic_lr
         for _ in range(config.ppo_epochs):
+            epoch_kl, epoch_updates = 0.0, 0
             for batch in shuffled_minibatches(data, config.num_minibatches, self.generator):
                 log_probs = self.policy_log_probs(batch)
+                approx_kl, clip_fraction = policy_update_diagnostics(log_probs.detach(), batch.old_log_probs,
+                                                                     config.clip_eps)
+                self.adapt_actor_lr(approx_kl)
+                actor_lr = self.actor_lr * self.actor_lr_factor
+                for group in self.actor_optimizer.param_groups:
+                    group["lr"] = actor_lr
                 policy_loss = clipped_surrogate_loss(log_probs, batch.old_log_probs, batch.advantages, config.clip_eps)
                 entropy = self.actor.entropy()
                 self.actor_optimizer.zero_grad()
@@ -279,6 +349,8 @@ class MAPPOTrainer:
                 actor_grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.trainable_parameters(),
                                                                  config.max_grad_norm)
                 self.actor_optimizer.step()
+                with torch.no_grad():
+                    self.actor.log_std.clamp_(min=config.min_log_std)
 
                 outputs = self.critic(batch.critic_obs)
                 targets = self.value_norm.normalize(batch.returns) if self.value_norm is not None else batch.returns
@@ -288,8 +360,6 @@ class MAPPOTrainer:
                 critic_grad_norm = torch.nn.utils.clip_grad_norm_(self.critic.parameters(), config.max_grad_norm)
                 self.critic_optimizer.step()
 
-                approx_kl, clip_fraction = policy_update_diagnostics(log_probs.detach(), batch.old_log_probs,
-                                                                     config.clip_eps)
                 totals["policy_loss"] += policy_loss.item()
                 totals["value_loss"] += value_loss.item()
                 totals["entropy"] += entropy.item()
@@ -297,8 +367,26 @@ class MAPPOTrainer:
                 totals["clip_fraction"] += clip_fraction
                 totals["actor_grad_norm"] += actor_grad_norm.item()
                 totals["critic_grad_norm"] += critic_grad_norm.item()
+                totals["actor_lr"] += actor_lr
                 updates += 1
-        return {key: total / updates for key, total in totals.items()}
+                epoch_kl += approx_kl
+                epoch_updates += 1
+            epochs_run += 1
+            if config.kl_stop > 0.0 and epoch_kl / epoch_updates > config.kl_stop:
+                break
+        self._update_input_norms()
+        stats = {key: total / updates for key, total in totals.items()}
+        stats.update(critic_lr=critic_lr, ppo_epochs_run=float(epochs_run),
+                     log_std_mean=float(self.actor.log_std.detach().mean()))
+        return stats
+
+    @torch.no_grad()
+    def _update_input_norms(self) -> None:
+        """The rollout's inputs into the running input statistics (module doc, "Input normalization")."""
+        buf = self.buffer
+        if not self.config.freeze_actor_encoder:
+            self.actor.update_input_norm(buf.obs, buf.priv if self.env.priv_dim > 0 else None)
+        self.critic.update_input_norm(buf.critic_obs)
 
     def train_iteration(self) -> dict[str, float]:
         """collect_rollout + update; statistics of both plus timing, iteration and env-step counters."""
@@ -331,6 +419,7 @@ class MAPPOTrainer:
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "iteration": self.iteration,
             "env_steps": self.env_steps,
+            "actor_lr": self.actor_lr,
             "generator": self.generator.get_state(),
             "config": dataclasses.asdict(self.config),
         }
@@ -351,6 +440,7 @@ class MAPPOTrainer:
             self.value_norm.load_state_dict(state["value_norm"])
         self.iteration = int(state["iteration"])
         self.env_steps = int(state["env_steps"])
+        self.actor_lr = float(state.get("actor_lr", self.config.actor_lr))
         self.generator.set_state(state["generator"])
         self._output = None
 

@@ -16,7 +16,8 @@ The five baselines are trained end to end by one MAPPO run; DeReCo by the three 
 :mod:`learning.stages`, whose stage 1 *is* MAPPO w PI.
 
 An actor is rebuilt from a checkpoint through its *actor spec*, a plain dict (weights_only-loadable) with
-``obs_dim``, ``priv_dim``, ``act_dim``, ``uses_priv`` and ``recurrent``.
+``obs_dim``, ``priv_dim``, ``act_dim``, ``uses_priv`` and ``recurrent``, and optionally ``normalize_inputs`` and
+``privileged_readout`` (both False when absent, as in the checkpoints written before they existed).
 """
 
 from __future__ import annotations
@@ -68,10 +69,11 @@ def get_method(name: str) -> MethodSpec:
     return METHODS[name]
 
 
-def actor_spec(env: MultiAgentVecEnv, *, uses_priv: bool, recurrent: bool) -> dict[str, Any]:
+def actor_spec(env: MultiAgentVecEnv, *, uses_priv: bool, recurrent: bool, normalize_inputs: bool = False,
+               privileged_readout: bool = False) -> dict[str, Any]:
     """The plain-dict description from which :func:`actor_from_spec` rebuilds an actor for ``env``."""
     return {"obs_dim": env.obs_dim, "priv_dim": env.priv_dim, "act_dim": env.act_dim, "uses_priv": uses_priv,
-            "recurrent": recurrent}
+            "recurrent": recurrent, "normalize_inputs": normalize_inputs, "privileged_readout": privileged_readout}
 
 
 def actor_from_spec(spec: dict[str, Any], *, init_log_std: float = 0.0) -> Actor:
@@ -83,21 +85,24 @@ def actor_from_spec(spec: dict[str, Any], *, init_log_std: float = 0.0) -> Actor
         raise ValueError(f"actor spec lacks {', '.join(sorted(missing))}")
     return build_actor(int(spec["obs_dim"]), int(spec["priv_dim"]), int(spec["act_dim"]),
                        uses_priv=bool(spec["uses_priv"]), recurrent=bool(spec["recurrent"]),
-                       init_log_std=init_log_std)
+                       init_log_std=init_log_std, normalize_inputs=bool(spec.get("normalize_inputs", False)),
+                       privileged_readout=bool(spec.get("privileged_readout", False)))
 
 
 def build_networks(
-    method: MethodSpec, env: MultiAgentVecEnv, *, init_log_std: float = 0.0
+    method: MethodSpec, env: MultiAgentVecEnv, *, init_log_std: float = 0.0, normalize_inputs: bool = False
 ) -> tuple[Actor, Critic, dict[str, Any]]:
     """Actor (its log-std starting at ``init_log_std``), critic and actor spec that one end-to-end MAPPO run of
-    ``method`` trains on ``env``.
+    ``method`` trains on ``env``; with ``normalize_inputs`` both standardize their inputs.
 
     For DeReCo these are the stage-1 networks (those of MAPPO w PI); stage 3 builds its actor from them.
     """
     from learning.networks import build_critic
 
     trained = get_method(STAGE1_METHOD) if method.staged else method
-    spec = actor_spec(env, uses_priv=trained.actor_uses_priv, recurrent=trained.actor_recurrent)
+    spec = actor_spec(env, uses_priv=trained.actor_uses_priv, recurrent=trained.actor_recurrent,
+                      normalize_inputs=normalize_inputs)
     actor = actor_from_spec(spec, init_log_std=init_log_std)
-    critic = build_critic(env.obs_dim, env.priv_dim, uses_priv=trained.critic_uses_priv)
+    critic = build_critic(env.obs_dim, env.priv_dim, uses_priv=trained.critic_uses_priv,
+                          normalize_inputs=normalize_inputs)
     return actor, critic, spec

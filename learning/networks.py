@@ -16,7 +16,15 @@ as a replaceable :class:`Encoder` module, either
 - :class:`LSTMEncoder`: a one-layer LSTM (128 units) over the observation history o_1..o_t followed by a linear
   read-out, ``g_hat_t = W_r h_t + b_r``. The read-out is needed because LSTM hidden states lie in (-1, 1) while
   the stage-1 target g is a ReLU output in [0, inf). It is both the stage-2 adaptive encoder and the encoder of
-  the recurrent baselines.
+  the recurrent baselines, or
+- :class:`PrivilegedLSTMEncoder`: the same LSTM reads the history but its read-out estimates the privileged
+  information, ``p_hat_t = W_r h_t + b_r``, which then goes through the stage-1 encoder layer (copied, frozen):
+  ``g_hat_t = ReLU(W_e [o_t, p_hat_t] + b_e)``. Its outputs are teacher embeddings of some object by
+  construction; the trivial predictor g(o_t, mean p) is the point where it knows nothing about the object.
+
+Input normalization (``normalize_inputs``): the actor standardizes o (and p) with running statistics
+(:class:`learning.input_norm.RunningNorm`) before every layer, the encoder included, and the critic its whole
+input (o_i, o_j, p). The statistics are buffers of the network, so a checkpoint carries them.
 
 Parameter sharing: the two robots share ONE actor and ONE critic. Each agent is a separate row of the batch and
 feeds its own observation (and, for the critic, concat(o_i, o_j, p) from its own point of view). The robots are
@@ -47,6 +55,8 @@ import math
 
 import torch
 from torch import nn
+
+from learning.input_norm import RunningNorm
 
 HIDDEN_SIZE = 128
 HIDDEN_GAIN = math.sqrt(2.0)
@@ -185,6 +195,43 @@ class LSTMEncoder(Encoder):
         return self.readout(torch.cat(outputs, dim=0)), torch.cat([h, c], dim=-1)
 
 
+class PrivilegedLSTMEncoder(Encoder):
+    """g_hat_t = ReLU(W_e [o_t, p_hat_t] + b_e), p_hat_t = W_r h_t + b_r from an LSTM over o_1..o_t.
+
+    ``layer`` is the stage-1 encoder layer (W_e, b_e): copy the teacher's weights into it and keep it frozen
+    (:meth:`from_teacher`). The state is the LSTM's, concat(h, c).
+    """
+
+    def __init__(self, obs_dim: int, priv_dim: int, hidden_size: int = HIDDEN_SIZE, out_dim: int = HIDDEN_SIZE) -> None:
+        super().__init__()
+        _check_positive("priv_dim", priv_dim)
+        self.obs_dim = obs_dim
+        self.priv_dim = priv_dim
+        self.hidden_size = hidden_size
+        self.out_dim = out_dim
+        self.history = LSTMEncoder(obs_dim, hidden_size, priv_dim)
+        self.layer = FeedForwardEncoder(obs_dim, priv_dim, out_dim)
+        self.state_dim = self.history.state_dim
+        self.uses_priv = False
+
+    @classmethod
+    def from_teacher(cls, teacher_encoder: FeedForwardEncoder, hidden_size: int = HIDDEN_SIZE) -> PrivilegedLSTMEncoder:
+        """A new encoder whose (frozen) output layer is a copy of the teacher's encoder layer."""
+        if not teacher_encoder.uses_priv:
+            raise ValueError("the teacher's encoder must read privileged information")
+        encoder = cls(teacher_encoder.obs_dim, teacher_encoder.priv_dim, hidden_size, teacher_encoder.out_dim)
+        encoder.layer.load_state_dict(teacher_encoder.state_dict())
+        for parameter in encoder.layer.parameters():
+            parameter.requires_grad_(False)
+        return encoder
+
+    def forward(
+        self, obs: torch.Tensor, priv: torch.Tensor | None, state: torch.Tensor, episode_starts: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        priv_estimate, state = self.history(obs, None, state, episode_starts)
+        return self.layer.encode(obs, priv_estimate), state
+
+
 def _trunk(in_dim: int, hidden_size: int) -> nn.Sequential:
     """The two FC layers of ``hidden_size`` with ReLU that follow the concatenation [g, f]."""
     return nn.Sequential(
@@ -220,6 +267,9 @@ class Actor(nn.Module):
         act_dim: int,
         hidden_size: int = HIDDEN_SIZE,
         init_log_std: float = 0.0,
+        *,
+        priv_dim: int = 0,
+        normalize_inputs: bool = False,
     ) -> None:
         super().__init__()
         _check_positive("obs_dim", obs_dim)
@@ -228,6 +278,8 @@ class Actor(nn.Module):
         self.obs_dim = obs_dim
         self.act_dim = act_dim
         self.encoder = encoder
+        self.obs_norm = RunningNorm(obs_dim) if normalize_inputs else None
+        self.priv_norm = RunningNorm(priv_dim) if normalize_inputs and priv_dim > 0 else None
         self.obs_layer = orthogonal_linear(obs_dim, hidden_size, HIDDEN_GAIN)
         self.trunk = _trunk(encoder.out_dim + hidden_size, hidden_size)
         self.mean_layer = orthogonal_linear(hidden_size, act_dim, ACTOR_OUTPUT_GAIN)
@@ -244,16 +296,35 @@ class Actor(nn.Module):
     def initial_state(self, batch_size: int, device: torch.device | None = None) -> torch.Tensor:
         return self.encoder.initial_state(batch_size, device)
 
+    def normalize(
+        self, obs: torch.Tensor, priv: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(o, p) as the layers see them: standardized when the actor normalizes its inputs, else unchanged."""
+        if self.obs_norm is not None:
+            obs = self.obs_norm(obs)
+        if priv is not None and self.priv_norm is not None:
+            priv = self.priv_norm(priv)
+        return obs, priv
+
+    @torch.no_grad()
+    def update_input_norm(self, obs: torch.Tensor, priv: torch.Tensor | None) -> None:
+        """Merge a batch of raw inputs into the normalizers' statistics (no-op without normalization)."""
+        if self.obs_norm is not None:
+            self.obs_norm.update(obs)
+        if priv is not None and self.priv_norm is not None:
+            self.priv_norm.update(priv)
+
     def encode(self, obs: torch.Tensor, priv: torch.Tensor | None = None) -> torch.Tensor:
-        """The representation g = encoder(o, p) (stage-2 target); feed-forward encoders only."""
+        """The representation g = encoder(o, p) of raw inputs (stage-2 target); feed-forward encoders only."""
         if not isinstance(self.encoder, FeedForwardEncoder):
             raise ValueError("encode(o, p) needs a feed-forward encoder; call actor.encoder(...) with a state")
-        return self.encoder.encode(obs, priv)
+        return self.encoder.encode(*self.normalize(obs, priv))
 
     def forward(
         self, obs: torch.Tensor, priv: torch.Tensor | None, state: torch.Tensor, episode_starts: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Action mean (L, B, act_dim) in [-1, 1] and the encoder state after the sequence (see :class:`Encoder`)."""
+        obs, priv = self.normalize(obs, priv)
         g, state = self.encoder(obs, priv, state, episode_starts)
         f = torch.relu(self.obs_layer(obs))
         mean = torch.tanh(self.mean_layer(self.trunk(torch.cat([g, f], dim=-1))))
@@ -288,7 +359,8 @@ class Critic(nn.Module):
     With ``uses_priv = False`` the p part of the input is ignored (encoder of (o_i, o_j) only).
     """
 
-    def __init__(self, obs_dim: int, priv_dim: int, uses_priv: bool = True, hidden_size: int = HIDDEN_SIZE) -> None:
+    def __init__(self, obs_dim: int, priv_dim: int, uses_priv: bool = True, hidden_size: int = HIDDEN_SIZE,
+                 *, normalize_inputs: bool = False) -> None:
         super().__init__()
         _check_positive("obs_dim", obs_dim)
         _check_positive("hidden_size", hidden_size)
@@ -302,11 +374,20 @@ class Critic(nn.Module):
         self.obs_layer = orthogonal_linear(obs_dim, hidden_size, HIDDEN_GAIN)
         self.trunk = _trunk(2 * hidden_size, hidden_size)
         self.value_layer = orthogonal_linear(hidden_size, 1, CRITIC_OUTPUT_GAIN)
+        self.input_norm = RunningNorm(self.input_dim) if normalize_inputs else None
+
+    @torch.no_grad()
+    def update_input_norm(self, critic_obs: torch.Tensor) -> None:
+        """Merge a batch of raw critic inputs into the normalizer's statistics (no-op without normalization)."""
+        if self.input_norm is not None:
+            self.input_norm.update(critic_obs)
 
     def forward(self, critic_obs: torch.Tensor) -> torch.Tensor:
         """Values of shape critic_obs.shape[:-1] from critic_obs (..., 2 * obs_dim + priv_dim)."""
         if critic_obs.shape[-1] != self.input_dim:
             raise ValueError(f"critic_obs has last dimension {critic_obs.shape[-1]}, expected {self.input_dim}")
+        if self.input_norm is not None:
+            critic_obs = self.input_norm(critic_obs)
         joint_obs = critic_obs[..., : 2 * self.obs_dim]
         priv = critic_obs[..., 2 * self.obs_dim :] if self.uses_priv else None
         g = self.encoder.encode(joint_obs, priv)
@@ -323,18 +404,28 @@ def build_actor(
     recurrent: bool = False,
     hidden_size: int = HIDDEN_SIZE,
     init_log_std: float = 0.0,
+    normalize_inputs: bool = False,
+    privileged_readout: bool = False,
 ) -> Actor:
-    """Actor of the table in the module doc: FC encoder of (o, p) or of o, or an LSTM encoder of the o history."""
+    """Actor of the table in the module doc: FC encoder of (o, p) or of o, or an LSTM encoder of the o history
+    (``privileged_readout``: a :class:`PrivilegedLSTMEncoder`, whose layer weights come from a teacher)."""
     if recurrent and uses_priv:
         raise ValueError("the LSTM encoder reads the observation history only: use recurrent=True with uses_priv=False")
+    if privileged_readout and not recurrent:
+        raise ValueError("privileged_readout is an LSTM encoder option: it needs recurrent=True")
     encoder: Encoder
-    if recurrent:
+    if privileged_readout:
+        encoder = PrivilegedLSTMEncoder(obs_dim, priv_dim, hidden_size, hidden_size)
+    elif recurrent:
         encoder = LSTMEncoder(obs_dim, hidden_size, hidden_size)
     else:
         encoder = FeedForwardEncoder(obs_dim, priv_dim if uses_priv else 0, hidden_size)
-    return Actor(encoder, obs_dim, act_dim, hidden_size, init_log_std)
+    norm_priv_dim = priv_dim if uses_priv else 0
+    return Actor(encoder, obs_dim, act_dim, hidden_size, init_log_std, priv_dim=norm_priv_dim,
+                 normalize_inputs=normalize_inputs)
 
 
-def build_critic(obs_dim: int, priv_dim: int, *, uses_priv: bool = True, hidden_size: int = HIDDEN_SIZE) -> Critic:
+def build_critic(obs_dim: int, priv_dim: int, *, uses_priv: bool = True, hidden_size: int = HIDDEN_SIZE,
+                 normalize_inputs: bool = False) -> Critic:
     """Critic V(o_i, o_j, p) (``uses_priv``) or V(o_i, o_j)."""
-    return Critic(obs_dim, priv_dim, uses_priv, hidden_size)
+    return Critic(obs_dim, priv_dim, uses_priv, hidden_size, normalize_inputs=normalize_inputs)

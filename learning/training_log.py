@@ -53,6 +53,13 @@ LOG_COLUMNS = (
     "update_time_s",
     "snapshot_episodes",
     "snapshot_success",
+    "actor_lr",
+    "critic_lr",
+    "ppo_epochs_run",
+    "log_std_mean",
+    "blend_weight",
+    "held_out_success",
+    "held_out_final_error_m",
 )
 
 

@@ -1,33 +1,30 @@
 """The DeReCo stages and the resumable training runs, on tiny budgets (2 environments, 1-second episodes)."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
 import torch
 
-from hybrid_transport.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
 from learning.checkpoints import load_checkpoint
-from learning.mappo import MAPPOTrainer
-from learning.methods import build_networks, get_method
-from learning.stages import (
-    EncoderDataset,
-    TrainSettings,
-    collect_encoder_dataset,
-    encoder_loss,
-    mean_target_loss,
-    train,
-    train_adaptive_encoder,
+from learning.experiment import (
+    BudgetSection,
+    EvaluationSection,
+    ExpertStartsSection,
+    Stage2Section,
+    Stage3Section,
+    load_experiment,
 )
+from learning.mappo import MAPPOTrainer
+from learning.seeds import seed_base
+from learning.stages import RunOutcome, run_experiment, train
+from learning.stage3 import BlendedEncoder
 from learning.training_log import TrainingLog, column, read_log
 
 EPISODE_STEPS = 20
-# 1-second episodes are too short for the scripted controller to succeed, so no expert starts here
-# (test_expert_starts_train_stage1_only covers them on full-length episodes).
-TINY = dict(num_envs=2, rollout_length=10, ppo_epochs=2, num_minibatches=2, stage2_episodes=4, stage2_epochs=3,
-            stage2_batch_size=4, expert_start_fraction=0.0, progress=False)
 STEPS_PER_ITERATION = 2 * 10
 
 
@@ -44,17 +41,35 @@ def one_torch_thread():
     torch.set_num_threads(previous)
 
 
+def tiny_experiment(steps: int = 200, *, evaluation_every: int = 0, **sections):
+    """The shipped experiment on a tiny budget. 1-second episodes are too short for the oracle to succeed, so no
+    expert starts (test_expert_starts_train_stage1_only covers them on full-length episodes)."""
+    experiment = load_experiment(scenarios_dir() / "experiments" / "dereco.toml")
+    changes = dict(
+        budget=BudgetSection(steps=steps, stage3_fraction=0.2, num_envs=2, checkpoint_every=1),
+        mappo=dataclasses.replace(experiment.mappo, rollout_length=10, ppo_epochs=2, num_minibatches=2),
+        expert_starts=ExpertStartsSection(fraction=0.0),
+        stage2=dataclasses.replace(experiment.stage2, episodes=4, epochs=3, batch_size=4, early_steps=5),
+        stage3=dataclasses.replace(experiment.stage3, warmup_iterations=1),
+        evaluation=EvaluationSection(every=evaluation_every, trials=1, final_trials=1),
+    )
+    changes.update(sections)
+    return experiment.replace(**changes)
+
+
 @pytest.fixture(scope="module")
 def tiny_scenario():
     scenario = load_scenario(scenarios_dir() / "train.toml")
-    return scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=EPISODE_STEPS * 0.05))
+    return scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=EPISODE_STEPS * 0.05),
+                            sim=dataclasses.replace(scenario.sim, num_envs=2))
 
 
 @pytest.fixture(scope="module")
 def dereco_run(tiny_scenario, tmp_path_factory):
+    """Stage 1: 160 steps (8 iterations), stage 3: 40 (2), held-out evaluation every 4 iterations."""
     run_dir = tmp_path_factory.mktemp("dereco")
-    settings = TrainSettings(method="dereco", steps=200, stage3_fraction=0.2, **TINY)  # stage 1: 160, stage 3: 40
-    return run_dir, train(tiny_scenario, settings, run_dir)
+    return run_dir, train(tiny_scenario, tiny_experiment(evaluation_every=4), run_dir, method="dereco", seed=0,
+                          progress=False)
 
 
 def kill_at(monkeypatch, should_kill):
@@ -90,30 +105,85 @@ def test_three_stages_run_end_to_end(dereco_run):
     assert column(stage3_log, "iteration").tolist() == [1, 2]
     assert column(read_log(run_dir / "stage2_log.csv"), "epoch").tolist() == [1, 2, 3]
     assert np.isfinite(column(stage1_log, "tracking_reward")).all()
+    # held-out success is logged at the evaluation iterations (4 and 8) only
+    held_out = column(stage1_log, "held_out_success")
+    assert np.isfinite(held_out[[3, 7]]).all() and np.isnan(np.delete(held_out, [3, 7])).all()
+    # stage 3's actor learning rate ramps up over its warm-up iteration: 1/2 of the rate, then all of it
+    lr = column(stage3_log, "actor_lr")
+    assert lr[0] < lr[1]
 
     stage1, stage2, policy = (load_checkpoint(run_dir / name) for name in ("stage1.pt", "stage2.pt", "policy.pt"))
     assert stage1["actor_spec"]["uses_priv"] and not stage1["actor_spec"]["recurrent"]
     assert policy["stage"] == "stage3"
     assert not policy["actor_spec"]["uses_priv"] and policy["actor_spec"]["recurrent"]
+    assert policy["actor_spec"]["privileged_readout"] and policy["actor_spec"]["normalize_inputs"]
     assert "trainer" not in policy  # the shipped policy is lean
     assert stage2["env_steps"] == 4 * EPISODE_STEPS  # 4 complete episodes of 20 steps were collected
     assert policy["total_env_steps"] == 160 + 4 * EPISODE_STEPS + 40
-    losses = stage2["losses"]
+    assert policy["provenance"]["scenario"]["path"] == "scenarios/train.toml"
+    assert policy["provenance"]["experiment"]["path"] == "scenarios/experiments/dereco.toml"
+
+
+def test_stage2_reports_the_encoder_against_the_trivial_predictor(dereco_run):
+    run_dir, _ = dereco_run
+    losses = load_checkpoint(run_dir / "stage2.pt")["losses"]
+    for key in ("validation_loss", "trivial_loss", "mean_target_loss", "early_validation_loss", "early_trivial_loss"):
+        assert np.isfinite(losses[key]) and losses[key] >= 0.0, key
     assert losses["validation_loss"] <= losses["initial_validation_loss"]  # best epoch kept, never worse than init
+    assert losses["loss_ratio_to_trivial"] == pytest.approx(losses["validation_loss"] / losses["trivial_loss"])
+    report = json.loads((run_dir / "stage2_report.json").read_text())
+    assert report["losses"] == pytest.approx(losses)
+    # the pipeline's report: teacher with true and mean p, and the new encoder before fine-tuning, same episodes
+    pipeline = report["pipeline"]
+    for name in ("teacher", "teacher_mean_priv", "encoder_before_finetuning"):
+        assert pipeline[name]["episodes"] == 3 and 0.0 <= pipeline[name]["success"] <= 1.0
+    assert "stage 2 (privileged read-out): validation MSE" in (run_dir / "run.log").read_text()
+
+
+def test_best_and_last_are_kept_evaluated_and_the_choice_logged(dereco_run):
+    run_dir, _ = dereco_run
+    for stage in ("stage1", "stage3"):
+        best = load_checkpoint(run_dir / f"{stage}_best.pt")
+        assert best["held_out"]["episodes"] == 3 and "trainer" in best  # stage 3 starts from its critic
+        selection = json.loads((run_dir / f"{stage}_selection.json").read_text())
+        assert selection["kept"] in ("best", "last")
+        assert selection["best"]["iteration"] == best["iteration"]
+        assert selection["last"]["iteration"] == {"stage1": 8, "stage3": 2}[stage]
+        assert {"success", "final_error_m", "per_object"} <= set(selection["last"]["final"])
+    policy = load_checkpoint(run_dir / "policy.pt")
+    assert policy["iteration"] == json.loads((run_dir / "stage3_selection.json").read_text())["kept_iteration"]
+    assert "kept the" in (run_dir / "run.log").read_text()
+
+
+def test_tensorboard_logs_beside_the_csv(dereco_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir, _ = dereco_run
+    events = EventAccumulator(str(run_dir / "tensorboard" / "stage1"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"train/tracking_reward", "train/success", "loss/policy_loss", "loss/value_loss", "loss/entropy",
+            "ppo/approx_kl", "ppo/clip_fraction", "ppo/actor_lr", "speed/env_steps_per_s",
+            "held_out/success"} <= tags
+    assert [e.step for e in events.Scalars("loss/value_loss")] == [20 * i for i in range(1, 9)]
+    stage2 = EventAccumulator(str(run_dir / "tensorboard" / "stage2"))
+    stage2.Reload()
+    assert {"loss/validation_loss", "held_out/trivial_loss"} <= set(stage2.Tags()["scalars"])
 
 
 def test_stage3_leaves_the_frozen_encoder_bit_identical_while_the_policy_changes(dereco_run):
     run_dir, _ = dereco_run
-    stage1, stage2, policy = (load_checkpoint(run_dir / name) for name in ("stage1.pt", "stage2.pt", "policy.pt"))
-    actor = policy["actor"]
+    stage1, stage2, latest = (load_checkpoint(run_dir / name) for name in ("stage1.pt", "stage2.pt", "latest.pt"))
+    actor = latest["actor"]
     for key, value in stage2["encoder"].items():
         assert torch.equal(actor[f"encoder.{key}"], value), key
+    # the privileged read-out's output layer is the teacher's encoder layer
+    for key in ("weight", "bias"):
+        assert torch.equal(actor[f"encoder.layer.layer.{key}"], stage1["actor"][f"encoder.layer.{key}"])
     shared = [k for k in actor if not k.startswith("encoder.")]
     assert shared and all(k in stage1["actor"] for k in shared)  # trunk, obs layer, mean, log_std: from stage 1
     assert any(not torch.equal(actor[k], stage1["actor"][k]) for k in shared)  # ... and fine-tuned
-    # The critic started from stage 1's (same architecture, with PI) and was fine-tuned too.
-    latest = load_checkpoint(run_dir / "latest.pt")
-    assert latest["stage"] == "stage3"
+    assert torch.equal(actor["obs_norm.running_mean"], stage1["actor"]["obs_norm.running_mean"])  # frozen too
     critic3, critic1 = latest["trainer"]["critic"], stage1["trainer"]["critic"]
     assert critic3.keys() == critic1.keys()
     assert any(not torch.equal(critic3[k], critic1[k]) for k in critic1)
@@ -122,7 +192,8 @@ def test_stage3_leaves_the_frozen_encoder_bit_identical_while_the_policy_changes
 def test_every_checkpoint_loads_with_weights_only(dereco_run):
     run_dir, _ = dereco_run
     files = sorted(run_dir.glob("*.pt"))
-    assert [f.name for f in files] == ["latest.pt", "policy.pt", "stage1.pt", "stage2.pt"]
+    assert [f.name for f in files] == ["latest.pt", "policy.pt", "stage1.pt", "stage1_best.pt", "stage2.pt",
+                                       "stage3_best.pt"]
     for file in files:
         assert isinstance(torch.load(file, weights_only=True), dict)
 
@@ -130,47 +201,59 @@ def test_every_checkpoint_loads_with_weights_only(dereco_run):
 def test_finished_run_is_not_retrained(dereco_run, tiny_scenario, monkeypatch):
     run_dir, policy_path = dereco_run
     seen = record_first_iteration(monkeypatch)
-    settings = TrainSettings(method="dereco", steps=200, stage3_fraction=0.2, **TINY)
-    assert train(tiny_scenario, settings, run_dir) == policy_path
+    assert train(tiny_scenario, tiny_experiment(evaluation_every=4), run_dir, method="dereco", seed=0,
+                 progress=False) == policy_path
     assert seen == []
 
 
 def test_resume_after_a_kill_continues_from_the_checkpoint(tiny_scenario, tmp_path, monkeypatch):
-    settings = TrainSettings(method="mappo_wo_pi", steps=6 * STEPS_PER_ITERATION, checkpoint_every=2, **TINY)
+    experiment = tiny_experiment(6 * STEPS_PER_ITERATION, evaluation_every=2,
+                                 budget=BudgetSection(steps=120, num_envs=2, checkpoint_every=2))
     kill_at(monkeypatch, lambda trainer: trainer.iteration == 3)  # killed during iteration 4
     with pytest.raises(Killed):
-        train(tiny_scenario, settings, tmp_path)
+        train(tiny_scenario, experiment, tmp_path, method="mappo_wo_pi", seed=0, progress=False)
     # Iterations 1-3 were logged, the last checkpoint is from iteration 2.
     assert column(read_log(tmp_path / "mappo_log.csv"), "iteration").tolist() == [1, 2, 3]
     checkpoint = load_checkpoint(tmp_path / "latest.pt")
-    assert checkpoint["iteration"] == 2
+    assert checkpoint["iteration"] == 2 and checkpoint["trainer"]["actor_lr"] > 0.0
     monkeypatch.undo()
 
     seen = record_first_iteration(monkeypatch)
-    policy = load_checkpoint(train(tiny_scenario, settings, tmp_path))
+    policy = load_checkpoint(train(tiny_scenario, experiment, tmp_path, method="mappo_wo_pi", seed=0,
+                                   progress=False))
     assert seen == [2, 3, 4, 5]  # continued from the checkpoint, not from scratch
     log = read_log(tmp_path / "mappo_log.csv")
     assert column(log, "iteration").tolist() == [1, 2, 3, 4, 5, 6]  # iteration 3 once, from the resumed run
     assert column(log, "env_steps").tolist() == [STEPS_PER_ITERATION * i for i in range(1, 7)]
-    assert policy["env_steps"] == 6 * STEPS_PER_ITERATION
+    assert policy["iteration"] in (2, 4, 6)  # an evaluated iterate: the best or the last
 
 
 def test_dereco_resumes_from_the_last_finished_stage(tiny_scenario, tmp_path, monkeypatch):
-    settings = TrainSettings(method="dereco", steps=5 * STEPS_PER_ITERATION, stage3_fraction=0.4, **TINY)
+    experiment = tiny_experiment(budget=BudgetSection(steps=100, stage3_fraction=0.4, num_envs=2, checkpoint_every=1))
     kill_at(monkeypatch, lambda trainer: trainer.config.freeze_actor_encoder and trainer.iteration == 1)
     with pytest.raises(Killed):
-        train(tiny_scenario, settings, tmp_path)
+        train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
     stage1_bytes = (tmp_path / "stage1.pt").read_bytes()
     stage2_bytes = (tmp_path / "stage2.pt").read_bytes()
     assert load_checkpoint(tmp_path / "latest.pt")["stage"] == "stage3"
     monkeypatch.undo()
 
     seen = record_first_iteration(monkeypatch)
-    train(tiny_scenario, settings, tmp_path)
+    train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
     assert seen == [1]  # only stage 3's second iteration ran again
     assert (tmp_path / "stage1.pt").read_bytes() == stage1_bytes
     assert (tmp_path / "stage2.pt").read_bytes() == stage2_bytes
     assert column(read_log(tmp_path / "stage3_log.csv"), "iteration").tolist() == [1, 2]
+
+
+def test_run_experiment_trains_then_skips_a_finished_run(tiny_scenario, tmp_path, monkeypatch):
+    experiment = tiny_experiment(STEPS_PER_ITERATION)
+    monkeypatch.setattr(type(experiment), "load_scenario", lambda self: tiny_scenario)
+    first = run_experiment(experiment, "mappo_w_pi", 1, tmp_path)
+    assert first == RunOutcome(tmp_path / "mappo_w_pi_seed1", tmp_path / "mappo_w_pi_seed1" / "policy.pt", "trained")
+    assert load_checkpoint(first.policy)["training_seed_ranges"][0][0] == seed_base(1)
+    seen = record_first_iteration(monkeypatch)
+    assert run_experiment(experiment, "mappo_w_pi", 1, tmp_path).status == "skipped" and seen == []
 
 
 def test_log_resume_drops_later_rows_and_a_row_torn_by_a_kill(tmp_path):
@@ -187,72 +270,54 @@ def test_log_resume_drops_later_rows_and_a_row_torn_by_a_kill(tmp_path):
 
 
 def test_a_resumed_run_must_use_the_same_settings(tiny_scenario, tmp_path):
-    train(tiny_scenario, TrainSettings(method="mappo_w_pi", steps=STEPS_PER_ITERATION, **TINY), tmp_path)
+    experiment = tiny_experiment(STEPS_PER_ITERATION)
+    train(tiny_scenario, experiment, tmp_path, method="mappo_w_pi", seed=0, progress=False)
     with pytest.raises(ValueError, match="seed"):
-        train(tiny_scenario, TrainSettings(method="mappo_w_pi", steps=STEPS_PER_ITERATION, seed=1, **TINY), tmp_path)
+        train(tiny_scenario, experiment, tmp_path, method="mappo_w_pi", seed=1, progress=False)
+    changed = experiment.replace(mappo=dataclasses.replace(experiment.mappo, kl_target=0.02))
+    with pytest.raises(ValueError, match="mappo.kl_target"):
+        train(tiny_scenario, changed, tmp_path, method="mappo_w_pi", seed=0, progress=False)
 
 
-def test_settings_refuse_bad_values():
-    with pytest.raises(ValueError, match="unknown method"):
-        TrainSettings(method="ppo", steps=10)
-    with pytest.raises(ValueError, match="stage3_fraction"):
-        TrainSettings(method="dereco", steps=10, stage3_fraction=1.0)
-    with pytest.raises(ValueError, match="steps"):
-        TrainSettings(method="dereco", steps=0)
-    assert TrainSettings(method="dereco", steps=1000, stage3_fraction=0.25).stage_steps() == (750, 250)
+def test_blend_moves_from_the_teacher_to_the_encoder(tiny_scenario, tmp_path):
+    experiment = tiny_experiment(budget=BudgetSection(steps=100, stage3_fraction=0.6, num_envs=2),
+                                 stage3=Stage3Section(blend_iterations=2, warmup_iterations=0))
+    policy = load_checkpoint(train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False))
+    assert column(read_log(tmp_path / "stage3_log.csv"), "blend_weight").tolist() == [0.0, 0.5, 1.0]
+    latest = load_checkpoint(tmp_path / "latest.pt")
+    assert any(key.startswith("encoder.teacher.") for key in latest["trainer"]["actor"])  # trained blended
+    assert not any(key.startswith("encoder.teacher.") for key in policy["actor"])  # shipped encoder-only
+    from learning.policy_controller import PolicyController
+
+    assert not isinstance(PolicyController(policy).actor.encoder, BlendedEncoder)
 
 
-def test_collected_episodes_start_fresh_and_pair_the_robots(tiny_scenario):
-    env = TransportEnv(tiny_scenario, num_envs=2)
-    try:
-        torch.manual_seed(0)
-        teacher, _, _ = build_networks(get_method("mappo_w_pi"), env)
-        data = collect_encoder_dataset(env, teacher, episodes=3, seed=5)
-    finally:
-        env.close()
-    assert data.num_sequences == 6 and data.obs.shape == (EPISODE_STEPS, 6, 27)
-    assert data.targets.shape == (EPISODE_STEPS, 6, 128) and bool((data.targets >= 0).all())  # ReLU outputs
-    assert data.mask.all()
-    assert data.episode.tolist() == [0, 0, 1, 1, 2, 2]
-    # Each sequence begins an episode: the previous-action part of the first observation is zero.
-    assert torch.equal(data.obs[0, :, :6], torch.zeros(6, 6))
-    assert data.obs[1:, :, :6].abs().sum() > 0
+def test_recurrent_baselines_start_every_episode_at_home(tiny_scenario, tmp_path, monkeypatch):
+    from learning import stages
 
-
-def _memory_dataset(episodes: int, length: int, generator: torch.Generator) -> EncoderDataset:
-    """Targets that need memory: g_t = [x_1, x_t], x the observation's first feature (x_1 seen only at t = 1)."""
-    obs = torch.randn(length, episodes * 2, 3, generator=generator)
-    x = obs[..., 0]
-    targets = torch.stack([x[:1].expand(length, -1), x], dim=-1)
-    mask = torch.ones(length, episodes * 2, dtype=torch.bool)
-    return EncoderDataset(obs, targets, mask, torch.arange(episodes).repeat_interleave(2))
-
-
-def test_adaptive_encoder_learns_history_targets_and_reports_held_out_loss():
-    data = _memory_dataset(episodes=32, length=8, generator=torch.Generator().manual_seed(0))
-    encoder, losses = train_adaptive_encoder(data, epochs=30, batch_size=16, lr=3e-3, validation_fraction=0.25,
-                                             seed=0)
-    train_split, validation = data.split(0.25, torch.Generator().manual_seed(0))
-    assert validation.num_sequences == 16 and train_split.num_sequences == 48
-    assert not set(validation.episode.tolist()) & set(train_split.episode.tolist())  # whole episodes held out
-    assert losses["mean_target_loss"] == pytest.approx(mean_target_loss(train_split, validation))
-    # Forgetting x_1 alone would cost half the baseline (var x_1 = 1 of the 2 features' total); the LSTM keeps it.
-    assert losses["validation_loss"] < 0.25 * losses["mean_target_loss"]
-    with torch.no_grad():
-        assert float(encoder_loss(encoder, validation)) == pytest.approx(losses["validation_loss"], rel=1e-5)
+    asked: list[bool] = []
+    original = stages.use_expert_starts
+    monkeypatch.setattr(stages, "use_expert_starts", lambda context, enabled: asked.append(enabled) or
+                        original(context, enabled))
+    experiment = tiny_experiment(STEPS_PER_ITERATION, expert_starts=ExpertStartsSection(fraction=0.5))
+    for method in ("mappo_wo_pi_lstm", "mappo_wo_ae_lstm"):
+        train(tiny_scenario, experiment, tmp_path / method, method=method, seed=0, progress=False)
+    assert asked == [False, False]
 
 
 def test_expert_starts_train_stage1_only(tmp_path):
     """Stage 1 trains from expert start states (its seeds are recorded); stages 2 and 3 start every episode at home."""
     from learning.stages import expert_start_seed_range
 
-    scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the scripted run must succeed
-    settings = TrainSettings(method="dereco", steps=2 * STEPS_PER_ITERATION, stage3_fraction=0.5,
-                             expert_start_episodes=2, init_log_std=-1.0,
-                             **{**TINY, "stage2_episodes": 2, "expert_start_fraction": 1.0})
-    train(scenario, settings, tmp_path)
+    scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the oracle must succeed
+    experiment = tiny_experiment(budget=BudgetSection(steps=2 * STEPS_PER_ITERATION, stage3_fraction=0.5,
+                                                      num_envs=2),
+                                 expert_starts=ExpertStartsSection(fraction=1.0, episodes=2),
+                                 stage2=Stage2Section(episodes=2, epochs=1, batch_size=4))
+    experiment = experiment.replace(model=dataclasses.replace(experiment.model, init_log_std=-1.0))
+    train(scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
     stage1 = load_checkpoint(tmp_path / "stage1.pt")
-    assert list(expert_start_seed_range(settings)) in stage1["training_seed_ranges"]
+    assert list(expert_start_seed_range(seed_base(0))) in stage1["training_seed_ranges"]
     assert torch.allclose(stage1["actor"]["log_std"], torch.full((6,), -1.0), atol=0.01)  # 4 Adam steps: near -1
     stage2 = load_checkpoint(tmp_path / "stage2.pt")
     assert stage2["env_steps"] == 2 * scenario.episode_steps  # whole episodes from the initial state

@@ -1,7 +1,7 @@
 """Training throughput: environment steps per second of MAPPO iterations, rollouts and updates included.
 
-Times ``--iterations`` iterations (after one warm-up iteration) of the train command's settings
-(``learning.stages.TWO_CORE_OVERRIDES``, one torch thread), and beside them, in the same run and on the same
+Times ``--iterations`` iterations (after one warm-up iteration) of the training defaults
+(``learning.experiment.TRAIN_MAPPO``, input normalization on, one torch thread), and beside them, in the same run and on the same
 batch, the MAPPO reference settings (rollout 200, 15 epochs, 1 minibatch) and the environment alone stepping
 smoothed random actions: the ceiling that training approaches as the update cost goes to zero.
 """
@@ -18,9 +18,12 @@ from hybrid_transport.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
 from learning.cli_commands import TRAIN_TORCH_THREADS
+from learning.experiment import TRAIN_MAPPO
 from learning.mappo import MAPPOConfig, MAPPOTrainer
 from learning.methods import METHODS, build_networks, get_method
-from learning.stages import TWO_CORE_OVERRIDES
+
+#: the settings that differ from the reference and set the cost of an iteration
+COST_SETTINGS = ("rollout_length", "ppo_epochs", "num_minibatches")
 
 NAME = "train"
 
@@ -33,9 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-reference", action="store_true", help="skip the reference MAPPO settings")
 
 
-def _iterations_per_s(env: TransportEnv, method: str, config: MAPPOConfig, iterations: int) -> dict[str, float]:
+def _iterations_per_s(env: TransportEnv, method: str, config: MAPPOConfig, iterations: int,
+                      normalize_inputs: bool) -> dict[str, float]:
     torch.manual_seed(0)
-    actor, critic, _ = build_networks(get_method(method), env)
+    actor, critic, _ = build_networks(get_method(method), env, normalize_inputs=normalize_inputs)
     trainer = MAPPOTrainer(env, actor, critic, config)
     trainer.train_iteration()  # warm-up: first reset, allocator, lazy initialisation
     rollout = update = 0.0
@@ -68,21 +72,21 @@ def run(args: argparse.Namespace) -> dict:
     scenario = load_scenario(args.scenario)
     env = TransportEnv(scenario, num_envs=args.num_envs)
     try:
-        config = MAPPOConfig(**TWO_CORE_OVERRIDES)
-        ours = _iterations_per_s(env, args.method, config, args.iterations)
+        config = MAPPOConfig.from_settings(TRAIN_MAPPO, seed=0)
+        ours = _iterations_per_s(env, args.method, config, args.iterations, normalize_inputs=True)
         result: dict = {
             "benchmark": NAME,
             "scenario": scenario.name,
             "method": args.method,
             "batch": env.num_envs,
             "torch_threads": TRAIN_TORCH_THREADS,
-            "settings": dict(TWO_CORE_OVERRIDES),
+            "settings": {name: getattr(config, name) for name in COST_SETTINGS},
             **ours,
         }
         if not args.no_reference:
             defaults = MAPPOConfig()
-            reference = _iterations_per_s(env, args.method, defaults, args.iterations)
-            result["reference_settings"] = {name: getattr(defaults, name) for name in TWO_CORE_OVERRIDES}
+            reference = _iterations_per_s(env, args.method, defaults, args.iterations, normalize_inputs=False)
+            result["reference_settings"] = {name: getattr(defaults, name) for name in COST_SETTINGS}
             result.update({f"reference_{key}": value for key, value in reference.items()})
             result["speedup_over_reference"] = ours["env_steps_per_s"] / reference["env_steps_per_s"]
         result["reference_env_only_steps_per_s"] = _env_only_steps_per_s(env, 2 * config.rollout_length)

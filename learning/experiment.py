@@ -1,0 +1,313 @@
+"""Experiment files: one TOML file describes training runs completely, validated like scenario files.
+
+An experiment names a training scenario, the methods and run seeds it covers (a sweep is the grid
+``methods x seeds``; one run is one (method, seed) pair, see :func:`learning.stages.run_experiment`), the
+budget and every setting of MAPPO, the networks, the expert starts, the three DeReCo stages and the
+evaluation during training. Every table is a frozen dataclass below (the update's is
+:class:`learning.mappo.PPOSettings`); its fields are the allowed keys, with types, defaults and ranges.
+Keys a file omits take this project's training defaults (``TRAIN_*`` below, each with its reason). Unknown
+keys, wrong types and values out of range raise :class:`~learning.validation.ExperimentError` naming the key
+(``mappo.kl_target``) and what is allowed, before anything runs. Command-line overrides
+(``--set mappo.actor_lr=3e-4``) are applied to the document before it is validated, so they are checked
+the same way.
+
+Example (``scenarios/experiments/dereco.toml`` is a complete file)::
+
+    name = "dereco"
+    scenario = "train.toml"             # in scenarios/, or an absolute path
+    methods = ["dereco", "mappo_w_pi"]
+    seeds = [0, 1, 2]
+
+    [budget]
+    steps = 5_600_000                   # MAPPO environment steps per run (DeReCo: stage 1 + stage 3)
+    stage3_fraction = 0.15
+
+    [mappo]
+    lr_schedule = "kl_adaptive"
+    kl_target = 0.01
+
+    [stage2]
+    readout = "privileged"
+
+    [stage3]
+    actor_lr = 1e-4
+    warmup_iterations = 10
+
+The experiment's hash (:meth:`Experiment.digest`) is over its validated content, not its text, so comments and
+key order do not change it.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import Scenario, _range, load_scenario
+from learning.mappo import PPOSettings
+from learning.methods import METHODS, get_method
+from learning.seeds import MAX_RUN_SEED
+from learning.validation import ExperimentError, parse_section
+
+# MAPPO settings for this 2-core machine, changed from the reference defaults (rollout_length 200, ppo_epochs 15,
+# num_minibatches 1). Measured on the train scenario (32 environments, 1 torch thread): with the machine otherwise
+# idle the reference settings spend 2.0-2.3 s updating per 1.85 s of rollout (6400 env steps), about 1650
+# env-steps/s; these spend 0.3-0.4 s per 1.0-1.2 s of rollout (3200 env steps), about 2300 env-steps/s. Sharing
+# the cores with a training run, `hybrid-transport bench train` (which reruns the comparison) gave 1237 against
+# 2259 env-steps/s (x1.83). 100 steps is a multiple of the recurrent chunk length 10 and bootstraps GAE across
+# iteration boundaries as 200 does.
+#
+# Entropy bonus 0 instead of the reference 0.01. Measured on the train scenario (stage 1, seed 0): with 0.01 every
+# action dimension's std rose steadily, from 1.0 to 1.36-1.66 within 240 iterations (770k env steps), while no
+# episode succeeded; actions are clipped to [-1, 1], so the bonus alone drives the std up towards bang-bang
+# commands that cannot hold a grasp. Isaac Lab-style continuous-control PPO commonly uses none.
+#
+# Step size: the KL-adaptive learning rate of rsl_rl (target 0.01, as the design notes ask) instead of the
+# reference's constant 5e-4: on checkpoints/dereco_seed0 the constant rate gave a median approximate KL of 0.026
+# (above 0.02 in 72 % of iterations) and clip fractions of 0.32 to 0.38 (issue 12). The floor on the log-std
+# (sigma >= exp(-2.5) = 0.08) keeps exploration from vanishing, as rsl_rl's minimum std does; the shipped run's
+# std had fallen to about 0.13 on its own.
+TRAIN_MAPPO = PPOSettings(rollout_length=100, ppo_epochs=5, num_minibatches=4, entropy_coef=0.0,
+                          lr_schedule="kl_adaptive", kl_target=0.01, min_log_std=-2.5)
+
+
+@dataclass(frozen=True)
+class BudgetSection:
+    #: MAPPO environment steps of one run (DeReCo: stage 1 + stage 3; stage 2 collects on top)
+    steps: int = field(default=5_600_000, metadata=_range(1, 10**12))
+    #: DeReCo: share of ``steps`` given to stage 3
+    stage3_fraction: float = field(default=0.15, metadata=_range(0.0, 0.99, lo_open=True))
+    #: parallel environments; 0: the scenario's sim.num_envs
+    num_envs: int = field(default=0, metadata=_range(0, 4096))
+    #: iterations between checkpoints of the running stage
+    checkpoint_every: int = field(default=10, metadata=_range(1, 100_000))
+
+
+@dataclass(frozen=True)
+class ModelSection:
+    # Initial log-std of the actor's Gaussian, -1.6 (sigma = 0.2) instead of the reference's 0: measured with
+    # `hybrid-transport bench noise` (scripted controller with Gaussian noise on its executed commands), sigma = 0.1
+    # on all six action dimensions brings its success from 1.00 to 0.81, sigma = 0.3 on the base alone to 0.08; a
+    # policy exploring with sigma = 1 shakes every grasp loose.
+    init_log_std: float = field(default=-1.6, metadata=_range(-10.0, 2.0))
+    #: standardize the actor's and the critic's inputs with running statistics (learning/input_norm.py)
+    normalize_inputs: bool = True
+
+
+@dataclass(frozen=True)
+class ExpertStartsSection:
+    # Share of the episodes of a feed-forward MAPPO stage (end-to-end runs, DeReCo stage 1) that start from
+    # states along successful oracle episodes (learning/expert_starts.py). With 0.5, the init log-std above and the
+    # squeeze-based grasp reward, the stage-1 policy of checkpoints/dereco_seed0 succeeded in 0.90 of 30
+    # deterministic seen-object episodes after 1.7 M steps; without them, none in 6.4 M. Recurrent actors never
+    # start from them (their LSTM would begin mid-episode with a zero state): see learning/stages.py.
+    fraction: float = field(default=0.5, metadata=_range(0.0, 1.0))
+    #: oracle episodes recorded for the start states
+    episodes: int = field(default=64, metadata=_range(1, 100_000))
+
+
+STAGE2_READOUTS = ("embedding", "privileged")
+
+
+@dataclass(frozen=True)
+class Stage2Section:
+    #: episodes of the stage-1 policy collected for the encoder
+    episodes: int = field(default=256, metadata=_range(2, 1_000_000))
+    epochs: int = field(default=40, metadata=_range(1, 100_000))
+    #: robot sequences per Adam step
+    batch_size: int = field(default=32, metadata=_range(1, 100_000))
+    lr: float = field(default=1e-3, metadata=_range(0.0, 1.0, lo_open=True))
+    #: share of the episodes held out for validation (whole episodes)
+    validation_fraction: float = field(default=0.1, metadata=_range(0.0, 0.9, lo_open=True))
+    #: "embedding": the LSTM's read-out predicts g (the paper); "privileged": it predicts p, which then goes
+    #: through the frozen stage-1 encoder layer (learning/networks.py, PrivilegedLSTMEncoder)
+    readout: str = field(default="privileged", metadata={"choices": STAGE2_READOUTS})
+    #: the first steps of an episode (where grasps are decided), whose errors are reported apart
+    early_steps: int = field(default=40, metadata=_range(1, 100_000))
+
+
+@dataclass(frozen=True)
+class Stage3Section:
+    #: the actor's and the critic's learning rates of the fine-tuning (the mappo table's schedule applies)
+    actor_lr: float = field(default=1e-4, metadata=_range(0.0, 1.0, lo_open=True))
+    critic_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
+    #: iterations over which the actor's learning rate ramps up from 0 (the critic trains at its full rate
+    #: from the start, so that it adapts to the new encoder before the actor moves)
+    warmup_iterations: int = field(default=10, metadata=_range(0, 100_000))
+    #: iterations over which the actor's representation is blended from the teacher's embedding to the
+    #: encoder's, g = (1 - beta) g_teacher + beta g_encoder, beta rising linearly to 1; 0: a hard swap
+    blend_iterations: int = field(default=0, metadata=_range(0, 100_000))
+
+
+@dataclass(frozen=True)
+class EvaluationSection:
+    """Deterministic evaluation of the policy on held-out seeds of the training scenario (learning/seeds.py)."""
+
+    #: iterations between held-out evaluations of a MAPPO stage (the best one is kept); 0: no evaluation
+    every: int = field(default=10, metadata=_range(0, 100_000))
+    #: episodes per object of each evaluation during training
+    trials: int = field(default=16, metadata=_range(1, 100_000))
+    #: episodes per object of the end-of-stage comparison of best and last, and of the stage-2 report
+    final_trials: int = field(default=50, metadata=_range(1, 100_000))
+
+
+_SECTIONS: dict[str, tuple[type, Any]] = {
+    "budget": (BudgetSection, BudgetSection()),
+    "mappo": (PPOSettings, TRAIN_MAPPO),
+    "model": (ModelSection, ModelSection()),
+    "expert_starts": (ExpertStartsSection, ExpertStartsSection()),
+    "stage2": (Stage2Section, Stage2Section()),
+    "stage3": (Stage3Section, Stage3Section()),
+    "evaluation": (EvaluationSection, EvaluationSection()),
+}
+_TOP_LEVEL = ("name", "description", "scenario", "methods", "seeds")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """A validated experiment; build one with :func:`load_experiment` or :func:`parse_experiment`."""
+
+    name: str
+    scenario: str  # the training scenario file: relative to the shipped scenarios/ folder, or absolute
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...]
+    description: str = ""
+    budget: BudgetSection = field(default_factory=BudgetSection)
+    mappo: PPOSettings = TRAIN_MAPPO
+    model: ModelSection = field(default_factory=ModelSection)
+    expert_starts: ExpertStartsSection = field(default_factory=ExpertStartsSection)
+    stage2: Stage2Section = field(default_factory=Stage2Section)
+    stage3: Stage3Section = field(default_factory=Stage3Section)
+    evaluation: EvaluationSection = field(default_factory=EvaluationSection)
+    source: str = field(default="", compare=False)  # the file it was read from
+
+    @property
+    def scenario_path(self) -> Path:
+        """The scenario file (relative names are in ``scenarios/``, so that a copy of the file in a run folder
+        names the same scenario)."""
+        return (scenarios_dir() / self.scenario).resolve()
+
+    def load_scenario(self) -> Scenario:
+        return load_scenario(self.scenario_path)
+
+    def content(self) -> dict[str, Any]:
+        """The validated settings as plain data (what run.json records and the digest hashes)."""
+        record = dataclasses.asdict(self)
+        record.pop("source")
+        record["methods"], record["seeds"] = list(self.methods), list(self.seeds)
+        return record
+
+    def digest(self) -> str:
+        """sha256 of :meth:`content` in canonical JSON."""
+        return hashlib.sha256(json.dumps(self.content(), sort_keys=True).encode()).hexdigest()
+
+    def stage_steps(self) -> tuple[int, int]:
+        """(stage-1 steps, stage-3 steps) of a DeReCo run; they add up to ``budget.steps``."""
+        stage3 = int(round(self.budget.stage3_fraction * self.budget.steps))
+        return self.budget.steps - stage3, stage3
+
+    def replace(self, **changes: Any) -> Experiment:
+        """A copy with sections (or top-level fields) replaced, e.g. ``replace(budget=...)``."""
+        return dataclasses.replace(self, **changes)
+
+
+def _string_list(value: Any, key: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise ExperimentError(f"experiment key '{key}' must be a non-empty list of strings, got {value!r}")
+    return tuple(value)
+
+
+def parse_experiment(document: dict[str, Any], source: str = "<memory>") -> Experiment:
+    """Validate a parsed TOML document into an :class:`Experiment` (nothing runs on failure)."""
+    unknown = sorted(set(document) - set(_SECTIONS) - set(_TOP_LEVEL))
+    if unknown:
+        allowed = ", ".join(sorted(set(_SECTIONS) | set(_TOP_LEVEL)))
+        raise ExperimentError(f"unknown experiment key '{unknown[0]}'; allowed at the top level: {allowed}")
+    for key in ("name", "scenario"):
+        if not isinstance(document.get(key), str) or not document[key]:
+            raise ExperimentError(f"experiment key '{key}' must be a non-empty string, got {document.get(key)!r}")
+    if not isinstance(document.get("description", ""), str):
+        raise ExperimentError(f"experiment key 'description' must be a string, got {document['description']!r}")
+    methods = _string_list(document.get("methods"), "methods")
+    for method in methods:
+        if method not in METHODS:
+            raise ExperimentError(f"experiment key 'methods' names unknown method {method!r}; known: "
+                                  f"{', '.join(METHODS)}")
+    seeds = document.get("seeds")
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and not isinstance(s, bool)
+                                                           for s in seeds):
+        raise ExperimentError(f"experiment key 'seeds' must be a non-empty list of integers, got {seeds!r}")
+    for seed in seeds:
+        if not 0 <= seed <= MAX_RUN_SEED:
+            raise ExperimentError(f"experiment key 'seeds' = {seeds!r}: each seed must be in [0, {MAX_RUN_SEED}]")
+    if len(set(methods)) != len(methods) or len(set(seeds)) != len(seeds):
+        raise ExperimentError("experiment keys 'methods' and 'seeds' must not repeat an entry")
+    sections = {name: parse_section(cls, document.get(name, {}), name, default)
+                for name, (cls, default) in _SECTIONS.items()}
+    experiment = Experiment(name=document["name"], scenario=document["scenario"], methods=methods,
+                            seeds=tuple(seeds), description=document.get("description", ""), source=source,
+                            **sections)
+    _check_cross_fields(experiment)
+    return experiment
+
+
+def _check_cross_fields(experiment: Experiment) -> None:
+    mappo = experiment.mappo
+    stage3 = experiment.stage3
+    if mappo.rollout_length % mappo.chunk_length != 0 and any(get_method(m).actor_recurrent for m in
+                                                              experiment.methods):
+        raise ExperimentError(f"experiment key 'mappo.chunk_length' = {mappo.chunk_length} must divide "
+                              f"'mappo.rollout_length' = {mappo.rollout_length} for the recurrent actors")
+    if mappo.lr_schedule == "kl_adaptive" and not mappo.min_lr <= stage3.actor_lr <= mappo.max_lr:
+        raise ExperimentError(f"experiment key 'stage3.actor_lr' = {stage3.actor_lr} must lie in "
+                              f"[mappo.min_lr, mappo.max_lr] = [{mappo.min_lr}, {mappo.max_lr}] with kl_adaptive")
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``section.key=value`` (value in TOML syntax; a bare word is a string) as (key path, value)."""
+    key, separator, value = text.partition("=")
+    path = key.strip().split(".")
+    if not separator or not all(path):
+        raise ExperimentError(f"override {text!r} must read section.key=value, e.g. mappo.actor_lr=3e-4")
+    try:
+        parsed = tomllib.loads(f"value = {value.strip()}")["value"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return path, parsed
+
+
+def apply_overrides(document: dict[str, Any], overrides: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """A copy of ``document`` with each ``section.key=value`` override set (validated afterwards)."""
+    document = copy.deepcopy(document)
+    for text in overrides:
+        path, value = parse_override(text)
+        table = document
+        for part in path[:-1]:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise ExperimentError(f"override {text!r}: experiment key '{part}' is not a table")
+        table[path[-1]] = value
+    return document
+
+
+def load_experiment(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Experiment:
+    """Read and validate an experiment TOML file, with ``section.key=value`` overrides applied first."""
+    path = Path(path)
+    if not path.is_file():
+        raise ExperimentError(f"experiment file {path} does not exist")
+    with open(path, "rb") as handle:
+        try:
+            document = tomllib.load(handle)
+        except tomllib.TOMLDecodeError as error:
+            raise ExperimentError(f"experiment {path}: not valid TOML: {error}") from error
+    experiment = parse_experiment(apply_overrides(document, overrides), source=str(path))
+    if not experiment.scenario_path.is_file():
+        raise ExperimentError(f"experiment key 'scenario' = {experiment.scenario!r}: no file "
+                              f"{experiment.scenario_path}")
+    return experiment
