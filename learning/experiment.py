@@ -68,11 +68,16 @@ from learning.validation import ExperimentError, parse_section
 # episode succeeded; actions are clipped to [-1, 1], so the bonus alone drives the std up towards bang-bang
 # commands that cannot hold a grasp. Isaac Lab-style continuous-control PPO commonly uses none.
 #
-# Step size: the KL-adaptive learning rate of rsl_rl (target 0.01, as the design notes ask) instead of the
-# reference's constant 5e-4: on checkpoints/dereco_seed0 the constant rate gave a median approximate KL of 0.026
-# (above 0.02 in 72 % of iterations) and clip fractions of 0.32 to 0.38 (issue 12). The floor on the log-std
-# (sigma >= exp(-2.5) = 0.08) keeps exploration from vanishing, as rsl_rl's minimum std does; the shipped run's
-# std had fallen to about 0.13 on its own.
+# Step size: the actor's learning rate adapts to the KL of each update (learning/mappo.py, "Step size"; target
+# 0.01, as in rsl_rl) instead of the reference's constant 5e-4, and there is no target-KL stop. Measured by
+# continuing the trained teacher of checkpoints/dereco_seed0 (stage1.pt) for 10 iterations on the train scenario
+# (32 environments, same seed for each rule; `hybrid-transport bench step_size --json`): the constant rate gave a median
+# update KL of 0.041 (every iteration above 0.02) and clip fraction 0.26; the adaptive rate 0.018 (3 of 10 above
+# 0.02, the first ones, before it had fallen from 5e-4 to 1.5e-4) and 0.13; a target-KL stop at 0.02 with the
+# constant rate 0.032 (all above 0.02) and 0.21 while discarding 58 % of the epochs (2.1 of 5 run); rsl_rl's
+# per-minibatch rule gave a median minibatch KL of 0.014 but swung the rate between 6.6e-5 and 2.2e-4.
+# The floor on the log-std (sigma >= exp(-2.5) = 0.08) keeps exploration from vanishing, as rsl_rl's minimum
+# std does; the shipped run's std had fallen to about 0.13 on its own.
 TRAIN_MAPPO = PPOSettings(rollout_length=100, ppo_epochs=5, num_minibatches=4, entropy_coef=0.0,
                           lr_schedule="kl_adaptive", kl_target=0.01, min_log_std=-2.5)
 
@@ -149,8 +154,11 @@ class Stage3Section:
 class EvaluationSection:
     """Deterministic evaluation of the policy on held-out seeds of the training scenario (learning/seeds.py)."""
 
-    #: iterations between held-out evaluations of a MAPPO stage (the best one is kept); 0: no evaluation
-    every: int = field(default=10, metadata=_range(0, 100_000))
+    # Iterations between held-out evaluations of a MAPPO stage (the best one is kept); 0: no evaluation. One
+    # evaluation of 16 episodes per seen object (48 episodes of 240 steps) took 8.4 s on the train scenario,
+    # about 4.5 iterations' worth (1.8 s per 3200-step iteration, `hybrid-transport bench train`): every 40
+    # iterations costs about 11 % of the training time.
+    every: int = field(default=40, metadata=_range(0, 100_000))
     #: episodes per object of each evaluation during training
     trials: int = field(default=16, metadata=_range(1, 100_000))
     #: episodes per object of the end-of-stage comparison of best and last, and of the stage-2 report

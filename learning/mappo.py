@@ -17,17 +17,22 @@ One iteration, top to bottom:
    output space, so that renormalizing the targets cannot put the window far from the current prediction
    (where the clipped term would bind everywhere and freeze the critic).
 
-Step size (``lr_schedule``, ``kl_stop``, ``min_log_std``; :class:`PPOSettings`). With ``kl_adaptive`` the actor's
-learning rate eta follows rsl_rl's rule: before each actor step the approximate KL of the minibatch,
-KL ~ mean((rho - 1) - log rho), rho = pi / pi_old, moves it
+Step size (``lr_schedule``, ``kl_stop``, ``min_log_std``; :class:`PPOSettings`). After the epochs of an
+iteration the actor is replayed on the whole rollout, giving the KL the update actually made,
+``update_kl`` ~ mean((rho - 1) - log rho), rho = pi_new / pi_old (the minibatch ``approx_kl`` is measured before
+each step and so reads low). With ``kl_adaptive`` the actor's learning rate eta follows it, once per iteration
+(the rule of rsl_rl, which Isaac Lab uses, applied to the update's KL instead of each minibatch's):
 
-    eta <- max(eta / 1.5, min_lr)   if KL > 2 kl_target,        eta <- min(1.5 eta, max_lr)   if KL < kl_target / 2,
+    eta <- max(eta / 1.5, min_lr)   if update_kl > 2 kl_target,     eta <- min(1.5 eta, max_lr)   if update_kl < kl_target / 2.
 
-and the step is taken with the new eta, so a policy that moved too far is stopped by ever smaller steps within
-the same iteration. eta persists across iterations (it is in the checkpoint). ``kl_stop`` (independent, off at 0)
-ends an iteration's epochs once one epoch's mean KL exceeds it. The stage runner multiplies the rates by a
-factor per iteration (:meth:`MAPPOTrainer.set_lr_factors`: the linear schedule, stage 3's warm-up). After every
-actor step the log-std is clamped to at least ``min_log_std``.
+Why not per minibatch, as rsl_rl does: the first minibatch of every iteration sees KL = 0 (the policy has not
+moved yet), so that rule raises eta at least once per iteration whatever the update did; measured on the train
+scenario (MAPPO w PI from scratch, 16 iterations), it drove eta from 5e-4 to 3.9e-3 and one iteration's
+minibatch KL to 0.115, where the constant rate stayed below 0.013; continuing a trained policy it swung eta
+between 6.6e-5 and 2.2e-4 from one iteration to the next (figures for this rule: learning/experiment.py). eta persists across iterations (it is in the
+checkpoint). ``kl_stop`` (off at 0) ends an iteration's epochs once one epoch's mean minibatch KL exceeds it. The
+stage runner multiplies the rates by a factor per iteration (:meth:`MAPPOTrainer.set_lr_factors`: the linear
+schedule, stage 3's warm-up). After every actor step the log-std is clamped to at least ``min_log_std``.
 
 Input normalization: after the epochs of an iteration the actor's and the critic's running input statistics
 (:mod:`learning.input_norm`) absorb the rollout's inputs; the actor's do not with ``freeze_actor_encoder``.
@@ -214,15 +219,20 @@ class MAPPOTrainer:
             raise ValueError(f"learning-rate factors must lie in [0, 1], got {actor}, {critic}")
         self.actor_lr_factor, self.critic_lr_factor = actor, critic
 
-    def adapt_actor_lr(self, approx_kl: float) -> None:
+    def adapt_actor_lr(self, update_kl: float) -> None:
         """The KL rule of the module doc ("Step size"); no-op unless lr_schedule is "kl_adaptive"."""
         config = self.config
         if config.lr_schedule != "kl_adaptive":
             return
-        if approx_kl > 2.0 * config.kl_target:
+        if update_kl > 2.0 * config.kl_target:
             self.actor_lr = max(self.actor_lr / KL_ADAPT_FACTOR, config.min_lr)
-        elif approx_kl < 0.5 * config.kl_target:
+        elif update_kl < 0.5 * config.kl_target:
             self.actor_lr = min(self.actor_lr * KL_ADAPT_FACTOR, config.max_lr)
+
+    @torch.no_grad()
+    def update_kl(self, data: Minibatch) -> tuple[float, float]:
+        """(KL, clip fraction) between the rollout's policy and the current one over the whole rollout."""
+        return policy_update_diagnostics(self.policy_log_probs(data), data.old_log_probs, self.config.clip_eps)
 
     # ---------------------------------------------------------------------------------------------- rollout
 
@@ -324,24 +334,22 @@ class MAPPOTrainer:
             normalized = (advantages - advantages.mean()) / (advantages.std() + _ADVANTAGE_EPS)
             data = dataclasses.replace(data, advantages=normalized)
         totals = {key: 0.0 for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
-                                       "actor_grad_norm", "critic_grad_norm", "actor_lr")}
+                                       "actor_grad_norm", "critic_grad_norm")}
         updates = 0
         epochs_run = 0
         value_clip = config.clip_eps if config.use_clipped_value_loss else None
         huber_delta = config.huber_delta if config.use_huber_loss else None
         critic_lr = config.critic_lr * self.critic_lr_factor
-        for group in self.critic_optimizer.param_groups:
-            group["lr"] = critic_lr
+        actor_lr = self.actor_lr * self.actor_lr_factor
+        for optimizer, lr in ((self.actor_optimizer, actor_lr), (self.critic_optimizer, critic_lr)):
+            for group in optimizer.param_groups:
+                group["lr"] = lr
         for _ in range(config.ppo_epochs):
             epoch_kl, epoch_updates = 0.0, 0
             for batch in shuffled_minibatches(data, config.num_minibatches, self.generator):
                 log_probs = self.policy_log_probs(batch)
                 approx_kl, clip_fraction = policy_update_diagnostics(log_probs.detach(), batch.old_log_probs,
                                                                      config.clip_eps)
-                self.adapt_actor_lr(approx_kl)
-                actor_lr = self.actor_lr * self.actor_lr_factor
-                for group in self.actor_optimizer.param_groups:
-                    group["lr"] = actor_lr
                 policy_loss = clipped_surrogate_loss(log_probs, batch.old_log_probs, batch.advantages, config.clip_eps)
                 entropy = self.actor.entropy()
                 self.actor_optimizer.zero_grad()
@@ -367,16 +375,18 @@ class MAPPOTrainer:
                 totals["clip_fraction"] += clip_fraction
                 totals["actor_grad_norm"] += actor_grad_norm.item()
                 totals["critic_grad_norm"] += critic_grad_norm.item()
-                totals["actor_lr"] += actor_lr
                 updates += 1
                 epoch_kl += approx_kl
                 epoch_updates += 1
             epochs_run += 1
             if config.kl_stop > 0.0 and epoch_kl / epoch_updates > config.kl_stop:
                 break
+        update_kl, update_clip_fraction = self.update_kl(data)
+        self.adapt_actor_lr(update_kl)
         self._update_input_norms()
         stats = {key: total / updates for key, total in totals.items()}
-        stats.update(critic_lr=critic_lr, ppo_epochs_run=float(epochs_run),
+        stats.update(actor_lr=actor_lr, critic_lr=critic_lr, ppo_epochs_run=float(epochs_run),
+                     update_kl=update_kl, update_clip_fraction=update_clip_fraction,
                      log_std_mean=float(self.actor.log_std.detach().mean()))
         return stats
 

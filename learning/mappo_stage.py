@@ -142,9 +142,11 @@ def run_mappo_stage(
                 evaluate_now = evaluation.every > 0 and (trainer.iteration % evaluation.every == 0
                                                          or trainer.iteration == iterations)
                 if evaluate_now:
+                    begin = time.perf_counter()
                     summary = held_out(snapshot(), SELECTION_SEED_OFFSET, evaluation.trials,
                                        f"{stage} held-out")
-                    stats.update(held_out_success=summary["success"], held_out_final_error_m=summary["final_error_m"])
+                    stats.update(held_out_success=summary["success"], held_out_final_error_m=summary["final_error_m"],
+                                 held_out_time_s=time.perf_counter() - begin)
                     if better(summary, best):
                         best = summary
                         save_checkpoint(best_path, snapshot(held_out=summary))

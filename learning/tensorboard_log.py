@@ -2,8 +2,8 @@
 
 Every numeric entry of a stage's per-iteration statistics is written as the scalar ``<group>/<name>`` at
 global step = the stage's environment steps (``train/`` for rollout statistics: rewards, success, failure
-types; ``loss/`` for the policy and value losses and the entropy; ``ppo/`` for the approximate KL, the clip
-fraction, the learning rates, gradient norms and the log-std; ``speed/`` for env-steps/s and timings;
+types; ``loss/`` for the policy and value losses and the entropy; ``ppo/`` for the approximate KL (per minibatch and of
+the whole update), the clip fraction, the learning rates, gradient norms and the log-std; ``speed/`` for env-steps/s and timings;
 ``held_out/`` for the evaluations during training). Stage 2 writes its epochs at global step = epoch.
 
 Resuming: a writer opened with ``purge_after=S`` makes TensorBoard drop the events of steps > S written
@@ -25,18 +25,21 @@ _GROUPS = {
     "train": ("mean_reward", "tracking_reward", "success", "fail_grasp_lift", "fail_drop", "fail_transport",
               "episodes", "episode_return_mean", "snapshot_episodes", "snapshot_success"),
     "loss": ("policy_loss", "value_loss", "entropy", "train_loss", "validation_loss"),
-    "ppo": ("approx_kl", "clip_fraction", "actor_lr", "critic_lr", "actor_grad_norm", "critic_grad_norm",
+    "ppo": ("approx_kl", "clip_fraction", "update_kl", "update_clip_fraction", "actor_lr", "critic_lr", "actor_grad_norm", "critic_grad_norm",
             "log_std_mean", "ppo_epochs_run", "blend_weight"),
-    "speed": ("env_steps_per_s", "rollout_env_steps_per_s", "update_time_s", "rollout_time_s", "wall_time_s"),
+    "speed": ("env_steps_per_s", "rollout_env_steps_per_s", "update_time_s", "rollout_time_s", "wall_time_s",
+              "held_out_time_s"),
 }
 _GROUP_OF = {name: group for group, names in _GROUPS.items() for name in names}
 
 
 def tag(name: str) -> str:
     """The TensorBoard tag of a statistic (``held_out_*`` go to ``held_out/``; unknown ones to ``other/``)."""
+    if name in _GROUP_OF:
+        return f"{_GROUP_OF[name]}/{name}"
     if name.startswith("held_out_"):
         return f"held_out/{name.removeprefix('held_out_')}"
-    return f"{_GROUP_OF.get(name, 'other')}/{name}"
+    return f"other/{name}"
 
 
 class ScalarLog:

@@ -47,6 +47,8 @@ LOG_COLUMNS = (
     "entropy",
     "approx_kl",
     "clip_fraction",
+    "update_kl",
+    "update_clip_fraction",
     "actor_grad_norm",
     "critic_grad_norm",
     "rollout_env_steps_per_s",
@@ -60,6 +62,7 @@ LOG_COLUMNS = (
     "blend_weight",
     "held_out_success",
     "held_out_final_error_m",
+    "held_out_time_s",
 )
 
 

@@ -100,3 +100,15 @@ def test_configurations_built_in_code_are_checked_too():
         MAPPOConfig(kl_stop=-0.1)
     config = MAPPOConfig.from_settings(TRAIN_MAPPO, seed=7, freeze_actor_encoder=True)
     assert config.seed == 7 and config.freeze_actor_encoder and config.kl_target == TRAIN_MAPPO.kl_target
+
+
+def test_the_train_command_refuses_a_bad_override_naming_the_key(tmp_path):
+    from hybrid_transport.cli import main
+
+    path = scenarios_dir() / "experiments" / "dereco.toml"
+    with pytest.raises(SystemExit, match="experiment key 'budget.stepz'"):
+        main(["train", str(path), "--method", "dereco", "--seed", "0", "--out", str(tmp_path / "run"),
+              "--set", "budget.stepz=10"])
+    with pytest.raises(SystemExit, match="--method"):  # the file lists six methods
+        main(["train", str(path), "--seed", "0", "--out", str(tmp_path / "run")])
+    assert not (tmp_path / "run").exists()  # refused before anything was written

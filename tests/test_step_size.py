@@ -42,12 +42,12 @@ def test_the_kl_guard_lowers_the_step_size_when_kl_is_high(monkeypatch):
     trainer = _trainer(ADAPTIVE)
     _with_kl(monkeypatch, 0.5)  # 50 times the target
     stats = trainer.train_iteration()
-    steps = ADAPTIVE.ppo_epochs * ADAPTIVE.num_minibatches
-    assert trainer.actor_lr == pytest.approx(1e-3 / KL_ADAPT_FACTOR**steps)
-    # the Adam steps used the lowered rates: the first already 1e-3 / 1.5
-    assert trainer.actor_optimizer.param_groups[0]["lr"] == pytest.approx(trainer.actor_lr)
-    assert stats["actor_lr"] < 1e-3 / KL_ADAPT_FACTOR
-    for _ in range(40):
+    assert stats["actor_lr"] == 1e-3 and stats["update_kl"] == 0.5  # this update ran at the old rate ...
+    assert trainer.actor_lr == pytest.approx(1e-3 / KL_ADAPT_FACTOR)  # ... the next runs at a lower one
+    stats = trainer.train_iteration()
+    assert stats["actor_lr"] == pytest.approx(1e-3 / KL_ADAPT_FACTOR)
+    assert trainer.actor_optimizer.param_groups[0]["lr"] == pytest.approx(stats["actor_lr"])
+    for _ in range(20):
         trainer.train_iteration()
     assert trainer.actor_lr == pytest.approx(ADAPTIVE.min_lr)  # bounded below
 
@@ -56,7 +56,7 @@ def test_the_kl_guard_raises_the_step_size_when_kl_is_low_and_keeps_it_in_the_ba
     trainer = _trainer(ADAPTIVE)
     _with_kl(monkeypatch, 0.001)
     trainer.train_iteration()
-    assert trainer.actor_lr == pytest.approx(1e-3 * KL_ADAPT_FACTOR**4)
+    assert trainer.actor_lr == pytest.approx(1e-3 * KL_ADAPT_FACTOR)
     _with_kl(monkeypatch, 0.01)  # within [target / 2, 2 target]: unchanged
     before = trainer.actor_lr
     trainer.train_iteration()
@@ -66,9 +66,10 @@ def test_the_kl_guard_raises_the_step_size_when_kl_is_low_and_keeps_it_in_the_ba
 def test_the_kl_guard_acts_on_real_updates_and_is_checkpointed():
     """Without a stub: a large step size gives a large KL, which the guard answers by lowering the rate."""
     trainer = _trainer(dataclasses.replace(ADAPTIVE, actor_lr=1e-2, ppo_epochs=4))
-    stats = [trainer.train_iteration() for _ in range(3)]
-    assert max(s["approx_kl"] for s in stats) > 2 * ADAPTIVE.kl_target
-    assert trainer.actor_lr < 1e-2
+    stats = trainer.train_iteration()
+    assert stats["update_kl"] > 2 * ADAPTIVE.kl_target
+    assert stats["update_kl"] > stats["approx_kl"]  # measured after all steps, it exceeds the pre-step average
+    assert trainer.actor_lr == pytest.approx(1e-2 / KL_ADAPT_FACTOR)
     restored = _trainer(ADAPTIVE)
     restored.load_state_dict(trainer.state_dict())
     assert restored.actor_lr == trainer.actor_lr

@@ -12,4 +12,6 @@ BENCHMARKS = {
     "mpc": "hybrid_transport.benchmarks.mpc",
     "train": "hybrid_transport.benchmarks.train",
     "noise": "hybrid_transport.benchmarks.noise",
+    "step_size": "hybrid_transport.benchmarks.step_size",
+    "encoder": "hybrid_transport.benchmarks.encoder",
 }
