@@ -139,6 +139,11 @@ class Stage2Section:
 
 @dataclass(frozen=True)
 class Stage3Section:
+    # Fine-tuning starts at a fifth of the stage-1 rate and warms up. Measured by resuming stage 3 of
+    # checkpoints/dereco_seed0 (its stage1.pt and stage2.pt, shipped_dereco_seed0.toml with budget.steps =
+    # 224000: 10 iterations of 32 environments): the shipped settings (constant 5e-4, no warm-up) gave update
+    # KLs of 0.047 on the first iteration and 0.037 median, clip fraction 0.27; actor_lr 1e-4 with a 5-iteration
+    # warm-up and the KL-adaptive rate 0.006 and 0.010, clip fraction 0.07.
     #: the actor's and the critic's learning rates of the fine-tuning (the mappo table's schedule applies)
     actor_lr: float = field(default=1e-4, metadata=_range(0.0, 1.0, lo_open=True))
     critic_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))

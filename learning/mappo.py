@@ -174,6 +174,7 @@ class MAPPOTrainer:
         self.actor_lr = config.actor_lr  # adapted by the KL rule with lr_schedule "kl_adaptive"
         self.actor_lr_factor = 1.0
         self.critic_lr_factor = 1.0
+        self.adapt_lr = True
         self.generator = torch.Generator().manual_seed(config.seed)
         self.num_rows = env.num_envs * env.num_agents
         self.buffer = RolloutBuffer(config.rollout_length, self.num_rows, env.obs_dim, env.priv_dim,
@@ -213,16 +214,17 @@ class MAPPOTrainer:
         self._episode_length[:] = 0
         return output
 
-    def set_lr_factors(self, actor: float, critic: float) -> None:
-        """Scale the next iteration's learning rates (schedule and warm-up of the stage runner)."""
+    def set_lr_factors(self, actor: float, critic: float, *, adapt: bool = True) -> None:
+        """Scale the next iteration's learning rates (schedule and warm-up of the stage runner); with ``adapt``
+        False the KL rule leaves eta alone after it (during a warm-up, whose small steps say nothing about eta)."""
         if not (0.0 <= actor <= 1.0 and 0.0 <= critic <= 1.0):
             raise ValueError(f"learning-rate factors must lie in [0, 1], got {actor}, {critic}")
-        self.actor_lr_factor, self.critic_lr_factor = actor, critic
+        self.actor_lr_factor, self.critic_lr_factor, self.adapt_lr = actor, critic, adapt
 
     def adapt_actor_lr(self, update_kl: float) -> None:
         """The KL rule of the module doc ("Step size"); no-op unless lr_schedule is "kl_adaptive"."""
         config = self.config
-        if config.lr_schedule != "kl_adaptive":
+        if config.lr_schedule != "kl_adaptive" or not self.adapt_lr:
             return
         if update_kl > 2.0 * config.kl_target:
             self.actor_lr = max(self.actor_lr / KL_ADAPT_FACTOR, config.min_lr)

@@ -20,6 +20,9 @@ iteration k of K (k = 0, 1, ...)::
     schedule   s_k = 1 - (1 - final_lr_fraction) k / K   with lr_schedule "linear", else 1
     warm-up    w_k = min(1, (k + 1) / (W + 1))            W = warmup_iterations (stage 3), 1 when W = 0
     actor factor s_k w_k, critic factor s_k.
+
+During the warm-up (k < W) the KL-adaptive rule leaves the rate alone: the reduced steps make a small KL that
+would otherwise raise the base rate for when the warm-up ends.
 """
 
 from __future__ import annotations
@@ -63,6 +66,10 @@ class StepSchedule:
         s = 1.0 - (1.0 - self.final_lr_fraction) * k / iterations if self.lr_schedule == "linear" else 1.0
         w = min(1.0, (k + 1) / (self.warmup_iterations + 1))
         return s * w, s
+
+    def adapts(self, k: int) -> bool:
+        """Whether the KL rule may change the rate after iteration k (not during the warm-up)."""
+        return k >= self.warmup_iterations
 
 
 def run_mappo_stage(
@@ -131,7 +138,8 @@ def run_mappo_stage(
         with tqdm(total=iterations * steps_per_iteration, initial=trainer.env_steps, desc=description, unit="step",
                   unit_scale=True, dynamic_ncols=True, disable=not context.progress) as bar:
             while trainer.iteration < iterations:
-                trainer.set_lr_factors(*schedule.factors(trainer.iteration, iterations))
+                trainer.set_lr_factors(*schedule.factors(trainer.iteration, iterations),
+                                       adapt=schedule.adapts(trainer.iteration))
                 extra_stats = before_iteration(trainer, iterations) if before_iteration is not None else {}
                 start = time.perf_counter()
                 stats = trainer.train_iteration()

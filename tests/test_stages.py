@@ -321,3 +321,14 @@ def test_expert_starts_train_stage1_only(tmp_path):
     assert torch.allclose(stage1["actor"]["log_std"], torch.full((6,), -1.0), atol=0.01)  # 4 Adam steps: near -1
     stage2 = load_checkpoint(tmp_path / "stage2.pt")
     assert stage2["env_steps"] == 2 * scenario.episode_steps  # whole episodes from the initial state
+
+
+def test_the_same_seed_gives_the_same_numbers(tiny_scenario, tmp_path):
+    experiment = tiny_experiment(2 * STEPS_PER_ITERATION, evaluation_every=1)
+    policies = [load_checkpoint(train(tiny_scenario, experiment, tmp_path / name, method="mappo_wo_pi", seed=3,
+                                      progress=False)) for name in ("a", "b")]
+    for key, value in policies[0]["actor"].items():
+        assert torch.equal(value, policies[1]["actor"][key]), key
+    logs = [read_log(tmp_path / name / "mappo_log.csv") for name in ("a", "b")]
+    for name in ("mean_reward", "approx_kl", "update_kl", "actor_lr", "held_out_final_error_m"):
+        assert column(logs[0], name).tolist() == column(logs[1], name).tolist(), name

@@ -103,6 +103,18 @@ def test_schedule_and_warm_up_factors():
     assert stats["actor_lr"] == pytest.approx(0.25e-3) and stats["critic_lr"] == pytest.approx(0.5 * 5e-4)
     with pytest.raises(ValueError, match="factors"):
         trainer.set_lr_factors(1.5, 1.0)
+    assert [warm.adapts(k) for k in range(5)] == [False, False, False, True, True]
+
+
+def test_the_kl_rule_rests_during_a_warm_up(monkeypatch):
+    trainer = _trainer(ADAPTIVE)
+    _with_kl(monkeypatch, 0.001)
+    trainer.set_lr_factors(0.5, 1.0, adapt=False)
+    trainer.train_iteration()
+    assert trainer.actor_lr == 1e-3
+    trainer.set_lr_factors(1.0, 1.0)
+    trainer.train_iteration()
+    assert trainer.actor_lr == pytest.approx(1e-3 * KL_ADAPT_FACTOR)
 
 
 def test_log_std_floor_holds_after_every_step():
