@@ -31,7 +31,7 @@ Example (``scenarios/experiments/dereco.toml`` is a complete file)::
 
     [stage3]
     actor_lr = 1e-4
-    warmup_iterations = 10
+    warmup_iterations = 5
 
 The experiment's hash (:meth:`Experiment.digest`) is over its validated content, not its text, so comments and
 key order do not change it.
@@ -135,6 +135,8 @@ class Stage2Section:
     readout: str = field(default="privileged", metadata={"choices": STAGE2_READOUTS})
     #: the first steps of an episode (where grasps are decided), whose errors are reported apart
     early_steps: int = field(default=40, metadata=_range(1, 100_000))
+    #: rounds of relabelled student rollouts (learning/stage2.py), ``episodes`` more episodes each; 0: none
+    dagger_rounds: int = field(default=0, metadata=_range(0, 100))
 
 
 @dataclass(frozen=True)
@@ -149,7 +151,7 @@ class Stage3Section:
     critic_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
     #: iterations over which the actor's learning rate ramps up from 0 (the critic trains at its full rate
     #: from the start, so that it adapts to the new encoder before the actor moves)
-    warmup_iterations: int = field(default=10, metadata=_range(0, 100_000))
+    warmup_iterations: int = field(default=5, metadata=_range(0, 100_000))
     #: iterations over which the actor's representation is blended from the teacher's embedding to the
     #: encoder's, g = (1 - beta) g_teacher + beta g_encoder, beta rising linearly to 1; 0: a hard swap
     blend_iterations: int = field(default=0, metadata=_range(0, 100_000))

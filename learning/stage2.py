@@ -19,6 +19,12 @@ through the frozen stage-1 encoder layer, :class:`~learning.networks.PrivilegedL
 of whole episodes (``validation_fraction``; both robots of an episode stay on the same side of the split)
 gives the validation loss after every epoch; the epoch with the lowest validation loss is kept.
 
+*Relabelled rollouts of the student* (``stage2.dagger_rounds`` = R > 0, DAgger-style): the states the
+teacher visits are not those the stage-3 actor will visit once it acts on the encoder's estimate. After the
+first fit, each round rolls out the student (the stage-1 actor with the current encoder, as stage 3 starts it;
+sampled actions) for ``stage2.episodes`` more episodes, labels every step with the teacher's g_t (computed from
+the true p), adds them to the data and fits a new encoder on the union (a fresh split by whole episodes).
+
 *What the encoder is judged against*: the **trivial predictor** g_triv(o_t) = ReLU(W_e [o_t, p_mean] + b_e),
 the stage-1 encoder given the mean privileged information of the training episodes: it knows the observation
 exactly and nothing about the object, so an encoder that recovers no object information scores about as well.
@@ -74,6 +80,19 @@ class EncoderDataset:
         return EncoderDataset(self.obs[:, sequences], self.priv[:, sequences], self.targets[:, sequences],
                               self.mask[:, sequences], self.episode[sequences])
 
+    def concatenate(self, other: EncoderDataset) -> EncoderDataset:
+        """The sequences of both (``other``'s episodes renumbered after this one's), padded to the longer."""
+        length = max(self.obs.shape[0], other.obs.shape[0])
+
+        def padded(tensor: torch.Tensor) -> torch.Tensor:
+            pad = torch.zeros(length - tensor.shape[0], *tensor.shape[1:], dtype=tensor.dtype)
+            return torch.cat([tensor, pad])
+
+        parts = [torch.cat([padded(getattr(self, name)), padded(getattr(other, name))], dim=1)
+                 for name in ("obs", "priv", "targets", "mask")]
+        episode = torch.cat([self.episode, other.episode + int(self.episode.max()) + 1])
+        return EncoderDataset(*parts, episode)
+
     def first_steps(self, steps: int) -> EncoderDataset:
         """The same sequences with the mask limited to their first ``steps`` steps."""
         mask = self.mask.clone()
@@ -98,18 +117,21 @@ def _check_teacher(teacher: Actor) -> FeedForwardEncoder:
 
 
 @torch.no_grad()
-def collect_encoder_dataset(env: MultiAgentVecEnv, teacher: Actor, episodes: int, seed: int) -> EncoderDataset:
-    """Roll out the stage-1 ``teacher`` (sampled actions) until ``episodes`` episodes ended; record the data."""
+def collect_encoder_dataset(env: MultiAgentVecEnv, teacher: Actor, episodes: int, seed: int,
+                            behaviour: Actor | None = None) -> EncoderDataset:
+    """Roll out ``behaviour`` (default: the stage-1 ``teacher``; sampled actions) until ``episodes`` episodes
+    ended; record the layer inputs and the teacher's representations (module doc)."""
     teacher_encoder = _check_teacher(teacher)
+    actor = behaviour if behaviour is not None else teacher
     n, a = env.num_envs, env.num_agents
     generator = torch.Generator().manual_seed(seed)
     output = env.reset(seed=seed)
+    state, starts = actor.initial_state(n * a), torch.ones(1, n * a, dtype=torch.bool)
     step_obs: list[np.ndarray] = []
     step_priv: list[np.ndarray] = []
     step_targets: list[np.ndarray] = []
     episode_start = np.zeros(n, dtype=np.int64)
     finished: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    no_state, no_starts = teacher.initial_state(n * a), torch.zeros(1, n * a, dtype=torch.bool)
     while len(finished) < episodes:
         obs = torch.as_tensor(output.obs, dtype=torch.float32).reshape(n * a, -1)
         priv = torch.as_tensor(output.priv, dtype=torch.float32).repeat_interleave(a, dim=0)
@@ -117,10 +139,11 @@ def collect_encoder_dataset(env: MultiAgentVecEnv, teacher: Actor, episodes: int
         step_obs.append(layer_obs.reshape(n, a, -1).numpy())
         step_priv.append(layer_priv.reshape(n, a, -1).numpy())
         step_targets.append(teacher_encoder.encode(layer_obs, layer_priv).reshape(n, a, -1).numpy())
-        mean, _ = teacher(obs[None], priv[None], no_state, no_starts)
-        actions = mean[0] + torch.exp(teacher.log_std) * torch.randn(mean.shape[1:], generator=generator)
+        mean, state = actor(obs[None], priv[None], state, starts)
+        actions = mean[0] + torch.exp(actor.log_std) * torch.randn(mean.shape[1:], generator=generator)
         output = env.step(actions.clamp(-1.0, 1.0).reshape(n, a, -1).numpy())
         assert output.done is not None
+        starts = torch.as_tensor(output.done).repeat_interleave(a)[None]
         t = len(step_obs)
         for k in np.flatnonzero(output.done):
             window = slice(episode_start[k], t)

@@ -286,11 +286,24 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
     log = TrainingLog(context.run_dir / "stage2_log.csv", STAGE2_LOG_COLUMNS, key="epoch")
     log.open(resume_after=0)
     scalars = ScalarLog(context.run_dir, "stage2")
-    try:
+    def fit(round_: int) -> tuple[Encoder, dict[str, float]]:
+        offset = round_ * settings.epochs
         encoder, losses = train_adaptive_encoder(
-            dataset, teacher.encoder, settings, seed=context.seed, log=log, progress=context.progress,
-            on_epoch=lambda row: scalars.write(row, step=int(row["epoch"])))
-        scalars.write({f"held_out_{key}": value for key, value in losses.items()}, step=settings.epochs)
+            dataset, teacher.encoder, settings, seed=context.seed, progress=context.progress,
+            on_epoch=lambda row: _log_epoch(log, scalars, {**row, "epoch": row["epoch"] + offset}))
+        scalars.write({f"held_out_{key}": value for key, value in losses.items()}, step=offset + settings.epochs)
+        if settings.dagger_rounds > 0:
+            context.log(f"stage 2 round {round_}: {dataset.num_sequences // 2} episodes, validation MSE "
+                        f"{losses['validation_loss']:.5f} against the trivial predictor's {losses['trivial_loss']:.5f}")
+        return encoder, losses
+
+    try:
+        encoder, losses = fit(0)
+        for round_ in range(1, settings.dagger_rounds + 1):  # relabelled rollouts of the student (stage2.py)
+            student = stage3_actor(teacher, encoder)
+            dataset = dataset.concatenate(collect_encoder_dataset(context.env, teacher, settings.episodes,
+                                                                  seed + round_, behaviour=student))
+            encoder, losses = fit(round_)
     finally:
         scalars.close()
     context.log(
@@ -309,7 +322,7 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
         "losses": losses,
         "episodes": settings.episodes,
         "env_steps": collected_steps,
-        "seed_range": [seed, seed + 1],
+        "seed_range": [seed, seed + 1 + settings.dagger_rounds],
         "provenance": context.provenance,
     }
     state["pipeline"] = (_pipeline_report(context, stage1, teacher, encoder, state, mean_raw_priv(dataset, teacher))
@@ -317,6 +330,11 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
     state["wall_time_s"] = time.perf_counter() - start
     write_json(context.run_dir / STAGE2_REPORT, {"losses": losses, "pipeline": state["pipeline"]})
     return state
+
+
+def _log_epoch(log: TrainingLog, scalars: ScalarLog, row: dict[str, float]) -> None:
+    log.append(row)
+    scalars.write(row, step=int(row["epoch"]))
 
 
 def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor, encoder: Encoder,

@@ -332,3 +332,14 @@ def test_the_same_seed_gives_the_same_numbers(tiny_scenario, tmp_path):
     logs = [read_log(tmp_path / name / "mappo_log.csv") for name in ("a", "b")]
     for name in ("mean_reward", "approx_kl", "update_kl", "actor_lr", "held_out_final_error_m"):
         assert column(logs[0], name).tolist() == column(logs[1], name).tolist(), name
+
+
+def test_stage2_relabels_rollouts_of_the_student(tiny_scenario, tmp_path):
+    experiment = tiny_experiment(budget=BudgetSection(steps=40, stage3_fraction=0.5, num_envs=2))
+    experiment = experiment.replace(stage2=dataclasses.replace(experiment.stage2, dagger_rounds=1))
+    train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
+    stage2 = load_checkpoint(tmp_path / "stage2.pt")
+    assert stage2["env_steps"] == 2 * 4 * EPISODE_STEPS  # the teacher's 4 episodes and the student's 4
+    assert stage2["seed_range"][1] - stage2["seed_range"][0] == 2
+    assert column(read_log(tmp_path / "stage2_log.csv"), "epoch").tolist() == [1, 2, 3, 4, 5, 6]
+    assert "stage 2 round 1: 8 episodes" in (tmp_path / "run.log").read_text()
