@@ -153,3 +153,38 @@ def test_bad_configurations_raise():
     encoder = FeedForwardEncoder(OBS, PRIV)
     with pytest.raises(ValueError, match="priv is None"):
         encoder.encode(torch.zeros(2, OBS))
+
+
+def test_input_normalization_standardizes_before_every_layer():
+    torch.manual_seed(0)
+    plain = build_actor(OBS, PRIV, ACT)
+    torch.manual_seed(0)
+    normalized = build_actor(OBS, PRIV, ACT, normalize_inputs=True)
+    obs, priv = _inputs(2, 5)
+    normalized.update_input_norm(obs * 3.0 + 1.0, priv * 0.1 - 2.0)
+    z_obs, z_priv = normalized.normalize(obs, priv)
+    starts = torch.zeros(2, 5, dtype=torch.bool)
+    with torch.no_grad():
+        expected, _ = plain(z_obs, z_priv, plain.initial_state(5), starts)
+        got, _ = normalized(obs, priv, normalized.initial_state(5), starts)
+    torch.testing.assert_close(got, expected)
+    torch.testing.assert_close(normalized.encode(obs, priv), plain.encode(z_obs, z_priv))
+    assert {"obs_norm.running_mean", "priv_norm.count"} <= set(normalized.state_dict())
+    assert not any("norm" in key for key in plain.state_dict())  # old checkpoints have none and still load
+
+
+def test_privileged_readout_outputs_teacher_embeddings_of_its_estimate():
+    torch.manual_seed(0)
+    teacher = FeedForwardEncoder(OBS, PRIV, H)
+    from learning.networks import PrivilegedLSTMEncoder
+
+    encoder = PrivilegedLSTMEncoder.from_teacher(teacher)
+    assert not any(p.requires_grad for p in encoder.layer.parameters())
+    obs, _ = _inputs(4, 3)
+    starts = torch.zeros(4, 3, dtype=torch.bool)
+    starts[0] = True
+    g, state = encoder(obs, None, encoder.initial_state(3), starts)
+    with torch.no_grad():
+        p_hat, _ = encoder.history(obs, None, encoder.initial_state(3), starts)
+        torch.testing.assert_close(g, teacher.encode(obs, p_hat))
+    assert g.shape == (4, 3, H) and state.shape == (3, 2 * H)
