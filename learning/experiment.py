@@ -222,6 +222,10 @@ class Experiment:
         """sha256 of :meth:`content` in canonical JSON."""
         return hashlib.sha256(json.dumps(self.content(), sort_keys=True).encode()).hexdigest()
 
+    def runs(self) -> list[tuple[str, int]]:
+        """The (method, seed) grid of a sweep over this experiment, method-major."""
+        return [(method, seed) for method in self.methods for seed in self.seeds]
+
     def stage_steps(self) -> tuple[int, int]:
         """(stage-1 steps, stage-3 steps) of a DeReCo run; they add up to ``budget.steps``."""
         stage3 = int(round(self.budget.stage3_fraction * self.budget.steps))

@@ -1,0 +1,86 @@
+"""A run killed with SIGKILL in the middle continues from its checkpoint on the next call, then is skipped."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hybrid_transport.paths import scenarios_dir
+from learning.checkpoints import load_checkpoint
+from learning.experiment import load_experiment
+from learning.stages import run_experiment
+from learning.training_log import column, read_log
+
+ITERATIONS = 40  # of 2 environments x 10 steps: long enough to be killed in the middle
+
+RUN = """
+import sys, torch
+torch.set_num_threads(1)
+from learning.experiment import load_experiment
+from learning.stages import run_experiment
+run_experiment(load_experiment(sys.argv[1]), "mappo_wo_pi", 0, sys.argv[2])
+"""
+
+
+def _files(tmp_path: Path) -> Path:
+    scenario = (scenarios_dir() / "train.toml").read_text()
+    for old, new in (("episode_seconds = 12.0", "episode_seconds = 1.0"), ("num_envs = 32", "num_envs = 2")):
+        assert old in scenario, f"train.toml no longer has '{old}': update this test"
+        scenario = scenario.replace(old, new)
+    (tmp_path / "scenario.toml").write_text(scenario)
+    experiment = tmp_path / "experiment.toml"
+    experiment.write_text(f"""
+name = "kill"
+scenario = "{tmp_path / 'scenario.toml'}"
+methods = ["mappo_wo_pi"]
+seeds = [0]
+[budget]
+steps = {ITERATIONS * 20}
+checkpoint_every = 1
+[mappo]
+rollout_length = 10
+ppo_epochs = 1
+num_minibatches = 1
+[expert_starts]
+fraction = 0.0
+[evaluation]
+every = 0
+""")
+    return experiment
+
+
+def test_sigkill_in_the_middle_then_resume_then_skip(tmp_path):
+    experiment_file = _files(tmp_path)
+    out = tmp_path / "runs"
+    log = out / "mappo_wo_pi_seed0" / "mappo_log.csv"
+    process = subprocess.Popen([sys.executable, "-c", RUN, str(experiment_file), str(out)], cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and process.poll() is None:
+            if log.is_file() and len(read_log(log)) >= 3:
+                break
+            time.sleep(0.05)
+        if process.poll() is not None:
+            pytest.fail(f"the run ended (status {process.returncode}) before it could be killed")
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait()
+    finally:
+        if process.poll() is None:
+            process.kill()
+    killed_at = len(read_log(log))
+    assert 3 <= killed_at < ITERATIONS
+    assert not (out / "mappo_wo_pi_seed0" / "policy.pt").exists()
+    resumed_from = load_checkpoint(out / "mappo_wo_pi_seed0" / "latest.pt")["iteration"]
+    assert resumed_from >= 2
+
+    experiment = load_experiment(experiment_file)
+    outcome = run_experiment(experiment, "mappo_wo_pi", 0, out)
+    assert outcome.status == "trained"
+    assert column(read_log(log), "iteration").tolist() == list(range(1, ITERATIONS + 1))  # each iteration once
+    assert load_checkpoint(outcome.policy)["iteration"] == ITERATIONS
+    assert run_experiment(experiment, "mappo_wo_pi", 0, out).status == "skipped"
+    assert experiment.runs() == [("mappo_wo_pi", 0)]
