@@ -89,6 +89,8 @@ def run_mappo_stage(
 ) -> dict[str, Any]:
     """Train (or resume) the stage (module doc); return the kept iterate's policy checkpoint with trainer state.
 
+    The returned state's ``env_steps`` are the kept iterate's; ``stage_env_steps`` those the whole stage spent.
+
     ``seed_offset`` is the stage's first episode seed within the run (:mod:`learning.seeds`);
     ``deployable`` maps the trained actor to the one that is shipped and evaluated (stage 3 with a blend: the
     actor with the encoder alone); ``before_iteration(trainer, iterations)`` may set per-iteration state and
@@ -168,7 +170,7 @@ def run_mappo_stage(
                     save_checkpoint(latest, snapshot())
     finally:
         scalars.close()
-    last = snapshot()
+    last = snapshot(stage_env_steps=trainer.env_steps)
     if evaluation.every == 0 or best is None:
         return last
     return _select(context, stage, last, load_checkpoint(best_path),
@@ -190,6 +192,7 @@ def _select(context: RunContext, stage: str, last: dict[str, Any], best: dict[st
         "best": {"iteration": int(best["iteration"]), "selection": best["held_out"], "final": best_final},
     }
     write_json(context.run_dir / selection_name(stage), record)
+    state = {**state, "stage_env_steps": last["stage_env_steps"]}
     context.log(f"{context.method} {stage}: kept the {kept} iterate (iteration {state['iteration']}): held-out "
                 f"success {best_final['success']:.3f} (best, iteration {best['iteration']}) against "
                 f"{last_final['success']:.3f} (last, iteration {last['iteration']}) over "

@@ -239,7 +239,7 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
 
     stage3_context = dataclasses.replace(
         context,
-        steps_before=int(stage1["env_steps"]) + int(stage2["env_steps"]),
+        steps_before=int(stage1.get("stage_env_steps", stage1["env_steps"])) + int(stage2["env_steps"]),
         seed_ranges_before=(*map(tuple, stage1["training_seed_ranges"]), tuple(stage2["seed_range"])),
     )
     settings = dataclasses.replace(experiment.mappo, actor_lr=stage3.actor_lr, critic_lr=stage3.critic_lr)

@@ -119,7 +119,9 @@ def test_three_stages_run_end_to_end(dereco_run):
     assert policy["actor_spec"]["privileged_readout"] and policy["actor_spec"]["normalize_inputs"]
     assert "trainer" not in policy  # the shipped policy is lean
     assert stage2["env_steps"] == 4 * EPISODE_STEPS  # 4 complete episodes of 20 steps were collected
-    assert policy["total_env_steps"] == 160 + 4 * EPISODE_STEPS + 40
+    # stage 1 spent 160 steps whichever iterate was kept; the kept stage-3 iterate is at 20 or 40
+    assert stage1["stage_env_steps"] == 160
+    assert policy["total_env_steps"] == 160 + 4 * EPISODE_STEPS + policy["env_steps"]
     assert policy["provenance"]["scenario"]["path"] == "scenarios/train.toml"
     assert policy["provenance"]["experiment"]["path"] == "scenarios/experiments/dereco.toml"
 
