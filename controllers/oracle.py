@@ -19,27 +19,44 @@ The blind controllers stay blind: this is the reference that says what knowing t
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from controllers.base import RobotController
-from controllers.scripted import ScriptedController, ScriptedRobot
+from controllers.scripted import ScriptedController, ScriptedOptions, ScriptedRobot
 from controllers.transport_plan import PlanParameters
 from hybrid_transport.env_api import ObjectKnowledge
 from hybrid_transport.grasp_feasibility import GRAVITY, HSR_MAX_GRIP_FORCE, pad_contacts, required_grip_force, weight_shares
+from hybrid_transport.kinematics import RobotModel
+from hybrid_transport.scenario_schema import bounded
+
+
+@dataclass(frozen=True)
+class OracleOptions(ScriptedOptions):
+    """Options of the ``oracle`` controller: the scripted ones and how it uses what it knows of the object."""
+
+    #: the grip force is this many times the force the grasp needs
+    grip_safety: float = field(default=2.5, metadata=bounded(1.0, math.inf))
+    #: least gripper command (share of the HSR's full force)
+    min_grip: float = field(default=0.6, metadata=bounded(0.0, 1.0))
+    #: lift gently where the full force is less than this many times the need
+    gentle_margin: float = field(default=1.5, metadata=bounded(1.0, math.inf))
+    #: m/s: the gentle lift and carry speed
+    gentle_speed: float = field(default=0.07, metadata=bounded(0.0, math.inf, lo_open=True))
 
 
 class OracleRobot(ScriptedRobot):
     """One robot of :class:`OracleController`: a scripted robot whose plan is set per episode."""
 
-    def __init__(self, agent: int, *args, grip_safety: float, min_grip: float, gentle_margin: float,
-                 gentle_speed: float, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, agent: int, robot: RobotModel, dt: float, plan: PlanParameters, options: OracleOptions) -> None:
+        super().__init__(robot, dt, plan, options)
         self.agent = agent
         self.base_plan = self.plan.params
-        self.grip_safety, self.min_grip = grip_safety, min_grip
-        self.gentle_margin, self.gentle_speed = gentle_margin, gentle_speed
+        self.grip_safety, self.min_grip = options.grip_safety, options.min_grip
+        self.gentle_margin, self.gentle_speed = options.gentle_margin, options.gentle_speed
 
     def plan_for(self, knowledge: ObjectKnowledge) -> PlanParameters:
         """This robot's plan for the object in ``knowledge`` (module docstring)."""
@@ -66,22 +83,22 @@ class OracleController(ScriptedController):
 
     name = "oracle"
     uses_object_knowledge = True
+    Options = OracleOptions
 
-    def __init__(self, dt: float, plan: PlanParameters | None = None, *, grip_safety: float = 2.5,
-                 min_grip: float = 0.6, gentle_margin: float = 1.5, gentle_speed: float = 0.07,
-                 **robot_options) -> None:
-        super().__init__(dt, plan, **robot_options)
-        if not grip_safety >= 1.0:
-            raise ValueError(f"grip_safety must be >= 1, got {grip_safety}")
-        if not 0.0 <= min_grip <= 1.0:
-            raise ValueError(f"min_grip must be in [0, 1], got {min_grip}")
-        if not gentle_margin >= 1.0 or not gentle_speed > 0.0:
-            raise ValueError(f"gentle_margin must be >= 1 and gentle_speed > 0, got {gentle_margin}, {gentle_speed}")
-        self.oracle_options = dict(grip_safety=grip_safety, min_grip=min_grip, gentle_margin=gentle_margin,
-                                   gentle_speed=gentle_speed)
+    def __init__(self, dt: float, plan: PlanParameters | None = None, **options) -> None:
+        super().__init__(dt, plan, **options)
+        o = self.options
+        if not o.grip_safety >= 1.0:
+            raise ValueError(f"grip_safety must be >= 1, got {o.grip_safety}")
+        if not 0.0 <= o.min_grip <= 1.0:
+            raise ValueError(f"min_grip must be in [0, 1], got {o.min_grip}")
+        if not o.gentle_margin >= 1.0 or not o.gentle_speed > 0.0:
+            raise ValueError(
+                f"gentle_margin must be >= 1 and gentle_speed > 0, got {o.gentle_margin}, {o.gentle_speed}"
+            )
 
     def make_robot_controller(self, agent: int) -> RobotController:
-        return OracleRobot(agent, self.robot_model, self.dt, self.plan, **self.oracle_options, **self.robot_options)
+        return OracleRobot(agent, self.robot_model, self.dt, self.plan, self.options)
 
     def inform(self, knowledge: Sequence[ObjectKnowledge], mask: np.ndarray | None = None) -> None:
         """Tell every robot of the environments in ``mask`` (default: all) its episode's object."""

@@ -16,8 +16,9 @@ Phases (per robot, no communication):
 
 The grasp point is the robot's own end of the object: ``grasp_offset`` in the object frame turned
 to face the robot (see :mod:`hybrid_transport.observations`). A blind controller (``scripted``,
-``mpc``) knows nothing of the object and uses one offset for every object, 0.17 m from the centre
-along the long axis: the best single choice for the seen objects, since the 0.40 m cylinder ends
+``mpc``) knows nothing of the object and uses one offset for every object, 0.16 m from the centre
+along the long axis: the best single choice for the seen objects (its pads end 2.5 cm inside the
+cylinder's end, room for tracking error), since the 0.40 m cylinder ends
 at 0.20 m while the board can only be held by its handles, 0.31 to 0.39 m out, so no one offset
 fits all three. The object-aware ``oracle`` (:mod:`controllers.oracle`) gets each episode's grasp
 points, mass and friction.
@@ -25,15 +26,24 @@ points, mass and friction.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from controllers.base import DecentralizedController, RobotController
 from controllers.local_view import LocalView
+from hybrid_transport.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import RobotModel
 
+if TYPE_CHECKING:
+    from hybrid_transport.scenario import Scenario
+
 PHASES = ("approach", "descend", "close", "carry", "hold")
+#: arm_flex angle both tracking layers pull towards (arm near horizontal: good reach and lift range, and the
+#: base stays clear of the table)
+WORKING_ARM_FLEX = -1.4
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,7 @@ class PlanStep:
 
 @dataclass(frozen=True)
 class PlanParameters:
-    grasp_offset: tuple[float, float, float] = (-0.17, 0.0, 0.008)
+    grasp_offset: tuple[float, float, float] = (-0.16, 0.0, 0.008)
     approach_height: float = 0.10
     approach_tolerance: float = 0.015
     descend_tolerance: float = 0.006
@@ -76,7 +86,6 @@ class GraspAndCarryPlan:
         self.phase = "approach"
         self._timer = 0.0
         self._lift_start_z = 0.0
-        self._grasp_target = np.zeros(3)
 
     def _enter(self, phase: str) -> None:
         self.phase = phase
@@ -98,7 +107,6 @@ class GraspAndCarryPlan:
         if self.phase == "descend":
             if np.linalg.norm(ee - grasp) < p.descend_tolerance or self._timer > p.descend_timeout:
                 self._enter("close")
-                self._grasp_target = grasp
             else:
                 return PlanStep(grasp, p.open_grip, feedforward=False)
         if self.phase == "close":
@@ -106,8 +114,9 @@ class GraspAndCarryPlan:
                 self._enter("carry")
                 self._lift_start_z = view.object_pos[2]
             else:
-                # Hold the grasp point while squeezing: moving now would drag the object out of the fingers.
-                return PlanStep(self._grasp_target.copy(), p.grip, feedforward=False)
+                # Hold the grasp point, as observed on the object, while squeezing: following the hand's own
+                # drift would let the pads ride up a narrowing profile and off it.
+                return PlanStep(grasp, p.grip, feedforward=False)
         goal = view.goal_vector
         if self.phase == "carry" and np.linalg.norm(goal) < p.hold_tolerance:
             self._enter("hold")
@@ -133,21 +142,48 @@ class PlanFollowingController(DecentralizedController):
     Holds the control period, the plan's parameters and the one Pinocchio model the robots share.
     """
 
+    uses_previous_command = True
+
     def __init__(self, dt: float, plan: PlanParameters | None = None) -> None:
         super().__init__()
         self.dt = dt
         self.plan = plan if plan is not None else PlanParameters()
         self.robot_model = RobotModel()
 
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, options: Any) -> PlanFollowingController:
+        """The controller at the scenario's control period with validated ``options`` (the class's ``Options``)."""
+        return cls(scenario.sim.control_period, **dataclasses.asdict(options))
+
 
 class PlanFollowingRobot(RobotController):
-    """Base of one robot's model-based controller: its plan, its failure count, reset at episode start."""
+    """Base of one robot's model-based controller: its plan, its failure count, reset at episode start.
 
-    def __init__(self, robot: RobotModel, plan: PlanParameters, dt: float) -> None:
+    ``rate_limit_from_applied``: rate-limit from the command the environment applied (when it is
+    handed over) rather than from the own previous action. Right where the controller's own QP
+    models the limits the safety filter enforces (then the two differ by float32 rounding
+    only). A controller that leaves the joint limits to the filter keeps its own previous
+    action: fed the filter's clipped command, its unconstrained QP re-plans around a saturation
+    it does not model; in ``scenarios/safety_filter_demo.toml`` both robots then back away from
+    each other once lift and wrist saturate and drop the object (scripted and MPC 0 of 16 with
+    the applied command, see the issue-10 notes in the README).
+    """
+
+    def __init__(self, robot: RobotModel, plan: PlanParameters, dt: float, rate_limit_from_applied: bool = True) -> None:
         self.robot = robot
+        self.rate_limit_from_applied = rate_limit_from_applied
         self.dt = dt
         self.plan = GraspAndCarryPlan(plan, dt)
         self.failures = 0  # tracking-layer solves that did not succeed (a zero command was sent)
 
     def reset(self) -> None:
         self.plan.reset()
+        self.previous_command = None
+
+    def command_before(self, view: LocalView) -> np.ndarray:
+        """The previous command ``(5,)`` to rate-limit from: the one the environment applied when it
+        was handed over (float64, what the safety filter measures acceleration from), else the
+        previous action read back from the observation (float32)."""
+        if self.previous_command is not None and self.rate_limit_from_applied:
+            return self.previous_command
+        return view.prev_action[:5] * VELOCITY_SCALE

@@ -3,12 +3,20 @@
 ``TransportEnv`` runs N episodes in lock step (N from the scenario). One control step:
 
 1. actions (N, 2, 6) in [-1, 1]; a row with a non-finite entry is refused for that environment
-   only: its robots get a safe stop (zero velocity, gripper command held), counted in
-   ``info["invalid_actions"]``; the other environments are untouched;
+   only: its robots get a safe stop (the safety filter's braking command, within the acceleration
+   limit; gripper command held), counted in ``info["invalid_actions"]``; the other environments
+   are untouched;
 2. the base/arm part is scaled to velocity references (base 0.22 m/s, arm_lift 0.2 m/s, arm_flex
    1.2 rad/s, wrist_flex 1.5 rad/s), goes through the command filters (when the scenario enables
-   them) and then the safety-filter QP, which returns the joint velocities for the actuators;
-   the gripper torque bypasses both;
+   them) and then the safety-filter QP (all robots of all environments in one batched call),
+   which returns the joint velocities for the actuators; the gripper torque bypasses both. The
+   table half-space keeps the finger pads and the palm ``safety_filter.table_clearance`` above
+   each episode's table top. ``info`` carries the command applied (``applied_command``, float64,
+   (N, 2, 5)), the previous command the filter will use at the next step (``previous_command``:
+   the applied one, or the new episode's where an episode was reset), the filter's per-robot
+   rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`)
+   and, at episode ends, the per-episode count of each fallback rung (``episode_filter_rungs``,
+   (N, 4): softened, acceleration relaxed, braked, invalid input);
 3. physics for ``control_period / timestep`` substeps through ``mujoco.rollout`` (C++ threads,
    one ``MjModel`` per environment so that every episode has its own shape, mass, friction and
    table height, see :mod:`hybrid_transport.scene`);
@@ -46,7 +54,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
-from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, EnvOutput, ObjectKnowledge
+from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.observations import (
@@ -58,7 +66,7 @@ from hybrid_transport.observations import (
     yaw_quat,
     yaw_rotate_into,
 )
-from hybrid_transport.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, grasping
+from hybrid_transport.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, squeezing
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scene import (
     EE_SITE,
@@ -74,6 +82,10 @@ ACT_DIM = 6
 NUM_AGENTS = 2
 #: velocity reference scale of the five base/arm action components
 VELOCITY_SCALE = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
+#: the fallback rungs an episode counts (invalid input: INVALID_REFERENCE and INVALID_STATE together)
+FALLBACK_RUNGS = np.array(
+    [FilterStatus.SOFTENED, FilterStatus.ACCELERATION_RELAXED, FilterStatus.BRAKED, FilterStatus.INVALID_REFERENCE]
+)
 MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -151,7 +163,8 @@ class TransportEnv:
         self.safety = SafetyFilter(
             self.robot_model, enabled=enabled, dt=self.control_period, config=scenario.safety_filter_config()
         )
-        self._ee_clearance = scenario.safety_filter.ee_above_table
+        clearance = scenario.safety_filter.table_clearance
+        self._table_clearance = clearance if clearance >= 0.0 else None
         self._prev_command = np.zeros((self.num_envs * NUM_AGENTS, 5))
         self.command_filters = (
             CommandFilterChain.from_config(scenario.command_filters.chain, dt=self.control_period)
@@ -176,6 +189,13 @@ class TransportEnv:
         self._ee_pos_adr = np.stack([robot.ee_pose_sensor_adr[0] + np.arange(3) for robot in self.scene.robots])
         self._ee_quat_adr = np.stack([robot.ee_pose_sensor_adr[1] + np.arange(4) for robot in self.scene.robots])
         self._velocity_actuators = np.stack([robot.velocity_actuators for robot in self.scene.robots])
+        # The arm servos' position targets (intvelocity activations) in the state vector: the
+        # safety filter's joint position limits act on them (they integrate the command exactly).
+        # Keep-out (when configured): each robot keeps its base away from its partner's, the point
+        # given in its own origin frame (robot 1's is turned by pi).
+        self._world_from_robot = [robot.world_from_robot() for robot in self.scene.robots]
+        act_offset = 1 + model.nq + model.nv
+        self._arm_target_adr = act_offset + model.actuator_actadr[self._velocity_actuators[:, 3:6]]  # (2, 3)
         self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
         self._obj_adr = self.scene.object_qpos_adr
 
@@ -193,6 +213,7 @@ class TransportEnv:
         self._episode_return = np.zeros((n, 2))
         self._episode_interventions = np.zeros(n, dtype=np.int64)
         self._episode_limit_violations = np.zeros(n, dtype=np.int64)
+        self._episode_rungs = np.zeros((n, len(FALLBACK_RUNGS)), dtype=np.int64)
         self._obs_noise_rng = np.random.default_rng(0)
         self._seeded = False
         self._start_states: tuple[EpisodeSnapshot, ...] = ()
@@ -228,15 +249,21 @@ class TransportEnv:
         reference = actions[..., :5] * VELOCITY_SCALE
         if self.command_filters is not None:
             reference = self.command_filters(reference, fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)))
+        reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
         q = self._robot_q()  # (N, 2, 8)
         offsets = None
-        if self._ee_clearance is not None:
-            offsets = np.repeat(self._table_height + self._ee_clearance, NUM_AGENTS)
+        if self._table_clearance is not None:
+            offsets = np.repeat(self._table_height + self._table_clearance, NUM_AGENTS)
         result = self.safety.filter_batch(
-            q.reshape(-1, 8), reference.reshape(-1, 5), self._prev_command, half_space_offsets=offsets
+            q.reshape(-1, 8),
+            reference.reshape(-1, 5),
+            self._prev_command,
+            half_space_offsets=offsets,
+            position_targets=self._state[:, self._arm_target_adr].reshape(-1, 3),
+            keep_out_points=None if self.safety.keep_out is None else self.partner_bases(q).reshape(-1, 3),
         )
         command = result.u.reshape(self.num_envs, NUM_AGENTS, 5)
-        command[~valid] = 0.0
+        filter_status = result.status.reshape(self.num_envs, NUM_AGENTS)
         self._prev_command = command.reshape(-1, 5).copy()
         self._write_controls(q, command, actions[..., 5])
 
@@ -262,13 +289,15 @@ class TransportEnv:
 
         self._prev_action = actions
         kin = self._kinematics()
-        self._outcomes.update(kin["height_above_rest"], kin["grasp"].all(axis=1))
+        self._outcomes.update(kin["height_above_rest"], kin["squeeze"].all(axis=1))
         obs = self._observe(kin)
         reward, terms = self._reward(kin)
         self._steps += 1
         self._episode_return += reward
         interventions = result.intervened.reshape(self.num_envs, NUM_AGENTS)
         self._episode_interventions += interventions.sum(axis=1)
+        rungs = np.minimum(filter_status, FilterStatus.INVALID_REFERENCE)[..., None] == FALLBACK_RUNGS
+        self._episode_rungs += rungs.sum(axis=1)
         limit_violations = self._limit_violations(self._robot_q())
         self._episode_limit_violations += limit_violations
 
@@ -278,9 +307,9 @@ class TransportEnv:
         info: dict[str, np.ndarray] = {
             "invalid_actions": ~valid,
             "interventions": interventions,
-            "solver_failures": np.isin(result.status, (FilterStatus.INFEASIBLE, FilterStatus.SOLVER_FAILED)).reshape(
-                self.num_envs, NUM_AGENTS
-            ),
+            "filter_status": filter_status,
+            "applied_command": command.copy(),
+            "episode_filter_rungs": np.where(done[:, None], self._episode_rungs, 0),
             "limit_violations": limit_violations,
             "diverged": diverged,
             "goal_distance": kin["goal_distance"],
@@ -297,10 +326,12 @@ class TransportEnv:
         if done.any():
             info[FINAL_CRITIC_OBS_KEY] = critic_obs.copy()
             info["final_obs"] = obs.copy()
+            info[FINAL_STATE_KEY] = self._state.copy()
             self._reset_envs(done)
             fresh = self._observe(self._kinematics())
             obs[done] = fresh[done]
             critic_obs = self._critic_obs(obs)
+        info["previous_command"] = self._prev_command.reshape(self.num_envs, NUM_AGENTS, 5).copy()
         return EnvOutput(
             obs=obs,
             priv=self._priv.copy(),
@@ -400,6 +431,7 @@ class TransportEnv:
         self._episode_return[mask] = 0.0
         self._episode_interventions[mask] = 0
         self._episode_limit_violations[mask] = 0
+        self._episode_rungs[mask] = 0
         self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
         if self.command_filters is not None and self.command_filters.command_shape is not None:
             self.command_filters.reset(mask=mask)
@@ -425,6 +457,19 @@ class TransportEnv:
         """(N, 2, 8) joint configurations of both robots in ``state`` (default: the current state)."""
         qpos = (self._state if state is None else state)[:, self._qpos_offset :]
         return qpos[:, self._robot_qpos_adr]
+
+    def partner_bases(self, q: np.ndarray) -> np.ndarray:
+        """(N, 2, 3): for robot r, the partner's base origin in robot r's own origin frame (the frame
+        its configuration and the safety filter's keep-out point live in), from configurations (N, 2, 8)."""
+        world = np.empty((self.num_envs, NUM_AGENTS, 3))
+        for r, (rotation, origin) in enumerate(self._world_from_robot):
+            local = np.zeros((self.num_envs, 3))
+            local[:, :2] = q[:, r, :2]
+            world[:, r] = local @ rotation.T + origin
+        out = np.empty_like(world)
+        for r, (rotation, origin) in enumerate(self._world_from_robot):
+            out[:, r] = (world[:, 1 - r] - origin) @ rotation
+        return out
 
     def _write_controls(self, q: np.ndarray, command: np.ndarray, gripper: np.ndarray) -> None:
         """Base-frame (vx, vy) -> the base's slide joints (robot origin frame), arm rates as they are."""
@@ -471,7 +516,8 @@ class TransportEnv:
         grasp_world = obj_pos[:, None, :] + np.einsum("nij,nkj->nki", obj_rot, self._grasp_local)
         force = self._fingertip_forces(self._sensors)  # (N, 2, 6)
         reach = np.linalg.norm(ee_pos - grasp_world, axis=-1)
-        grasp = grasping(force.reshape(n, 2, 2, 3), reach, self.reward_params)
+        squeeze = squeezing(force.reshape(n, 2, 2, 3), self.reward_params)
+        grasp = squeeze & (reach < self.reward_params.grasp_radius)
         goal_distance = np.linalg.norm(obj_pos - self.goal, axis=1)
         return {
             "q": q,
@@ -483,6 +529,7 @@ class TransportEnv:
             "force": force,
             "reach": reach,
             "grasp": grasp,
+            "squeeze": squeeze,
             "goal_distance": goal_distance,
             "height_above_rest": obj_pos[:, 2] - self._rest_height,
         }

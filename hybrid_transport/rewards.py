@@ -36,10 +36,12 @@ paper's weights by default.
 
 Episode outcomes (:class:`OutcomeTracker`, decided from the episode's history):
 
-* *lifted*: the object stood more than ``lift_height`` above its rest height under a team grasp for
-  ``lift_steps`` consecutive control steps (tipping one end up with one robot is no lift);
-* *dropped*: after the lift, the team grasp was lost for ``drop_steps`` consecutive steps, whenever that
-  happens (a release at the goal, a fall, a slip in the last step: all the same);
+* *lifted*: the object stood more than ``lift_height`` above its rest height while both robots squeezed it
+  (:func:`squeezing`, wherever they hold it: the outcome records what happened physically, the reward's
+  grasp asks for the grasp point) for ``lift_steps`` consecutive control steps (tipping one end up with one
+  robot is no lift);
+* *dropped*: after the lift, the two robots' squeeze was lost for ``drop_steps`` consecutive steps, whenever
+  that happens (a release at the goal, a fall, a slip in the last step: all the same);
 * success: ``d_goal < success_radius`` at the end of the episode;
 * ``grasp_lift`` failure: never lifted; ``drop`` failure: lifted, then dropped; ``transport`` failure:
   lifted, not dropped, but farther than ``success_radius`` from the goal.
@@ -93,14 +95,18 @@ def squeeze_force(fingertip_force: np.ndarray) -> np.ndarray:
     return np.minimum(fingertip_force[..., 0, SQUEEZE_AXIS], -fingertip_force[..., 1, SQUEEZE_AXIS])
 
 
-def grasping(fingertip_force: np.ndarray, reach_distance: np.ndarray, params: RewardParameters) -> np.ndarray:
-    """(N, 2) bool: robot grasps if its pads squeeze with more than ``contact_force`` (:func:`squeeze_force`),
-    the squeeze is at least ``squeeze_share`` of each pad's force, and its end-effector is within
-    ``grasp_radius`` of its grasp point."""
+def squeezing(fingertip_force: np.ndarray, params: RewardParameters) -> np.ndarray:
+    """(N, 2) bool: robot's pads squeeze something, wherever it holds it: more than ``contact_force``
+    (:func:`squeeze_force`), and the squeeze at least ``squeeze_share`` of each pad's force."""
     squeeze = squeeze_force(fingertip_force)
     largest_pad_force = np.linalg.norm(fingertip_force, axis=-1).max(axis=-1)
-    return ((squeeze > params.contact_force) & (squeeze >= params.squeeze_share * largest_pad_force)
-            & (reach_distance < params.grasp_radius))
+    return (squeeze > params.contact_force) & (squeeze >= params.squeeze_share * largest_pad_force)
+
+
+def grasping(fingertip_force: np.ndarray, reach_distance: np.ndarray, params: RewardParameters) -> np.ndarray:
+    """(N, 2) bool: robot :func:`squeezing` with its end-effector within ``grasp_radius`` of its grasp point
+    (the reward's grasp)."""
+    return squeezing(fingertip_force, params) & (reach_distance < params.grasp_radius)
 
 
 def compute_rewards(
@@ -145,11 +151,11 @@ class OutcomeTracker:
         for history in (self.lifted, self.dropped, self._carried_steps, self._released_steps):
             history[mask] = 0
 
-    def update(self, height_above_rest: np.ndarray, team_grasp: np.ndarray) -> None:
-        """One control step: the object's height above its rest height (N,) and whether both robots grasp (N,)."""
-        carried = team_grasp & (height_above_rest > self.params.lift_height)
+    def update(self, height_above_rest: np.ndarray, team_hold: np.ndarray) -> None:
+        """One control step: the object's height above its rest height (N,) and whether both robots squeeze (N,)."""
+        carried = team_hold & (height_above_rest > self.params.lift_height)
         self._carried_steps = np.where(carried, self._carried_steps + 1, 0)
-        self._released_steps = np.where(team_grasp, 0, self._released_steps + 1)
+        self._released_steps = np.where(team_hold, 0, self._released_steps + 1)
         self.dropped |= self.lifted & (self._released_steps >= self.params.drop_steps)
         self.lifted |= self._carried_steps >= self.params.lift_steps
 

@@ -4,11 +4,11 @@
 run of an experiment file (:mod:`learning.experiment`) in a run folder (default
 ``runs/<experiment>/<method>_seed<K>``; layout in :mod:`learning.checkpoints`, stages in :mod:`learning.stages`).
 Rerunning the same command after a kill continues from the last checkpoint; for DeReCo, from the last finished
-stage. The evaluation results name the checkpoint relative to the repository and carry its provenance and
-the evaluation's own (:mod:`learning.provenance`). ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
+stage. A bad experiment file or override is refused before anything runs, naming the key. ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
 success over the scenario's trials, failure types, on evaluation seeds that the command checks are disjoint
 from the checkpoint's training seeds. ``plot-training RUN...`` draws learning curves (and, given evaluation
-JSON files, the success table and the failure-type bars).
+JSON files, the success table and the failure-type bars). The evaluation results name the checkpoint relative
+to the repository and carry its provenance and the evaluation's own (:mod:`learning.provenance`).
 """
 
 from __future__ import annotations
@@ -17,9 +17,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-from hybrid_transport.scenario import Scenario, ScenarioError, load_scenario
+from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
+from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
+from hybrid_transport.scenario import Scenario, load_scenario
+from hybrid_transport.scenario_schema import InputError
 from learning.methods import METHODS
 
 #: torch intra-op threads of the train command. The environment's physics already runs on 2 MuJoCo threads and
@@ -64,17 +67,15 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _scenario(path: str) -> Scenario:
-    try:
-        return load_scenario(path)
-    except ScenarioError as error:
-        raise SystemExit(f"error: {error}") from error
+    """The scenario file, checked (a bad one raises InputError: one line and exit status 2)."""
+    return load_scenario(path)
 
 
 def _only(values: tuple, given: Any, option: str) -> Any:
     if given is not None:
         return given
     if len(values) != 1:
-        raise SystemExit(f"error: the experiment lists {list(values)}: choose one with {option}")
+        raise InputError(f"option '{option}': the experiment lists {list(values)}, choose one")
     return values[0]
 
 
@@ -82,17 +83,21 @@ def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     from learning.experiment import load_experiment
+    from learning.seeds import MAX_RUN_SEED
     from learning.stages import train
 
     torch.set_num_threads(TRAIN_TORCH_THREADS)
-    try:
-        experiment = load_experiment(args.experiment, args.overrides)
-        scenario = experiment.load_scenario()
-    except ScenarioError as error:
-        raise SystemExit(f"error: {error}") from error
+    experiment = load_experiment(args.experiment, args.overrides)  # ExperimentError is an InputError
+    scenario = experiment.load_scenario()
     method = _only(experiment.methods, args.method, "--method")
     seed = _only(experiment.seeds, args.seed, "--seed")
-    out = Path(args.out or f"runs/{experiment.name}/{method}_seed{seed}")
+    if not 0 <= seed <= MAX_RUN_SEED:
+        raise InputError(f"option '--seed' = {seed}: allowed [0, {MAX_RUN_SEED}]")
+    if experiment.budget.num_envs > max_envs():
+        raise InputError(f"experiment key 'budget.num_envs' = {experiment.budget.num_envs} is more than this "
+                         f"machine steps at a useful rate: allowed [0, {max_envs()}] ({ENVS_PER_CPU} per CPU, "
+                         f"{cpu_count()} CPUs)")
+    out = resolve_output_dir(args.out or f"runs/{experiment.name}/{method}_seed{seed}", "option '--out'")
     try:
         policy = train(scenario, experiment, out, method=method, seed=seed, progress=not args.no_progress)
     except ValueError as error:
@@ -107,13 +112,21 @@ def seed_overlap(scenario: Scenario, seed_ranges: Sequence[Sequence[int]]) -> li
     return [s for s in seeds if any(low <= s < high for low, high in seed_ranges)]
 
 
-def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
-                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None) -> dict:
-    """Evaluate a policy checkpoint on ``scenario``: ``{"scenario", "controllers": {name: results}}``."""
-    from hybrid_transport.evaluation import evaluate
+class CheckedPolicy(NamedTuple):
+    """A policy checkpoint loaded and checked against a scenario (see :func:`check_policy`)."""
+
+    path: Path
+    state: dict[str, Any]
+    label: str
+    seed: int
+
+
+def check_policy(checkpoint: str | Path, scenario: Scenario, *, name: str | None = None,
+                 seed: int = 0) -> CheckedPolicy:
+    """Load ``checkpoint`` and check it against ``scenario`` (evaluation seeds unused in training, the same
+    one-hot shapes); ValueError saying what is wrong, before anything runs."""
     from learning.checkpoints import load_checkpoint, resolve_policy_path
     from learning.policy_controller import PolicyController
-    from learning.provenance import provenance, repo_relative
 
     path = resolve_policy_path(checkpoint)
     state = load_checkpoint(path)
@@ -123,32 +136,56 @@ def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int |
                          "choose another evaluation.seed")
     probe = PolicyController(state, seed=seed, name=name)
     probe.check_scenario(scenario)
-    label = probe.name
+    return CheckedPolicy(path, state, probe.name, seed)
+
+
+def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int | None = None,
+                     safety_filter: bool | None = None) -> dict:
+    """Evaluate a checked policy on ``scenario``: ``{"scenario", "controllers": {label: results}}``."""
+    from hybrid_transport.evaluation import evaluate
+    from learning.policy_controller import PolicyController
 
     def make() -> PolicyController:
-        return PolicyController(state, seed=seed, name=label)
+        return PolicyController(policy.state, seed=policy.seed, name=policy.label)
 
-    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=label)
-    result.update(checkpoint=repo_relative(path), method=state["method"], stage=state["stage"],
+    from learning.provenance import provenance, repo_relative
+
+    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=policy.label)
+    state = policy.state
+    result.update(checkpoint=repo_relative(policy.path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
                   safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter,
                   checkpoint_provenance=state.get("provenance"),
                   provenance=provenance(scenario_file=scenario.source or None))
-    return {"scenario": scenario.name, "controllers": {label: result}}
+    return {"scenario": scenario.name, "controllers": {policy.label: result}}
+
+
+def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
+                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None) -> dict:
+    """Evaluate a policy checkpoint on ``scenario``: :func:`check_policy`, then :func:`evaluate_checked`."""
+    policy = check_policy(checkpoint, scenario, name=name, seed=seed)
+    return evaluate_checked(policy, scenario, trials=trials, safety_filter=safety_filter)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    scenario = _scenario(args.scenario)
-    if args.trials is not None and args.trials < 1:
-        raise SystemExit(f"error: --trials must be >= 1, got {args.trials}")
-    try:
-        results = evaluate_policy(args.checkpoint, scenario, trials=args.trials, name=args.name, seed=args.seed,
-                                  safety_filter=False if args.no_safety_filter else None)
-    except ValueError as error:
-        raise SystemExit(f"error: {error}") from error
-    from hybrid_transport.run_commands import report_results
+    from hybrid_transport.run_commands import check_trials, report_results
 
-    return report_results(results, Path(args.out) if args.out else None, args.json)
+    scenario = _scenario(args.scenario)
+    check_trials(args.trials)
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")
+    if args.out:
+        resolve_output_dir(args.out, "option '--out'")
+    try:
+        policy = check_policy(args.checkpoint, scenario, name=args.name, seed=args.seed)
+    except ValueError as error:
+        raise InputError(f"argument 'checkpoint': {error}") from error
+    out = prepare_output_dir(args.out, "option '--out'") if args.out else None
+    if out is not None:
+        print(f"writing results to {out}", file=sys.stderr)
+    results = evaluate_checked(policy, scenario, trials=args.trials,
+                               safety_filter=False if args.no_safety_filter else None)
+    return report_results(results, out, args.json)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:

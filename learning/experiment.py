@@ -49,7 +49,8 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import Scenario, _range, load_scenario
+from hybrid_transport.scenario import Scenario, load_scenario
+from hybrid_transport.scenario_schema import bounded, one_of
 from learning.mappo import PPOSettings
 from learning.methods import METHODS, get_method
 from learning.seeds import MAX_RUN_SEED
@@ -85,13 +86,13 @@ TRAIN_MAPPO = PPOSettings(rollout_length=100, ppo_epochs=5, num_minibatches=4, e
 @dataclass(frozen=True)
 class BudgetSection:
     #: MAPPO environment steps of one run (DeReCo: stage 1 + stage 3; stage 2 collects on top)
-    steps: int = field(default=5_600_000, metadata=_range(1, 10**12))
+    steps: int = field(default=5_600_000, metadata=bounded(1, 10**12))
     #: DeReCo: share of ``steps`` given to stage 3
-    stage3_fraction: float = field(default=0.15, metadata=_range(0.0, 0.99, lo_open=True))
+    stage3_fraction: float = field(default=0.15, metadata=bounded(0.0, 0.99, lo_open=True))
     #: parallel environments; 0: the scenario's sim.num_envs
-    num_envs: int = field(default=0, metadata=_range(0, 4096))
+    num_envs: int = field(default=0, metadata=bounded(0, 4096))
     #: iterations between checkpoints of the running stage
-    checkpoint_every: int = field(default=10, metadata=_range(1, 100_000))
+    checkpoint_every: int = field(default=10, metadata=bounded(1, 100_000))
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ class ModelSection:
     # `hybrid-transport bench noise` (scripted controller with Gaussian noise on its executed commands), sigma = 0.1
     # on all six action dimensions brings its success from 1.00 to 0.81, sigma = 0.3 on the base alone to 0.08; a
     # policy exploring with sigma = 1 shakes every grasp loose.
-    init_log_std: float = field(default=-1.6, metadata=_range(-10.0, 2.0))
+    init_log_std: float = field(default=-1.6, metadata=bounded(-10.0, 2.0))
     #: standardize the actor's and the critic's inputs with running statistics (learning/input_norm.py)
     normalize_inputs: bool = True
 
@@ -112,9 +113,9 @@ class ExpertStartsSection:
     # squeeze-based grasp reward, the stage-1 policy of checkpoints/dereco_seed0 succeeded in 0.90 of 30
     # deterministic seen-object episodes after 1.7 M steps; without them, none in 6.4 M. Recurrent actors never
     # start from them (their LSTM would begin mid-episode with a zero state): see learning/stages.py.
-    fraction: float = field(default=0.5, metadata=_range(0.0, 1.0))
+    fraction: float = field(default=0.5, metadata=bounded(0.0, 1.0))
     #: oracle episodes recorded for the start states
-    episodes: int = field(default=64, metadata=_range(1, 100_000))
+    episodes: int = field(default=64, metadata=bounded(1, 100_000))
 
 
 STAGE2_READOUTS = ("embedding", "privileged")
@@ -123,20 +124,20 @@ STAGE2_READOUTS = ("embedding", "privileged")
 @dataclass(frozen=True)
 class Stage2Section:
     #: episodes of the stage-1 policy collected for the encoder
-    episodes: int = field(default=256, metadata=_range(2, 1_000_000))
-    epochs: int = field(default=40, metadata=_range(1, 100_000))
+    episodes: int = field(default=256, metadata=bounded(2, 1_000_000))
+    epochs: int = field(default=40, metadata=bounded(1, 100_000))
     #: robot sequences per Adam step
-    batch_size: int = field(default=32, metadata=_range(1, 100_000))
-    lr: float = field(default=1e-3, metadata=_range(0.0, 1.0, lo_open=True))
+    batch_size: int = field(default=32, metadata=bounded(1, 100_000))
+    lr: float = field(default=1e-3, metadata=bounded(0.0, 1.0, lo_open=True))
     #: share of the episodes held out for validation (whole episodes)
-    validation_fraction: float = field(default=0.1, metadata=_range(0.0, 0.9, lo_open=True))
+    validation_fraction: float = field(default=0.1, metadata=bounded(0.0, 0.9, lo_open=True))
     #: "embedding": the LSTM's read-out predicts g (the paper); "privileged": it predicts p, which then goes
     #: through the frozen stage-1 encoder layer (learning/networks.py, PrivilegedLSTMEncoder)
-    readout: str = field(default="privileged", metadata={"choices": STAGE2_READOUTS})
+    readout: str = field(default="privileged", metadata=one_of(*STAGE2_READOUTS))
     #: the first steps of an episode (where grasps are decided), whose errors are reported apart
-    early_steps: int = field(default=40, metadata=_range(1, 100_000))
+    early_steps: int = field(default=40, metadata=bounded(1, 100_000))
     #: rounds of relabelled student rollouts (learning/stage2.py), ``episodes`` more episodes each; 0: none
-    dagger_rounds: int = field(default=0, metadata=_range(0, 100))
+    dagger_rounds: int = field(default=0, metadata=bounded(0, 100))
 
 
 @dataclass(frozen=True)
@@ -147,14 +148,14 @@ class Stage3Section:
     # KLs of 0.047 on the first iteration and 0.037 median, clip fraction 0.27; actor_lr 1e-4 with a 5-iteration
     # warm-up and the KL-adaptive rate 0.006 and 0.010, clip fraction 0.07.
     #: the actor's and the critic's learning rates of the fine-tuning (the mappo table's schedule applies)
-    actor_lr: float = field(default=1e-4, metadata=_range(0.0, 1.0, lo_open=True))
-    critic_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
+    actor_lr: float = field(default=1e-4, metadata=bounded(0.0, 1.0, lo_open=True))
+    critic_lr: float = field(default=5e-4, metadata=bounded(0.0, 1.0, lo_open=True))
     #: iterations over which the actor's learning rate ramps up from 0 (the critic trains at its full rate
     #: from the start, so that it adapts to the new encoder before the actor moves)
-    warmup_iterations: int = field(default=5, metadata=_range(0, 100_000))
+    warmup_iterations: int = field(default=5, metadata=bounded(0, 100_000))
     #: iterations over which the actor's representation is blended from the teacher's embedding to the
     #: encoder's, g = (1 - beta) g_teacher + beta g_encoder, beta rising linearly to 1; 0: a hard swap
-    blend_iterations: int = field(default=0, metadata=_range(0, 100_000))
+    blend_iterations: int = field(default=0, metadata=bounded(0, 100_000))
 
 
 @dataclass(frozen=True)
@@ -165,11 +166,11 @@ class EvaluationSection:
     # evaluation of 16 episodes per seen object (48 episodes of 240 steps) took 8.4 s on the train scenario,
     # about 4.5 iterations' worth (1.8 s per 3200-step iteration, `hybrid-transport bench train`): every 40
     # iterations costs about 11 % of the training time.
-    every: int = field(default=40, metadata=_range(0, 100_000))
+    every: int = field(default=40, metadata=bounded(0, 100_000))
     #: episodes per object of each evaluation during training
-    trials: int = field(default=16, metadata=_range(1, 100_000))
+    trials: int = field(default=16, metadata=bounded(1, 100_000))
     #: episodes per object of the end-of-stage comparison of best and last, and of the stage-2 report
-    final_trials: int = field(default=50, metadata=_range(1, 100_000))
+    final_trials: int = field(default=50, metadata=bounded(1, 100_000))
 
 
 _SECTIONS: dict[str, tuple[type, Any]] = {

@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from hybrid_transport.scenario import _range
+from hybrid_transport.scenario_schema import bounded, one_of
 
 from learning.env_protocol import (
     FINAL_CRITIC_OBS_KEY,
@@ -96,36 +96,36 @@ class PPOSettings:
     :data:`learning.experiment.TRAIN_MAPPO`. Ranges are checked on construction (message names the key).
     """
 
-    rollout_length: int = field(default=200, metadata=_range(1, 100_000))  # steps per env per iteration
-    ppo_epochs: int = field(default=15, metadata=_range(1, 1000))
-    num_minibatches: int = field(default=1, metadata=_range(1, 100_000))
-    chunk_length: int = field(default=10, metadata=_range(1, 10_000))  # BPTT chunk length L of recurrent actors
-    actor_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
-    critic_lr: float = field(default=5e-4, metadata=_range(0.0, 1.0, lo_open=True))
-    adam_eps: float = field(default=1e-5, metadata=_range(0.0, 1.0, lo_open=True))
-    clip_eps: float = field(default=0.2, metadata=_range(0.0, 1.0, lo_open=True))  # ratio clip and value clip
+    rollout_length: int = field(default=200, metadata=bounded(1, 100_000))  # steps per env per iteration
+    ppo_epochs: int = field(default=15, metadata=bounded(1, 1000))
+    num_minibatches: int = field(default=1, metadata=bounded(1, 100_000))
+    chunk_length: int = field(default=10, metadata=bounded(1, 10_000))  # BPTT chunk length L of recurrent actors
+    actor_lr: float = field(default=5e-4, metadata=bounded(0.0, 1.0, lo_open=True))
+    critic_lr: float = field(default=5e-4, metadata=bounded(0.0, 1.0, lo_open=True))
+    adam_eps: float = field(default=1e-5, metadata=bounded(0.0, 1.0, lo_open=True))
+    clip_eps: float = field(default=0.2, metadata=bounded(0.0, 1.0, lo_open=True))  # ratio clip and value clip
     use_clipped_value_loss: bool = True
-    gamma: float = field(default=0.99, metadata=_range(0.0, 1.0))
-    gae_lambda: float = field(default=0.95, metadata=_range(0.0, 1.0))
-    entropy_coef: float = field(default=0.01, metadata=_range(0.0, 100.0))
-    value_loss_coef: float = field(default=1.0, metadata=_range(0.0, 100.0))
-    max_grad_norm: float = field(default=10.0, metadata=_range(0.0, 1e6, lo_open=True))
+    gamma: float = field(default=0.99, metadata=bounded(0.0, 1.0))
+    gae_lambda: float = field(default=0.95, metadata=bounded(0.0, 1.0))
+    entropy_coef: float = field(default=0.01, metadata=bounded(0.0, 100.0))
+    value_loss_coef: float = field(default=1.0, metadata=bounded(0.0, 100.0))
+    max_grad_norm: float = field(default=10.0, metadata=bounded(0.0, 1e6, lo_open=True))
     use_huber_loss: bool = True
-    huber_delta: float = field(default=10.0, metadata=_range(0.0, 1e6, lo_open=True))
+    huber_delta: float = field(default=10.0, metadata=bounded(0.0, 1e6, lo_open=True))
     use_value_norm: bool = True
     normalize_advantages: bool = True
     team_reward: bool = True  # critic target R_hat = mean over agents (paper); False: each agent's own reward
     #: "constant"; "linear": both rates fall linearly to final_lr_fraction of their value over the stage;
     #: "kl_adaptive": the actor's rate follows the approximate KL (module doc, "Step size")
-    lr_schedule: str = field(default="constant", metadata={"choices": LR_SCHEDULES})
-    final_lr_fraction: float = field(default=0.1, metadata=_range(0.0, 1.0))
-    kl_target: float = field(default=0.01, metadata=_range(0.0, 1.0, lo_open=True))
-    min_lr: float = field(default=1e-5, metadata=_range(0.0, 1.0, lo_open=True))
-    max_lr: float = field(default=1e-2, metadata=_range(0.0, 1.0, lo_open=True))
+    lr_schedule: str = field(default="constant", metadata=one_of(*LR_SCHEDULES))
+    final_lr_fraction: float = field(default=0.1, metadata=bounded(0.0, 1.0))
+    kl_target: float = field(default=0.01, metadata=bounded(0.0, 1.0, lo_open=True))
+    min_lr: float = field(default=1e-5, metadata=bounded(0.0, 1.0, lo_open=True))
+    max_lr: float = field(default=1e-2, metadata=bounded(0.0, 1.0, lo_open=True))
     #: stop an iteration's epochs once an epoch's mean approximate KL exceeds this; 0: never
-    kl_stop: float = field(default=0.0, metadata=_range(0.0, 10.0))
+    kl_stop: float = field(default=0.0, metadata=bounded(0.0, 10.0))
     #: floor of the actor's log-std, applied after every Adam step (-20: none in practice)
-    min_log_std: float = field(default=-20.0, metadata=_range(-20.0, 2.0))
+    min_log_std: float = field(default=-20.0, metadata=bounded(-20.0, 2.0))
 
     def __post_init__(self) -> None:
         check_fields(self, "mappo")
@@ -140,7 +140,7 @@ class MAPPOConfig(PPOSettings):
 
     #: stage 3: the actor's encoder and its input normalization stay fixed
     freeze_actor_encoder: bool = False
-    seed: int = field(default=0, metadata=_range(0, 2**63 - 1))
+    seed: int = field(default=0, metadata=bounded(0, 2**63 - 1))
 
     @classmethod
     def from_settings(cls, settings: PPOSettings, *, seed: int, freeze_actor_encoder: bool = False) -> MAPPOConfig:

@@ -1,11 +1,13 @@
 """Validation of training configurations with the scenario files' own validator.
 
 The configuration dataclasses of training (:class:`learning.mappo.PPOSettings`, the sections of
-:mod:`learning.experiment`) declare their keys, types and ranges the way scenario sections do: a field's
-annotation is its type, ``metadata=_range(lo, hi)`` its allowed interval, ``metadata={"choices": (...)}`` its
-allowed values. This module applies :mod:`hybrid_transport.scenario`'s checks to them and reports a failure as
-an :class:`ExperimentError` naming the key (``mappo.clip_eps``) and what is allowed, for a table read from an
-experiment file (:func:`parse_section`) and for a configuration built in code (:func:`check_fields`).
+:mod:`learning.experiment`) declare their keys, types and ranges the way scenario sections do
+(:mod:`hybrid_transport.scenario_schema`): a field's annotation is its type, ``metadata=bounded(lo, hi)`` its
+allowed interval, ``metadata=one_of(...)`` its allowed values. This module applies that module's checks to them
+and reports a failure as an :class:`ExperimentError` naming the key (``mappo.clip_eps``) and what is allowed, for
+a table read from an experiment file (:func:`parse_section`) and for a configuration built in code
+(:func:`check_fields`). An ExperimentError is an :class:`~hybrid_transport.scenario_schema.InputError`: the
+command line prints it as one line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import dataclasses
 import typing
 from typing import Any
 
-from hybrid_transport.scenario import ScenarioError, _check_range, _convert
+from hybrid_transport.scenario_schema import ScenarioError, check_bounds, convert
 
 
 class ExperimentError(ScenarioError):
@@ -25,12 +27,6 @@ def _as_experiment_error(error: ScenarioError) -> ExperimentError:
     return ExperimentError(str(error).replace("scenario key", "experiment key"))
 
 
-def _check_choices(value: Any, metadata: typing.Mapping[str, Any], key: str) -> None:
-    if "choices" in metadata and value not in metadata["choices"]:
-        allowed = ", ".join(repr(choice) for choice in metadata["choices"])
-        raise ExperimentError(f"experiment key '{key}' = {value!r} is not allowed: allowed {allowed}")
-
-
 def check_fields(instance: Any, path: str) -> None:
     """Check every field of a dataclass instance against its annotation, range and choices."""
     hints = typing.get_type_hints(type(instance))
@@ -39,12 +35,10 @@ def check_fields(instance: Any, path: str) -> None:
         value = getattr(instance, f.name)
         try:
             # what the file would have held: tuples as lists
-            _convert(list(value) if isinstance(value, tuple) else value, hints[f.name], key)
-            if "range" in f.metadata:
-                _check_range(value, f.metadata["range"], key)
+            convert(list(value) if isinstance(value, tuple) else value, hints[f.name], key)
+            check_bounds(value, f.metadata, key)
         except ScenarioError as error:
             raise _as_experiment_error(error) from None
-        _check_choices(value, f.metadata, key)
 
 
 def parse_section(cls: type, table: Any, path: str, default: Any | None = None) -> Any:
@@ -63,10 +57,8 @@ def parse_section(cls: type, table: Any, path: str, default: Any | None = None) 
     for name, value in table.items():
         key = f"{path}.{name}"
         try:
-            given[name] = _convert(value, hints[name], key)
-            if "range" in fields[name].metadata:
-                _check_range(given[name], fields[name].metadata["range"], key)
+            given[name] = convert(value, hints[name], key)
+            check_bounds(given[name], fields[name].metadata, key)
         except ScenarioError as error:
             raise _as_experiment_error(error) from None
-        _check_choices(given[name], fields[name].metadata, key)
     return dataclasses.replace(default, **given) if default is not None else cls(**given)

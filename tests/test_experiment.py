@@ -102,13 +102,14 @@ def test_configurations_built_in_code_are_checked_too():
     assert config.seed == 7 and config.freeze_actor_encoder and config.kl_target == TRAIN_MAPPO.kl_target
 
 
-def test_the_train_command_refuses_a_bad_override_naming_the_key(tmp_path):
+def test_the_train_command_refuses_a_bad_override_naming_the_key(tmp_path, capsys, monkeypatch):
     from hybrid_transport.cli import main
 
+    monkeypatch.chdir(tmp_path)
     path = scenarios_dir() / "experiments" / "dereco.toml"
-    with pytest.raises(SystemExit, match="experiment key 'budget.stepz'"):
-        main(["train", str(path), "--method", "dereco", "--seed", "0", "--out", str(tmp_path / "run"),
-              "--set", "budget.stepz=10"])
-    with pytest.raises(SystemExit, match="--method"):  # the file lists six methods
-        main(["train", str(path), "--seed", "0", "--out", str(tmp_path / "run")])
+    assert main(["train", str(path), "--method", "dereco", "--seed", "0", "--out", "run",
+                 "--set", "budget.stepz=10"]) == 2
+    assert "experiment key 'budget.stepz'" in capsys.readouterr().err
+    assert main(["train", str(path), "--seed", "0", "--out", "run"]) == 2  # the file lists six methods
+    assert "option '--method'" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()  # refused before anything was written

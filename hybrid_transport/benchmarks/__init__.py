@@ -12,6 +12,7 @@ BENCHMARKS = {
     "mpc": "hybrid_transport.benchmarks.mpc",
     "train": "hybrid_transport.benchmarks.train",
     "noise": "hybrid_transport.benchmarks.noise",
+    "filter": "hybrid_transport.benchmarks.filter",
     "step_size": "hybrid_transport.benchmarks.step_size",
     "encoder": "hybrid_transport.benchmarks.encoder",
 }
