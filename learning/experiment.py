@@ -72,11 +72,12 @@ from learning.validation import ExperimentError, parse_section
 # Step size: the actor's learning rate adapts to the KL of each update (learning/mappo.py, "Step size"; target
 # 0.01, as in rsl_rl) instead of the reference's constant 5e-4, and there is no target-KL stop. Measured by
 # continuing the trained teacher of checkpoints/dereco_seed0 (stage1.pt) for 10 iterations on the train scenario
-# (32 environments, same seed for each rule; `hybrid-transport bench step_size --json`): the constant rate gave a median
-# update KL of 0.041 (every iteration above 0.02) and clip fraction 0.26; the adaptive rate 0.018 (3 of 10 above
-# 0.02, the first ones, before it had fallen from 5e-4 to 1.5e-4) and 0.13; a target-KL stop at 0.02 with the
-# constant rate 0.032 (all above 0.02) and 0.21 while discarding 58 % of the epochs (2.1 of 5 run); rsl_rl's
-# per-minibatch rule gave a median minibatch KL of 0.014 but swung the rate between 6.6e-5 and 2.2e-4.
+# (32 environments, same seed for each rule; `hybrid-transport bench step_size --json`): the constant rate gave a
+# median update KL of 0.034 (every iteration above 0.02) and clip fraction 0.23; the adaptive rate 0.018 (3 of 10
+# above 0.02, the first ones, before it had fallen from 5e-4 to 2.2e-4) and 0.14; a target-KL stop at 0.02 with
+# the constant rate 0.026 (all above 0.02) and 0.18 while discarding 54 % of the epochs (2.3 of 5 run); rsl_rl's
+# per-minibatch rule (before this project's per-update form) gave a median minibatch KL of 0.014 but swung the
+# rate between 6.6e-5 and 2.2e-4.
 # The floor on the log-std (sigma >= exp(-2.5) = 0.08) keeps exploration from vanishing, as rsl_rl's minimum
 # std does; the shipped run's std had fallen to about 0.13 on its own.
 TRAIN_MAPPO = PPOSettings(rollout_length=100, ppo_epochs=5, num_minibatches=4, entropy_coef=0.0,
@@ -131,8 +132,10 @@ class Stage2Section:
     lr: float = field(default=1e-3, metadata=bounded(0.0, 1.0, lo_open=True))
     #: share of the episodes held out for validation (whole episodes)
     validation_fraction: float = field(default=0.1, metadata=bounded(0.0, 0.9, lo_open=True))
-    #: "embedding": the LSTM's read-out predicts g (the paper); "privileged": it predicts p, which then goes
-    #: through the frozen stage-1 encoder layer (learning/networks.py, PrivilegedLSTMEncoder)
+    # "embedding": the LSTM's read-out predicts g (the paper); "privileged": it predicts p, which then goes through
+    # the frozen stage-1 encoder layer (learning/networks.py, PrivilegedLSTMEncoder). Measured with
+    # `hybrid-transport bench encoder --json` (256 episodes of the shipped teacher, 40 epochs): validation error
+    # over the trivial predictor's 0.64 for "embedding" (first 40 steps 0.84), 0.24 for "privileged" (0.70).
     readout: str = field(default="privileged", metadata=one_of(*STAGE2_READOUTS))
     #: the first steps of an episode (where grasps are decided), whose errors are reported apart
     early_steps: int = field(default=40, metadata=bounded(1, 100_000))
