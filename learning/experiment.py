@@ -148,8 +148,8 @@ class Stage3Section:
     # Fine-tuning starts at a fifth of the stage-1 rate and warms up. Measured by resuming stage 3 of
     # checkpoints/dereco_seed0 (its stage1.pt and stage2.pt, shipped_dereco_seed0.toml with budget.steps =
     # 224000: 10 iterations of 32 environments): the shipped settings (constant 5e-4, no warm-up) gave update
-    # KLs of 0.047 on the first iteration and 0.037 median, clip fraction 0.27; actor_lr 1e-4 with a 5-iteration
-    # warm-up and the KL-adaptive rate 0.006 and 0.010, clip fraction 0.07.
+    # KLs of 0.042 on the first iteration and 0.028 median, clip fraction 0.22; actor_lr 1e-4 with a 5-iteration
+    # warm-up and the KL-adaptive rate 0.004 and 0.007, clip fraction 0.07.
     #: the actor's and the critic's learning rates of the fine-tuning (the mappo table's schedule applies)
     actor_lr: float = field(default=1e-4, metadata=bounded(0.0, 1.0, lo_open=True))
     critic_lr: float = field(default=5e-4, metadata=bounded(0.0, 1.0, lo_open=True))
@@ -166,9 +166,9 @@ class EvaluationSection:
     """Deterministic evaluation of the policy on held-out seeds of the training scenario (learning/seeds.py)."""
 
     # Iterations between held-out evaluations of a MAPPO stage (the best one is kept); 0: no evaluation. One
-    # evaluation of 16 episodes per seen object (48 episodes of 240 steps) took 8.4 s on the train scenario,
-    # about 4.5 iterations' worth (1.8 s per 3200-step iteration, `hybrid-transport bench train`): every 40
-    # iterations costs about 11 % of the training time.
+    # evaluation of 16 episodes per seen object (48 episodes of 240 steps) took 4.7 s on the train scenario,
+    # about 3.6 iterations' worth (1.3 s per 3200-step iteration, `hybrid-transport bench train`): every 40
+    # iterations costs about 9 % of the training time.
     every: int = field(default=40, metadata=bounded(0, 100_000))
     #: episodes per object of each evaluation during training
     trials: int = field(default=16, metadata=bounded(1, 100_000))
