@@ -1,12 +1,14 @@
 """``hybrid-transport train``, ``evaluate`` and ``plot-training``: the learning side of the command line.
 
-``train --method M --scenario S --seed K --steps N [--out DIR]`` trains (or resumes) one method in a run folder
-(default ``runs/<method>_seed<K>``; layout in :mod:`learning.checkpoints`, stages in :mod:`learning.stages`).
+``train EXPERIMENT [--method M] [--seed K] [--out DIR] [--set section.key=value ...]`` trains (or resumes) one
+run of an experiment file (:mod:`learning.experiment`) in a run folder (default
+``runs/<experiment>/<method>_seed<K>``; layout in :mod:`learning.checkpoints`, stages in :mod:`learning.stages`).
 Rerunning the same command after a kill continues from the last checkpoint; for DeReCo, from the last finished
-stage. ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
+stage. A bad experiment file or override is refused before anything runs, naming the key. ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
 success over the scenario's trials, failure types, on evaluation seeds that the command checks are disjoint
 from the checkpoint's training seeds. ``plot-training RUN...`` draws learning curves (and, given evaluation
-JSON files, the success table and the failure-type bars).
+JSON files, the success table and the failure-type bars). The evaluation results name the checkpoint relative
+to the repository and carry its provenance and the evaluation's own (:mod:`learning.provenance`).
 """
 
 from __future__ import annotations
@@ -33,33 +35,14 @@ TRAIN_TORCH_THREADS = 1
 
 
 def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train a MARL method (DeReCo or a baseline); resumable")
-    train.add_argument("--method", required=True, choices=list(METHODS))
-    train.add_argument("--scenario", required=True, help="training scenario TOML file, e.g. scenarios/train.toml")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--steps", type=int, required=True,
-                       help="environment steps of MAPPO training (DeReCo: stage 1 + stage 3)")
-    train.add_argument("--out", help="run folder (default: runs/<method>_seed<seed>)")
-    train.add_argument("--num-envs", type=int, help="parallel environments (default: the scenario's)")
-    train.add_argument("--rollout-length", type=int, default=None, help="MAPPO steps per env per iteration")
-    train.add_argument("--ppo-epochs", type=int, default=None)
-    train.add_argument("--num-minibatches", type=int, default=None)
-    train.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (default 0, see stages.py)")
-    train.add_argument("--checkpoint-every", type=int, default=1, help="iterations between checkpoints")
-    train.add_argument("--stage3-fraction", type=float, default=None,
-                       help="DeReCo: share of --steps given to stage 3 (the rest to stage 1)")
-    train.add_argument("--stage2-episodes", type=int, default=None, help="DeReCo: episodes collected in stage 2")
-    train.add_argument("--stage2-epochs", type=int, default=None, help="DeReCo: encoder training epochs")
-    train.add_argument("--stage2-batch-size", type=int, default=None, help="DeReCo: robot sequences per step")
-    train.add_argument("--stage2-lr", type=float, default=None, help="DeReCo: encoder learning rate")
-    train.add_argument("--init-log-std", type=float, default=None,
-                       help="initial log-std of the actor's Gaussian (default -1.6; the reference's is 0; see stages.py)")
-    train.add_argument("--expert-starts", type=float, default=None, dest="expert_start_fraction",
-                       help="share of training episodes (end-to-end runs, DeReCo stage 1) started from states along "
-                            "successful scripted-controller episodes (default 0.5, 0 turns it off; see "
-                            "learning/expert_starts.py)")
-    train.add_argument("--expert-start-episodes", type=int, default=None,
-                       help="scripted episodes recorded for --expert-starts (default 64)")
+    train = subparsers.add_parser("train", help="train a MARL method (DeReCo or a baseline) from an experiment "
+                                               "file; resumable")
+    train.add_argument("experiment", help="experiment TOML file, e.g. scenarios/experiments/dereco.toml")
+    train.add_argument("--method", choices=list(METHODS), help="default: the experiment's, if it lists one")
+    train.add_argument("--seed", type=int, help="run seed (default: the experiment's, if it lists one)")
+    train.add_argument("--out", help="run folder (default: runs/<experiment>/<method>_seed<seed>)")
+    train.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                       help="override an experiment setting, e.g. --set mappo.actor_lr=3e-4 (repeatable)")
     train.add_argument("--no-progress", action="store_true", help="no progress bars")
     train.set_defaults(func=_cmd_train)
 
@@ -88,32 +71,35 @@ def _scenario(path: str) -> Scenario:
     return load_scenario(path)
 
 
-def _settings_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    names = ("num_envs", "rollout_length", "ppo_epochs", "num_minibatches", "entropy_coef", "stage3_fraction",
-             "stage2_episodes", "stage2_epochs", "stage2_batch_size", "stage2_lr", "init_log_std",
-             "expert_start_fraction", "expert_start_episodes")
-    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+def _only(values: tuple, given: Any, option: str) -> Any:
+    if given is not None:
+        return given
+    if len(values) != 1:
+        raise InputError(f"option '{option}': the experiment lists {list(values)}, choose one")
+    return values[0]
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
-    from learning.stages import TrainSettings, train
+    from learning.experiment import load_experiment
+    from learning.seeds import MAX_RUN_SEED
+    from learning.stages import train
 
     torch.set_num_threads(TRAIN_TORCH_THREADS)
-    scenario = _scenario(args.scenario)
-    out = resolve_output_dir(args.out or f"runs/{args.method}_seed{args.seed}", "option '--out'")
+    experiment = load_experiment(args.experiment, args.overrides)  # ExperimentError is an InputError
+    scenario = experiment.load_scenario()
+    method = _only(experiment.methods, args.method, "--method")
+    seed = _only(experiment.seeds, args.seed, "--seed")
+    if not 0 <= seed <= MAX_RUN_SEED:
+        raise InputError(f"option '--seed' = {seed}: allowed [0, {MAX_RUN_SEED}]")
+    if experiment.budget.num_envs > max_envs():
+        raise InputError(f"experiment key 'budget.num_envs' = {experiment.budget.num_envs} is more than this "
+                         f"machine steps at a useful rate: allowed [0, {max_envs()}] ({ENVS_PER_CPU} per CPU, "
+                         f"{cpu_count()} CPUs)")
+    out = resolve_output_dir(args.out or f"runs/{experiment.name}/{method}_seed{seed}", "option '--out'")
     try:
-        settings = TrainSettings(method=args.method, steps=args.steps, seed=args.seed,
-                                 checkpoint_every=args.checkpoint_every, progress=not args.no_progress,
-                                 **_settings_overrides(args))
-    except ValueError as error:
-        raise InputError(f"train options: {error}") from error
-    if settings.num_envs is not None and settings.num_envs > max_envs():
-        raise InputError(f"option '--num-envs' = {settings.num_envs} is more than this machine steps at a useful "
-                         f"rate: allowed [1, {max_envs()}] ({ENVS_PER_CPU} per CPU, {cpu_count()} CPUs)")
-    try:
-        policy = train(scenario, settings, out)
+        policy = train(scenario, experiment, out, method=method, seed=seed, progress=not args.no_progress)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error
     print(f"trained policy: {policy}")
@@ -162,11 +148,15 @@ def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int |
     def make() -> PolicyController:
         return PolicyController(policy.state, seed=policy.seed, name=policy.label)
 
+    from learning.provenance import provenance, repo_relative
+
     result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=policy.label)
     state = policy.state
-    result.update(checkpoint=str(policy.path), method=state["method"], stage=state["stage"],
+    result.update(checkpoint=repo_relative(policy.path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
-                  safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter)
+                  safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter,
+                  checkpoint_provenance=state.get("provenance"),
+                  provenance=provenance(scenario_file=scenario.source or None))
     return {"scenario": scenario.name, "controllers": {policy.label: result}}
 
 

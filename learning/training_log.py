@@ -47,12 +47,22 @@ LOG_COLUMNS = (
     "entropy",
     "approx_kl",
     "clip_fraction",
+    "update_kl",
+    "update_clip_fraction",
     "actor_grad_norm",
     "critic_grad_norm",
     "rollout_env_steps_per_s",
     "update_time_s",
     "snapshot_episodes",
     "snapshot_success",
+    "actor_lr",
+    "critic_lr",
+    "ppo_epochs_run",
+    "log_std_mean",
+    "blend_weight",
+    "held_out_success",
+    "held_out_final_error_m",
+    "held_out_time_s",
 )
 
 

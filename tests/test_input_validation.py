@@ -241,10 +241,12 @@ def test_compare_checks_every_controller_before_the_first_runs(workdir, capsys, 
 
 def test_train_and_evaluate_check_their_command_line(workdir, capsys):
     scenario = write_scenario(workdir.path / "scenario.toml", BASE)
-    _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "0"],
-             "train options: steps must be positive", None)
-    _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "100",
-                               "--num-envs", "100000"], "'--num-envs' = 100000", None)
+    experiment = workdir.path / "experiment.toml"
+    experiment.write_text(f'name = "e"\nscenario = "{scenario}"\nmethods = ["mappo_wo_pi"]\nseeds = [0]\n')
+    _refused(workdir, capsys, ["train", str(experiment), "--set", "budget.steps=0"],
+             "experiment key 'budget.steps' = 0 is out of range", None)
+    _refused(workdir, capsys, ["train", str(experiment), "--set", "budget.num_envs=100000"],
+             "'budget.num_envs' = 100000", None)
     _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--trials", "0"],
              "'--trials' = 0", None)
     _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", "../x"],
@@ -253,8 +255,8 @@ def test_train_and_evaluate_check_their_command_line(workdir, capsys):
              "'--seed' = -1", None)
     _refused(workdir, capsys, ["evaluate", "missing.pt", "--scenario", str(scenario), "--out", "results/eval"],
              "argument 'checkpoint': checkpoint missing.pt does not exist", None)
-    _refused(workdir, capsys, ["train", "--method", "mappo_wo_pi", "--scenario", str(scenario), "--steps", "100",
-                               "--out", "../runs"], "'--out' = '../runs' leaves the working directory", None)
+    _refused(workdir, capsys, ["train", str(experiment), "--out", "../runs"],
+             "'--out' = '../runs' leaves the working directory", None)
 
 
 def test_demo_checks_its_command_line(workdir, capsys):

@@ -13,4 +13,6 @@ BENCHMARKS = {
     "train": "hybrid_transport.benchmarks.train",
     "noise": "hybrid_transport.benchmarks.noise",
     "filter": "hybrid_transport.benchmarks.filter",
+    "step_size": "hybrid_transport.benchmarks.step_size",
+    "encoder": "hybrid_transport.benchmarks.encoder",
 }

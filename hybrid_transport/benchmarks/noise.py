@@ -8,7 +8,7 @@ its actions (in [-1, 1]) get independent noise N(0, sigma^2) on the named action
 clipped and executed (the controller sees the noisy previous action in its next observation, as a policy does).
 Reported: success and the failure types per configuration. This is the exploration noise a Gaussian policy
 adds during training, so it says how much noise the task tolerates before grasps are shaken loose (see
-``INIT_LOG_STD`` in :mod:`learning.stages`).
+``ModelSection.init_log_std`` in :mod:`learning.experiment`).
 """
 
 from __future__ import annotations
