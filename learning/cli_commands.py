@@ -65,6 +65,10 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     plot.add_argument("--smooth", type=int, default=10, help="moving-average window in iterations")
     plot.set_defaults(func=_cmd_plot)
 
+    from learning.sweep_command import add_sweep_command
+
+    add_sweep_command(subparsers)
+
 
 def _scenario(path: str) -> Scenario:
     """The scenario file, checked (a bad one raises InputError: one line and exit status 2)."""

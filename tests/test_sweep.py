@@ -70,3 +70,97 @@ def test_aggregate_means_intervals_and_paired_differences():
     assert "| a | 2 |" in table and "b - a" in table
     with pytest.raises(ValueError, match="reference"):
         aggregate_sweep(summaries, reference="c")
+
+
+ITERATIONS = 20  # of 2 environments x 10 steps per run
+
+
+def _tiny_sweep_files(tmp_path):
+    """A 2 methods x 2 seeds experiment on 1-second episodes, and 1-second seen/unseen evaluation scenarios."""
+    from hybrid_transport.paths import scenarios_dir
+
+    def shortened(name: str, extra: tuple = ()) -> str:
+        text = (scenarios_dir() / name).read_text()
+        for old, new in (("episode_seconds = 12.0", "episode_seconds = 1.0"), ("num_envs = 32", "num_envs = 2"),
+                         *extra):
+            assert old in text, f"{name} no longer has '{old}': update this test"
+            text = text.replace(old, new)
+        return text
+
+    (tmp_path / "train.toml").write_text(shortened("train.toml"))
+    (tmp_path / "seen.toml").write_text(shortened("eval_seen.toml", (('names = ["bar", "cylinder", "board"]',
+                                                                       'names = ["bar"]'),)))
+    (tmp_path / "unseen.toml").write_text(shortened("eval_unseen.toml", (
+        ('names = ["hexagon", "triangle", "l_bar", "thick_bar", "octagon", "semi_ellipse"]', 'names = ["hexagon"]'),)))
+    experiment = tmp_path / "experiment.toml"
+    experiment.write_text(f"""
+name = "tiny"
+scenario = "{tmp_path / 'train.toml'}"
+methods = ["mappo_wo_pi", "mappo_w_pi"]
+seeds = [0, 1]
+[budget]
+steps = {ITERATIONS * 20}
+checkpoint_every = 1
+[mappo]
+rollout_length = 10
+ppo_epochs = 1
+num_minibatches = 1
+[expert_starts]
+fraction = 0.0
+[evaluation]
+every = 0
+""")
+    return experiment
+
+
+def _sweep_command(tmp_path, experiment) -> list[str]:
+    import sys
+
+    return [sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out", str(tmp_path / "sweep"),
+            "--seen", str(tmp_path / "seen.toml"), "--unseen", str(tmp_path / "unseen.toml"), "--trials", "2",
+            "--num-cpus", "2", "--cpus-per-run", "2", "--no-progress"]
+
+
+def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggregates(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from learning.training_log import column, read_log
+
+    experiment = _tiny_sweep_files(tmp_path)
+    command = _sweep_command(tmp_path, experiment)
+    first_log = tmp_path / "sweep" / "mappo_wo_pi_seed0" / "mappo_log.csv"
+    process = subprocess.Popen(command, cwd=tmp_path, start_new_session=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and process.poll() is None:
+            if first_log.is_file() and len(read_log(first_log)) >= 3:
+                break
+            time.sleep(0.1)
+        assert process.poll() is None, f"the sweep ended (status {process.returncode}) before it could be killed"
+        os.killpg(process.pid, signal.SIGKILL)  # the whole sweep: driver, Ray's processes, the worker training
+        process.wait()
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    killed_at = len(read_log(first_log))
+    assert 3 <= killed_at < ITERATIONS
+    assert not (tmp_path / "sweep" / "mappo_wo_pi_seed0" / "sweep_result.json").exists()
+
+    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert column(read_log(first_log), "iteration").tolist() == list(range(1, ITERATIONS + 1))  # resumed, once each
+    for run in sweep_runs(["mappo_wo_pi", "mappo_w_pi"], [0, 1], tmp_path / "sweep"):
+        result = json.loads(run.result_path.read_text())
+        assert set(result) == {"seen", "unseen"}
+    aggregate = json.loads((tmp_path / "sweep" / "aggregate" / "aggregate.json").read_text())
+    assert aggregate["success"]["mappo_wo_pi"]["bar"]["n"] == 2 and "mappo_w_pi" in aggregate["paired_difference_to_reference"]
+    assert (tmp_path / "sweep" / "aggregate" / "table.md").read_text().startswith("| method | seeds |")
+
+    started = time.monotonic()
+    again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and again.stdout.count(": skipped") == 4, again.stdout
+    assert time.monotonic() - started < 60  # no Ray, no training: every run was finished

@@ -1,0 +1,99 @@
+"""``hybrid-transport sweep EXPERIMENT``: train and evaluate the experiment's (method x seed) grid on Ray.
+
+Each run is :func:`learning.stages.run_experiment` (resumes from its checkpoints, skips when finished) followed by
+the paper's evaluation of its shipped policy on the seen and the unseen evaluation scenarios; :mod:`learning.sweep`
+runs the cells as Ray tasks and marks each finished run with its results. Then one aggregate over all finished
+runs goes to ``<out>/aggregate/``: ``aggregate.json``, ``table.md`` (success, mean and 95 % confidence
+interval over seeds per object and method; paired differences to ``--reference``), learning curves with their
+spread and failure bars. The run folders are ``<out>/<method>_seed<seed>``, the ones ``train`` uses, so a run
+started by ``train`` is continued by the sweep and the other way round.
+
+    hybrid-transport sweep scenarios/experiments/dereco.toml              # embedded Ray, this machine's cores
+    hybrid-transport sweep scenarios/experiments/dereco.toml --address auto   # a running Ray cluster
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+from pathlib import Path
+
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
+from hybrid_transport.scenario_schema import InputError
+
+
+def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluations: tuple[tuple[str, str], ...],
+                       trials: int | None, method: str, seed: int, run_dir: Path) -> dict:
+    """The sweep's run function: train (or resume) run (method, seed), then evaluate its policy per split."""
+    import torch
+
+    from learning.cli_commands import TRAIN_TORCH_THREADS, evaluate_policy
+    from learning.experiment import load_experiment
+    from learning.stages import run_experiment
+
+    torch.set_num_threads(TRAIN_TORCH_THREADS)
+    experiment = load_experiment(experiment_file, list(overrides))
+    outcome = run_experiment(experiment, method, seed, Path(run_dir).parent)
+    if outcome.run_dir != Path(run_dir):
+        raise RuntimeError(f"run folder {outcome.run_dir} is not the sweep's {run_dir}")
+    return {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials) for split, path in evaluations}
+
+
+def add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("sweep", help="train and evaluate an experiment's methods x seeds on Ray",
+                                   description=(__doc__ or "").strip(),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("experiment", help="experiment TOML file (its methods and seeds make the grid)")
+    parser.add_argument("--out", help="sweep folder (default: runs/<experiment name>)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
+                        help="override an experiment setting for every run (repeatable)")
+    parser.add_argument("--seen", default=str(scenarios_dir() / "eval_seen.toml"), help="seen-object evaluation")
+    parser.add_argument("--unseen", default=str(scenarios_dir() / "eval_unseen.toml"), help="unseen-object evaluation")
+    parser.add_argument("--trials", type=int, help="evaluation episodes per object (default: the scenarios')")
+    parser.add_argument("--address", help="Ray cluster address (default: start Ray on this machine)")
+    parser.add_argument("--num-cpus", type=int, help="CPUs of the embedded Ray (default: this machine's)")
+    parser.add_argument("--cpus-per-run", type=float, help="CPUs a run takes (default: the scenario's sim.threads)")
+    parser.add_argument("--reference", help="method the others are compared with (default: the first)")
+    parser.add_argument("--aggregate-only", action="store_true", help="no training: aggregate the finished runs")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(func=_cmd_sweep)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from learning.experiment import load_experiment
+    from learning.sweep import run_sweep, sweep_runs, write_aggregate
+
+    experiment = load_experiment(args.experiment, args.overrides)
+    scenario = experiment.load_scenario()
+    if args.trials is not None and not 1 <= args.trials <= 10_000:
+        raise InputError(f"option '--trials' = {args.trials}: allowed [1, 10000] episodes per object")
+    if args.reference is not None and args.reference not in experiment.methods:
+        raise InputError(f"option '--reference' = {args.reference!r} is not a method of the experiment: "
+                         f"allowed {', '.join(experiment.methods)}")
+    evaluations = (("seen", args.seen), ("unseen", args.unseen))
+    for _, path in evaluations:
+        load_scenario(path)  # a bad evaluation scenario stops the sweep before any training
+    root = Path(args.out or Path("runs") / experiment.name)
+    runs = sweep_runs(experiment.methods, experiment.seeds, root)
+    if args.aggregate_only:
+        from learning.sweep import execute_run
+
+        summaries = [execute_run(_refuse, run) if run.finished else {"method": run.method, "seed": run.seed,
+                                                                       "run_dir": str(run.run_dir)} for run in runs]
+    else:
+        run_fn = functools.partial(train_and_evaluate, str(Path(args.experiment).resolve()), tuple(args.overrides),
+                                   tuple((s, str(Path(p).resolve())) for s, p in evaluations), args.trials)
+        cpus = args.cpus_per_run if args.cpus_per_run is not None else float(scenario.sim.threads)
+        summaries = run_sweep(runs, run_fn, address=args.address, num_cpus=args.num_cpus, cpus_per_run=cpus,
+                              progress=not args.no_progress)
+    for summary in summaries:
+        print(f"{summary['method']} seed {summary['seed']}: {summary.get('status', 'unfinished')} ({summary['run_dir']})")
+    if any("result" in s for s in summaries):
+        for path in write_aggregate(summaries, root / "aggregate", args.reference):
+            print(path)
+    return 0
+
+
+def _refuse(method: str, seed: int, run_dir: Path) -> dict:
+    raise RuntimeError(f"--aggregate-only never trains, but run {run_dir} is unfinished")
