@@ -26,6 +26,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from learning.value_norm import merge_moments
+
 NORM_EPS = 1e-6
 NORM_CLIP = 5.0
 
@@ -61,15 +63,7 @@ class RunningNorm(nn.Module):
             raise ValueError("RunningNorm.update got an empty batch")
         if not torch.isfinite(batch).all():
             raise ValueError("RunningNorm.update got NaN or infinite values")
-        m = float(batch.shape[0])
-        batch_mean = batch.mean(dim=0)
-        batch_m2 = (batch - batch_mean).square().sum(dim=0)
-        n = self.count.item()
-        total = n + m
-        delta = batch_mean - self.running_mean
-        self.running_mean.add_(delta * (m / total))
-        self.running_m2.add_(batch_m2 + delta.square() * (n * m / total))
-        self.count.fill_(total)
+        merge_moments(self.count, self.running_mean, self.running_m2, batch)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-1] != self.dim:

@@ -25,6 +25,23 @@ import torch
 from torch import nn
 
 
+def merge_moments(count: torch.Tensor, running_mean: torch.Tensor, running_m2: torch.Tensor,
+                  batch: torch.Tensor) -> None:
+    r"""Merge the rows of ``batch`` (dim 0) into a running count, mean and sum of squared deviations, in place
+    (Chan et al.'s parallel update): with :math:`n, m` samples and :math:`\delta = \bar x_b - \bar x`,
+    :math:`\bar x \leftarrow \bar x + \delta\, m / (n + m)` and
+    :math:`M_2 \leftarrow M_2 + M_{2,b} + \delta^2\, n m / (n + m)`."""
+    m = float(batch.shape[0])
+    batch_mean = batch.mean(dim=0)
+    batch_m2 = (batch - batch_mean).square().sum(dim=0)
+    n = count.item()
+    total = n + m
+    delta = batch_mean - running_mean
+    running_mean.add_(delta * (m / total))
+    running_m2.add_(batch_m2 + delta.square() * (n * m / total))
+    count.fill_(total)
+
+
 class ValueNorm(nn.Module):
     """Running mean/variance normalizer of scalar value targets; state lives in buffers (checkpointable)."""
 
@@ -63,15 +80,7 @@ class ValueNorm(nn.Module):
             raise ValueError("ValueNorm.update got an empty batch")
         if not torch.isfinite(batch).all():
             raise ValueError("ValueNorm.update got NaN or infinite values")
-        m = float(batch.numel())
-        batch_mean = batch.mean()
-        batch_m2 = (batch - batch_mean).square().sum()
-        n = self.count.item()
-        total = n + m
-        delta = batch_mean - self.running_mean
-        self.running_mean.add_(delta * (m / total))
-        self.running_m2.add_(batch_m2 + delta.square() * (n * m / total))
-        self.count.fill_(total)
+        merge_moments(self.count, self.running_mean, self.running_m2, batch)
 
     def normalize(self, values: torch.Tensor) -> torch.Tensor:
         return ((values.to(torch.float64) - self.running_mean) / self._std()).to(values.dtype)

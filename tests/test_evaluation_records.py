@@ -20,12 +20,7 @@ RECORD_KEYS = {"object_name", "seed", "env_index", "episode_index", "mass", "fri
                "final_error_m", "interventions", "limit_violations", "episode_return"}
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def short_scenario():

@@ -3,17 +3,11 @@
 import argparse
 
 import pytest
-import torch
 
 from hybrid_transport.benchmarks import encoder, step_size
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _args(module, *argv: str) -> argparse.Namespace:

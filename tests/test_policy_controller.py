@@ -19,12 +19,7 @@ from learning.policy_controller import PolicyController
 OBS_DIM, PRIV_DIM, ACT_DIM, SHAPES = 27, 8, 6, ["bar", "cylinder", "board"]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def policy_checkpoint(*, uses_priv: bool, recurrent: bool, seed: int = 0) -> dict:

@@ -23,12 +23,7 @@ from learning.stage2 import (
 EPISODE_STEPS = 20
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_collected_episodes_start_fresh_pair_the_robots_and_are_normalized(tmp_path):

@@ -32,13 +32,7 @@ class Killed(Exception):
     """Stands for the process being killed in the middle of an iteration."""
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """As the train command does: on this shared 2-core machine a second torch thread only adds contention."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_experiment(steps: int = 200, *, evaluation_every: int = 0, **sections):
