@@ -19,7 +19,7 @@ import argparse
 import numpy as np
 
 from hybrid_transport.env import NUM_AGENTS, VELOCITY_SCALE, TransportEnv
-from hybrid_transport.evaluation import _act, _object_scenario
+from hybrid_transport.evaluation import _act, _object_scenario, tell_object_knowledge
 from hybrid_transport.kinematics.safety_filter import TOLERANCE, FilterStatus
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
@@ -29,7 +29,7 @@ NAME = "filter"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "eval_seen.toml"))
-    parser.add_argument("--controller", default="scripted", help="scripted, mpc, random or policy")
+    parser.add_argument("--controller", default="scripted", help="scripted, oracle, mpc, random or policy")
     parser.add_argument("--checkpoint", default=None, help="policy checkpoint (controller 'policy')")
     parser.add_argument("--episodes", type=int, default=32, help="episodes in all, split over the scenario's objects")
     parser.add_argument("--seed", type=int, default=None, help="default: the scenario's evaluation seed")
@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> dict:
         controller = make()
         out = env.reset(seed=seed + index)
         controller.reset(trials)
+        tell_object_knowledge(controller, env, None)  # the oracle's objects (episodes here never reset mid-run)
         previous = np.zeros((trials, NUM_AGENTS, 5))
         for _ in range(env.episode_steps):
             out = env.step(_act(controller, out))
