@@ -27,3 +27,45 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+def shortened_scenario_text(name: str, *replacements: tuple[str, str]) -> str:
+    """A shipped scenario's text with 1-second episodes and 2 environments (and further replacements)."""
+    from hybrid_transport.paths import scenarios_dir
+
+    text = (scenarios_dir() / name).read_text()
+    for old, new in (("episode_seconds = 12.0", "episode_seconds = 1.0"), ("num_envs = 32", "num_envs = 2"),
+                     *replacements):
+        assert old in text, f"{name} no longer has '{old}': update the tests that shorten it"
+        text = text.replace(old, new)
+    return text
+
+
+@pytest.fixture
+def tiny_experiment(tmp_path):
+    """Factory: a shortened train.toml and an experiment of ``iterations`` MAPPO iterations (2 environments x 10
+    steps, one epoch, no expert starts, no held-out evaluation) over ``methods`` x ``seeds``, in ``tmp_path``."""
+
+    def write(name: str, methods: list[str], seeds: list[int], iterations: int):
+        (tmp_path / "train.toml").write_text(shortened_scenario_text("train.toml"))
+        experiment = tmp_path / "experiment.toml"
+        experiment.write_text(f"""
+name = "{name}"
+scenario = "{tmp_path / 'train.toml'}"
+methods = {methods!r}
+seeds = {seeds!r}
+[budget]
+steps = {iterations * 20}
+checkpoint_every = 1
+[mappo]
+rollout_length = 10
+ppo_epochs = 1
+num_minibatches = 1
+[expert_starts]
+fraction = 0.0
+[evaluation]
+every = 0
+""".replace("'", '"'))
+        return experiment
+
+    return write

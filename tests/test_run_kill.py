@@ -5,11 +5,9 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
-from hybrid_transport.paths import scenarios_dir
 from learning.checkpoints import load_checkpoint
 from learning.experiment import load_experiment
 from learning.stages import run_experiment
@@ -26,35 +24,8 @@ run_experiment(load_experiment(sys.argv[1]), "mappo_wo_pi", 0, sys.argv[2])
 """
 
 
-def _files(tmp_path: Path) -> Path:
-    scenario = (scenarios_dir() / "train.toml").read_text()
-    for old, new in (("episode_seconds = 12.0", "episode_seconds = 1.0"), ("num_envs = 32", "num_envs = 2")):
-        assert old in scenario, f"train.toml no longer has '{old}': update this test"
-        scenario = scenario.replace(old, new)
-    (tmp_path / "scenario.toml").write_text(scenario)
-    experiment = tmp_path / "experiment.toml"
-    experiment.write_text(f"""
-name = "kill"
-scenario = "{tmp_path / 'scenario.toml'}"
-methods = ["mappo_wo_pi"]
-seeds = [0]
-[budget]
-steps = {ITERATIONS * 20}
-checkpoint_every = 1
-[mappo]
-rollout_length = 10
-ppo_epochs = 1
-num_minibatches = 1
-[expert_starts]
-fraction = 0.0
-[evaluation]
-every = 0
-""")
-    return experiment
-
-
-def test_sigkill_in_the_middle_then_resume_then_skip(tmp_path):
-    experiment_file = _files(tmp_path)
+def test_sigkill_in_the_middle_then_resume_then_skip(tmp_path, tiny_experiment):
+    experiment_file = tiny_experiment("kill", ["mappo_wo_pi"], [0], ITERATIONS)
     out = tmp_path / "runs"
     log = out / "mappo_wo_pi_seed0" / "mappo_log.csv"
     process = subprocess.Popen([sys.executable, "-c", RUN, str(experiment_file), str(out)], cwd=tmp_path)

@@ -75,42 +75,15 @@ def test_aggregate_means_intervals_and_paired_differences():
 ITERATIONS = 20  # of 2 environments x 10 steps per run
 
 
-def _tiny_sweep_files(tmp_path):
-    """A 2 methods x 2 seeds experiment on 1-second episodes, and 1-second seen/unseen evaluation scenarios."""
-    from hybrid_transport.paths import scenarios_dir
+def _evaluation_files(tmp_path) -> None:
+    """One-object, 1-second seen and unseen evaluation scenarios."""
+    from conftest import shortened_scenario_text
 
-    def shortened(name: str, extra: tuple = ()) -> str:
-        text = (scenarios_dir() / name).read_text()
-        for old, new in (("episode_seconds = 12.0", "episode_seconds = 1.0"), ("num_envs = 32", "num_envs = 2"),
-                         *extra):
-            assert old in text, f"{name} no longer has '{old}': update this test"
-            text = text.replace(old, new)
-        return text
-
-    (tmp_path / "train.toml").write_text(shortened("train.toml"))
-    (tmp_path / "seen.toml").write_text(shortened("eval_seen.toml", (('names = ["bar", "cylinder", "board"]',
-                                                                       'names = ["bar"]'),)))
-    (tmp_path / "unseen.toml").write_text(shortened("eval_unseen.toml", (
-        ('names = ["hexagon", "triangle", "l_bar", "thick_bar", "octagon", "semi_ellipse"]', 'names = ["hexagon"]'),)))
-    experiment = tmp_path / "experiment.toml"
-    experiment.write_text(f"""
-name = "tiny"
-scenario = "{tmp_path / 'train.toml'}"
-methods = ["mappo_wo_pi", "mappo_w_pi"]
-seeds = [0, 1]
-[budget]
-steps = {ITERATIONS * 20}
-checkpoint_every = 1
-[mappo]
-rollout_length = 10
-ppo_epochs = 1
-num_minibatches = 1
-[expert_starts]
-fraction = 0.0
-[evaluation]
-every = 0
-""")
-    return experiment
+    (tmp_path / "seen.toml").write_text(shortened_scenario_text(
+        "eval_seen.toml", ('names = ["bar", "cylinder", "board"]', 'names = ["bar"]')))
+    (tmp_path / "unseen.toml").write_text(shortened_scenario_text(
+        "eval_unseen.toml",
+        ('names = ["hexagon", "triangle", "l_bar", "thick_bar", "octagon", "semi_ellipse"]', 'names = ["hexagon"]')))
 
 
 def _sweep_command(tmp_path, experiment) -> list[str]:
@@ -121,7 +94,7 @@ def _sweep_command(tmp_path, experiment) -> list[str]:
             "--num-cpus", "2", "--cpus-per-run", "2", "--no-progress"]
 
 
-def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggregates(tmp_path):
+def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggregates(tmp_path, tiny_experiment):
     import os
     import signal
     import subprocess
@@ -129,7 +102,8 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
 
     from learning.training_log import column, read_log
 
-    experiment = _tiny_sweep_files(tmp_path)
+    experiment = tiny_experiment("tiny", ["mappo_wo_pi", "mappo_w_pi"], [0, 1], ITERATIONS)
+    _evaluation_files(tmp_path)
     command = _sweep_command(tmp_path, experiment)
     first_log = tmp_path / "sweep" / "mappo_wo_pi_seed0" / "mappo_log.csv"
     process = subprocess.Popen(command, cwd=tmp_path, start_new_session=True,
