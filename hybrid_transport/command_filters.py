@@ -29,40 +29,48 @@ NaN-emitting controller to a safe stop is the caller's job, before the chain.
 
 The filters (``dt`` is the control period)
 -------------------------------------------
-``saturation``  ``y = clip(x, v_min, v_max)``, ``v_min <= 0 <= v_max`` (nav2 ``min_velocity``/``max_velocity``).
+``saturation``  ``y = clip(x, v_min, v_max)``, ``v_min <= 0 <= v_max`` (nav2 ``min_velocity``/``max_velocity``);
+                with ``scale_velocities`` a group of components is scaled by one factor instead, keeping the
+                direction of motion.
 ``accel``       rate limit relative to the previous output ``y_{k-1}`` (nav2 ``max_accel``/``max_decel``, both
                 given as positive magnitudes here): ``|v|`` may grow by at most ``a dt`` per step and shrink by
                 at most ``d dt``; a step that crosses zero spends ``|y_{k-1}| / d`` seconds decelerating and the
-                rest of ``dt`` accelerating the other way.
+                rest of ``dt`` accelerating the other way. ``scale_velocities`` scales a group's change by one
+                factor (nav2's ``eta``). ``feedback = "closed_loop"`` (nav2's mode of that name) makes
+                ``y_{k-1}`` the command the robot applied (in the environment: the safety filter's output),
+                ``"open_loop"`` (default) the limiter's own last output.
 ``lowpass``     ``y_k = y_{k-1} + alpha (x_k - y_{k-1})``, ``alpha = 1 - exp(-dt / tau)``: the exact
                 zero-order-hold discretisation of ``tau y' + y = x``, so a unit step gives
                 ``y_k = 1 - exp(-k dt / tau)``. ``tau`` is ``time_constant`` or ``1 / (2 pi cutoff_hz)``.
 ``deadband``    ``y = 0`` where ``|x| < deadband``, else ``x`` (nav2 ``deadband_velocity``).
-``latency``     ``y_t = x_{t-k}`` for a fixed ``k = latency_steps``; zeros for ``t < k``.
+``latency``     the link: ``delay`` seconds plus a seeded uniform ``jitter``, commands dropped with
+                ``drop_probability``; the output is the period's time average of the newest command arrived,
+                so ``delay = k dt`` is ``y_t = x_{t-k}`` and a fractional delay blends two commands.
 ``watchdog``    holds the last fresh command while its age is at most ``velocity_timeout`` seconds, then
-                outputs zero (nav2 ``velocity_timeout``); the call takes a boolean ``fresh`` mask saying where a
-                new command arrived this step.
+                outputs zero (nav2 ``velocity_timeout``); fresh means "arrived this step": the latency's
+                arrivals when it follows the latency, else the caller's ``fresh`` mask.
 
-Default order and why
----------------------
-``DEFAULT_ORDER = ("watchdog", "latency", "deadband", "saturation", "lowpass", "accel")``
+Default order and why (nav2 ``velocity_smoother``)
+--------------------------------------------------
+``DEFAULT_ORDER = ("latency", "watchdog", "saturation", "lowpass", "accel", "deadband")``
 
-* ``watchdog`` first, and the chain refuses any other place for it: on a step where ``fresh`` is False the
-  command array carries no new information, and the watchdog is the only filter that knows to ignore it; a
-  stateful filter before it would ingest the stale values. Putting it before ``latency`` loses nothing: a fixed
-  delay commutes with the watchdog when the ``fresh`` flags are delayed alongside, so watchdog-then-latency equals
-  a robot-side watchdog behind the network delay (tested). Its stop (zero) then passes through the shaping
-  filters, so a timeout decelerates within the acceleration limits, as nav2 does.
-* ``latency`` next: it models the transport from controller to robot; what the robot's own pipeline does
-  happens after arrival.
-* ``deadband`` and ``saturation`` condition the target before the dynamic filters (nav2 also clamps the
-  target before smoothing). Saturating *before* ``lowpass``/``accel`` avoids windup: a rate limiter fed
-  out-of-bounds targets would ramp its internal state beyond the bound, and a later saturation would hide
-  that state as dead time when the command reverses.
-* ``lowpass`` then ``accel``: the acceleration limit is applied last, so it holds exactly on the output.
-  The output still respects the velocity bounds: both dynamic filters move from the previous output towards the
-  (saturated) target without overshooting, so from the zero initial state (``v_min <= 0 <= v_max``) the output
-  never leaves ``[v_min, v_max]`` (tested on random commands).
+* ``latency`` first: it models the transport from controller to robot; everything after it runs on the
+  robot. A command that was not sent (``fresh`` False: an invalid action) or was dropped never arrives.
+* ``watchdog`` right after it (the chain refuses any place but first or right after the latency): the robot
+  watches for commands that stopped arriving, so a dropped command ages the held one and a run of drops longer
+  than ``velocity_timeout`` stops the robot, in training as in deployment. Its stop (zero) then passes through
+  the shaping filters, so a timeout decelerates within the acceleration limits, as nav2 does.
+* ``saturation`` conditions the target before the dynamic filters (nav2 clamps the target before smoothing),
+  which avoids windup: a rate limiter fed out-of-bounds targets would ramp its state beyond the bound, and a
+  later saturation would hide that state as dead time when the command reverses.
+* ``lowpass`` then ``accel``: the acceleration limit is applied after the smoothing, so it holds on the output
+  (up to the deadband's snap to zero, which only ever stops). Both dynamic filters move from the previous
+  output towards the (saturated) target without overshooting, so from the zero initial state the output never
+  leaves ``[v_min, v_max]`` (tested on random commands).
+* ``deadband`` last, on the output (nav2 applies ``deadband_velocity`` to the smoothed command): the low-pass
+  and acceleration tails decay towards zero without ever reaching it, and a deadband before them would let
+  those creep velocities through. The limiter's open-loop state is its own output before the deadband, so a
+  ramp that starts below the deadband still grows.
 """
 
 from __future__ import annotations
@@ -78,7 +86,7 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-DEFAULT_ORDER: tuple[str, ...] = ("watchdog", "latency", "deadband", "saturation", "lowpass", "accel")
+DEFAULT_ORDER: tuple[str, ...] = ("latency", "watchdog", "saturation", "lowpass", "accel", "deadband")
 """Filter order used when a config gives no ``order`` (see the module docstring for the reasoning)."""
 
 DEFAULT_COMPONENTS: tuple[int, ...] = (0, 1, 2, 3, 4)
@@ -150,6 +158,40 @@ def _leading_mask(mask: ArrayLike, batch_shape: tuple[int, ...], name: str) -> B
         raise ValueError(f"{name} has shape {array.shape}; allowed: a leading part of the batch shape ({prefixes})")
     expanded = array.reshape(array.shape + (1,) * (len(batch_shape) - array.ndim))
     return np.broadcast_to(expanded, batch_shape)
+
+
+def _scale_groups(value: Any, name: str) -> tuple[tuple[int, ...], ...] | None:
+    """``scale_velocities``: False (each component on its own), True (all components scaled together) or a
+    list of groups of component positions scaled together (e.g. ``[[0, 1], [2, 3, 4]]``: base, arm)."""
+    if isinstance(value, (bool, np.bool_)):
+        return ((),) if value else None
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or not value:
+        raise ValueError(f"{name} must be a boolean or a non-empty list of lists of component positions, got {value!r}")
+    groups = []
+    for group in value:
+        if isinstance(group, (str, bytes)) or not isinstance(group, Sequence) or not group or not all(
+            isinstance(i, (int, np.integer)) and not isinstance(i, bool) and i >= 0 for i in group
+        ):
+            raise ValueError(f"{name} groups must be non-empty lists of component positions >= 0, got {group!r}")
+        groups.append(tuple(int(i) for i in group))
+    flat = [i for group in groups for i in group]
+    if len(set(flat)) != len(flat):
+        raise ValueError(f"{name} lists a component position in more than one group: {value!r}")
+    return tuple(groups)
+
+
+def _check_groups(groups: tuple[tuple[int, ...], ...] | None, name: str, dim: int) -> None:
+    if groups is not None and any(i >= dim for group in groups for i in group):
+        raise ValueError(f"{name} names a component position past the {dim} filtered components: allowed 0..{dim - 1}")
+
+
+def _group_minimum(ratio: FloatArray, groups: tuple[tuple[int, ...], ...]) -> FloatArray:
+    """Each group's smallest ratio, written to every member (an empty group means all components)."""
+    eta = np.ones_like(ratio)
+    for group in groups:
+        index = list(group) if group else slice(None)
+        eta[..., index] = ratio[..., index].min(axis=-1, keepdims=True)
+    return eta
 
 
 # ------------------------------------------------------------------------------------------------ filters
@@ -227,12 +269,19 @@ class VelocitySaturation(CommandFilter):
     ``min_velocity`` defaults to ``-max_velocity``. Both bounds must admit zero (``min <= 0 <= max``): zero is
     the chain's safe state (watchdog stop, deadband), so a bound excluding it would contradict the rest.
     Infinite bounds are allowed (no limit in that dimension). Stateless.
+
+    ``scale_velocities`` (nav2's name): where one component exceeds its bound, the components of its group are
+    all multiplied by the one factor that brings the worst of them onto its bound, so the direction of motion
+    is kept (``True``: all components form one group; a list: groups of component positions).
     """
 
     name = "saturation"
 
-    def __init__(self, max_velocity: ArrayLike, min_velocity: ArrayLike | None = None) -> None:
+    def __init__(
+        self, max_velocity: ArrayLike, min_velocity: ArrayLike | None = None, scale_velocities: Any = False
+    ) -> None:
         super().__init__()
+        self.scale_groups = _scale_groups(scale_velocities, "scale_velocities")
         self.max_velocity = _per_dimension(max_velocity, "max_velocity", finite=False)
         _require(self.max_velocity >= 0.0, "max_velocity", ">= 0", max_velocity)
         if min_velocity is None:
@@ -251,10 +300,16 @@ class VelocitySaturation(CommandFilter):
     def check_dimension(self, dim: int) -> None:
         _check_width(self.max_velocity, "max_velocity", dim)
         _check_width(self.min_velocity, "min_velocity", dim)
+        _check_groups(self.scale_groups, "scale_velocities", dim)
 
     def __call__(self, command: ArrayLike) -> FloatArray:
         x = self._prepare(command)
-        return np.clip(x, self.min_velocity, self.max_velocity)
+        clipped = np.clip(x, self.min_velocity, self.max_velocity)
+        if self.scale_groups is None:
+            return clipped
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(clipped != x, clipped / x, 1.0)
+        return x * _group_minimum(ratio, self.scale_groups)
 
 
 class AccelerationLimiter(CommandFilter):
@@ -273,12 +328,21 @@ class AccelerationLimiter(CommandFilter):
     return to zero takes ``ceil(1 / (d dt))`` steps. Since ``lo <= s <= hi`` the output always lies between
     ``y_{k-1}`` and ``x_k`` (no overshoot). nav2 writes ``max_decel`` as a negative number; here both are positive
     magnitudes (finite, > 0). ``max_decel`` defaults to ``max_accel``. Initial state: zero.
+
+    ``scale_velocities`` (nav2's name; groups as for the saturation): the change ``x_k - y_{k-1}`` of a group
+    is multiplied by the smallest fraction of it that any member's limit allows, ``y_k = y_{k-1} + eta (x_k -
+    y_{k-1})``, so the change keeps its direction (from rest: the direction of motion) and every member stays
+    within its own limit. Feedback: the previous output ``y_{k-1}`` is this filter's own last output (open
+    loop) unless :meth:`set_previous` replaced it with the command the robot actually applied (closed loop).
     """
 
     name = "accel"
 
-    def __init__(self, dt: float, max_accel: ArrayLike, max_decel: ArrayLike | None = None) -> None:
+    def __init__(
+        self, dt: float, max_accel: ArrayLike, max_decel: ArrayLike | None = None, scale_velocities: Any = False
+    ) -> None:
         super().__init__()
+        self.scale_groups = _scale_groups(scale_velocities, "scale_velocities")
         self.dt = _positive_scalar(dt, "dt")
         self.max_accel = _per_dimension(max_accel, "max_accel")
         _require(self.max_accel > 0.0, "max_accel", "> 0", max_accel)
@@ -292,6 +356,16 @@ class AccelerationLimiter(CommandFilter):
     def check_dimension(self, dim: int) -> None:
         _check_width(self.max_accel, "max_accel", dim)
         _check_width(self.max_decel, "max_decel", dim)
+        _check_groups(self.scale_groups, "scale_velocities", dim)
+
+    def set_previous(self, applied: ArrayLike) -> None:
+        """Closed-loop feedback: limit the next step relative to ``applied`` (the command the robot applied)."""
+        if self._shape is None:
+            raise ValueError("set_previous needs allocated state: call reset(command_shape) first")
+        value = np.asarray(applied, dtype=np.float64)
+        if value.shape != self._shape or not np.isfinite(value).all():
+            raise ValueError(f"applied command must be finite with shape {self._shape}, got shape {value.shape}")
+        self._previous[...] = value
 
     def _allocate(self, shape: tuple[int, ...]) -> None:
         self._previous = np.zeros(shape)
@@ -306,8 +380,14 @@ class AccelerationLimiter(CommandFilter):
         sign = np.where(self._previous >= 0.0, 1.0, -1.0)
         upper = speed + a * dt
         lower = np.where(speed >= d * dt, speed - d * dt, -a * (dt - speed / d))
-        np.multiply(sign, np.clip(sign * x, lower, upper), out=self._previous)
-        return self._previous.copy()
+        limited = sign * np.clip(sign * x, lower, upper)
+        if self.scale_groups is not None:
+            change, allowed = x - self._previous, limited - self._previous
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = np.where(limited != x, allowed / change, 1.0)
+            limited = self._previous + _group_minimum(ratio, self.scale_groups) * change
+        self._previous[...] = limited
+        return limited.copy()
 
 
 class LowPassFilter(CommandFilter):
@@ -368,40 +448,98 @@ class Deadband(CommandFilter):
         return np.where(np.abs(x) < self.deadband, 0.0, x)
 
 
-class FixedLatency(CommandFilter):
-    """A FIFO of ``latency_steps = k`` control steps: ``y_t = x_{t-k}``, zeros for ``t < k``.
+class CommandLatency(CommandFilter):
+    """The link from controller to robot: a delay in seconds, jitter, dropped commands (seeded).
 
-    The state is a ring buffer of shape ``(k, *batch, D)``; all environments share the write position, so a
-    masked reset simply zeros the buffered commands of those rows. ``k = 0`` passes commands through.
+    Order of operations for the command ``x_n`` sent at ``t_n = n dt`` (``dt`` the control period):
+
+    1. it arrives at ``t_n + delay + u_n jitter``, ``u_n ~ U[0, 1)``, or never: where it was not sent (``sent``
+       False, e.g. an invalid action) or it is dropped (probability ``drop_probability``);
+    2. the robot holds the newest command that has arrived (the one sent last; an older command arriving after
+       a newer one is stale and ignored, as with sequence-numbered messages);
+    3. the output for the period ``[t_n, t_n + dt)`` is the time average of the held command over that period.
+
+    So ``delay = k dt`` gives ``y_n = x_{n-k}`` exactly, and ``delay = (k + f) dt`` with ``0 < f < 1`` gives
+    ``y_n = f x_{n-k-1} + (1 - f) x_{n-k}``: the command switches ``f dt`` into the period. Before anything
+    arrives (and after a reset) the held command is zero. ``arrived`` (batch-shaped, after each call) says where
+    a new command arrived during the period: it is what a robot-side watchdog placed right after this filter
+    sees as fresh. The draws come from ``numpy.random.default_rng(seed)``, restarted by a full ``reset``, so a
+    run is reproducible; a masked reset forgets the rows' commands in flight without restarting the draws.
     """
 
     name = "latency"
 
-    def __init__(self, latency_steps: int) -> None:
+    def __init__(self, dt: float, delay: float, jitter: float = 0.0, drop_probability: float = 0.0,
+                 seed: int = 0) -> None:
         super().__init__()
-        if isinstance(latency_steps, (bool, np.bool_)) or not isinstance(latency_steps, (int, np.integer)):
-            raise ValueError(f"latency_steps must be a non-negative int, got {latency_steps!r}")
-        if latency_steps < 0:
-            raise ValueError(f"latency_steps must be a non-negative int, got {latency_steps!r}")
-        self.latency_steps = int(latency_steps)
-        self._buffer: FloatArray = np.zeros(0)
-        self._head = 0
+        self.dt = _positive_scalar(dt, "dt")
+        self.delay = _positive_scalar(delay, "delay", allow_zero=True)
+        self.jitter = _positive_scalar(jitter, "jitter", allow_zero=True)
+        drop = _positive_scalar(drop_probability, "drop_probability", allow_zero=True)
+        if drop >= 1.0:
+            raise ValueError(f"drop_probability must be in [0, 1), got {drop_probability!r}")
+        self.drop_probability = drop
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+        self.seed = int(seed)
+        # delays in control periods, rounded so that e.g. 0.15 s / 0.05 s is exactly 3 periods
+        self._delay_periods = round(self.delay / self.dt, 9)
+        self._jitter_periods = round(self.jitter / self.dt, 9)
+        self._slots = math.ceil(self._delay_periods + self._jitter_periods) + 2
+        self.arrived: BoolArray = np.zeros(0, dtype=bool)
 
     def _allocate(self, shape: tuple[int, ...]) -> None:
-        self._buffer = np.zeros((self.latency_steps, *shape))
-        self._head = 0
+        batch = shape[:-1]
+        self._rng = np.random.default_rng(self.seed)
+        self._values = np.zeros((self._slots, *shape))
+        self._arrival = np.full((self._slots, *batch), np.inf)
+        self._sequence = np.full((self._slots, *batch), -1, dtype=np.int64)
+        self._held = np.zeros(shape)
+        self._held_sequence = np.full(batch, -1, dtype=np.int64)
+        self._step = 0
+        self.arrived = np.zeros(batch, dtype=bool)
 
     def _reset_rows(self, rows: BoolArray) -> None:
-        self._buffer[:, rows] = 0.0
+        self._arrival[:, rows] = np.inf
+        self._sequence[:, rows] = -1
+        self._held[rows] = 0.0
+        self._held_sequence[rows] = -1
 
-    def __call__(self, command: ArrayLike) -> FloatArray:
+    def __call__(self, command: ArrayLike, sent: ArrayLike | None = None) -> FloatArray:
         x = self._prepare(command)
-        if self.latency_steps == 0:
-            return x.copy()
-        delayed = self._buffer[self._head].copy()
-        self._buffer[self._head] = x
-        self._head = (self._head + 1) % self.latency_steps
-        return delayed
+        batch = x.shape[:-1]
+        sent_mask = np.ones(batch, dtype=bool) if sent is None else _leading_mask(sent, batch, "fresh")
+        n = self._step
+        arrival = n + self._delay_periods + self._jitter_periods * self._rng.random(batch)
+        if self.drop_probability > 0.0:
+            sent_mask = sent_mask & (self._rng.random(batch) >= self.drop_probability)
+        slot = n % self._slots
+        self._values[slot] = x
+        self._arrival[slot] = np.where(sent_mask, arrival, np.inf)
+        self._sequence[slot] = n
+        # walk the period's arrivals in time order, integrating the held command between them
+        order = np.argsort(self._arrival, axis=0, kind="stable")
+        times = np.take_along_axis(self._arrival, order, axis=0)
+        sequences = np.take_along_axis(self._sequence, order, axis=0)
+        total = np.zeros_like(x)
+        since = np.full(batch, float(n))
+        arrived = np.zeros(batch, dtype=bool)
+        for i in range(self._slots):
+            time = times[i]
+            newer = (time >= n) & (time < n + 1) & (sequences[i] > self._held_sequence)
+            if not newer.any():
+                continue
+            value = np.take_along_axis(self._values, order[i][None, ..., None], axis=0)[0]
+            gap = np.where(newer, time, since) - since  # zero where nothing newer arrived (time may be inf)
+            total += self._held * gap[..., None]
+            np.copyto(self._held, value, where=newer[..., None])
+            self._held_sequence[newer] = sequences[i][newer]
+            since = np.where(newer, time, since)
+            arrived |= newer
+        total += self._held * (n + 1 - since)[..., None]
+        self._step = n + 1
+        self.arrived = arrived
+        return total
 
 
 class CommandWatchdog(CommandFilter):
@@ -413,6 +551,8 @@ class CommandWatchdog(CommandFilter):
     after a fresh step it holds for ``floor(velocity_timeout / dt)`` stale steps (the age is counted in whole
     steps, so no rounding drift accumulates). Before any fresh command (and after a reset) the output is zero.
     Stale rows' values are ignored, but like every command they must be finite (e.g. repeat the last one).
+    ``fired`` (batch-shaped, after each call) marks the rows it is stopping because their last command timed
+    out (not rows that never had one since the reset).
     """
 
     name = "watchdog"
@@ -424,14 +564,20 @@ class CommandWatchdog(CommandFilter):
         self.hold_steps = math.floor(self.velocity_timeout / self.dt + 1e-9)
         self._last: FloatArray = np.zeros(0)
         self._stale_steps: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._ever: BoolArray = np.zeros(0, dtype=bool)
+        self.fired: BoolArray = np.zeros(0, dtype=bool)
 
     def _allocate(self, shape: tuple[int, ...]) -> None:
         self._last = np.zeros(shape)
         self._stale_steps = np.full(shape[:-1], self.hold_steps + 1, dtype=np.int64)
+        self._ever = np.zeros(shape[:-1], dtype=bool)
+        self.fired = np.zeros(shape[:-1], dtype=bool)
 
     def _reset_rows(self, rows: BoolArray) -> None:
         self._last[rows] = 0.0
         self._stale_steps[rows] = self.hold_steps + 1
+        self._ever[rows] = False
+        self.fired[rows] = False
 
     def __call__(self, command: ArrayLike, fresh: ArrayLike | None = None) -> FloatArray:
         x = self._prepare(command)
@@ -441,18 +587,20 @@ class CommandWatchdog(CommandFilter):
         np.minimum(self._stale_steps + 1, expired, out=self._stale_steps)
         self._stale_steps[arrived] = 0
         np.copyto(self._last, x, where=arrived[..., None])
-        alive = (self._stale_steps <= self.hold_steps)[..., None]
-        return np.where(alive, self._last, 0.0)
+        self._ever |= arrived
+        alive = self._stale_steps <= self.hold_steps
+        self.fired = self._ever & ~alive
+        return np.where(alive[..., None], self._last, 0.0)
 
 
 # -------------------------------------------------------------------------------------------------- chain
 
 _FILTER_KEYS: dict[str, tuple[str, ...]] = {
-    "saturation": ("max_velocity", "min_velocity"),
-    "accel": ("max_accel", "max_decel"),
+    "saturation": ("max_velocity", "min_velocity", "scale_velocities"),
+    "accel": ("max_accel", "max_decel", "scale_velocities"),
     "lowpass": ("time_constant", "cutoff_hz"),
     "deadband": ("deadband",),
-    "latency": ("latency_steps",),
+    "latency": ("delay", "jitter", "drop_probability", "seed"),
     "watchdog": ("velocity_timeout",),
 }
 _REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
@@ -460,10 +608,13 @@ _REQUIRED_KEYS: dict[str, tuple[str, ...]] = {
     "accel": ("max_accel",),
     "lowpass": (),
     "deadband": ("deadband",),
-    "latency": ("latency_steps",),
+    "latency": ("delay",),
     "watchdog": ("velocity_timeout",),
 }
-_TOP_KEYS = ("dt", "order", "components", *_FILTER_KEYS)
+_TOP_KEYS = ("dt", "order", "components", "feedback", *_FILTER_KEYS)
+FEEDBACK_MODES: tuple[str, ...] = ("open_loop", "closed_loop")
+"""nav2's feedback modes: the acceleration limit relative to the limiter's own last output, or to the command
+the robot applied (here: the safety filter's output, ``info["applied_command"]``)."""
 
 
 def _build_filter(name: str, params: Mapping[str, Any], dt: float | None) -> CommandFilter:
@@ -471,14 +622,14 @@ def _build_filter(name: str, params: Mapping[str, Any], dt: float | None) -> Com
         return VelocitySaturation(**params)
     if name == "deadband":
         return Deadband(**params)
-    if name == "latency":
-        return FixedLatency(**params)
     if dt is None:
         raise ValueError(f"filter {name!r} needs the control period 'dt' (seconds, > 0)")
     if name == "accel":
         return AccelerationLimiter(dt, **params)
     if name == "lowpass":
         return LowPassFilter(dt, **params)
+    if name == "latency":
+        return CommandLatency(dt, **params)
     return CommandWatchdog(dt, **params)
 
 
@@ -497,23 +648,38 @@ class CommandFilterChain:
 
     ``chain(command, fresh)`` takes commands shaped ``(*batch, W)`` (e.g. ``(N, 2, 6)`` actions), runs the
     filters in order on ``command[..., components]`` and returns a new array with those components replaced;
-    the other components (by default the gripper torque, index 5) pass through unchanged. ``fresh`` goes to
-    the watchdog (ignored when the chain has none). A watchdog, if present, must be the first filter (see the
-    module docstring). Per-dimension parameters have one value per entry of ``components``.
+    the other components (by default the gripper torque, index 5) pass through unchanged. ``fresh`` (where
+    the controller sent a command this step) goes to the latency, if the chain has one, else to the watchdog.
+    A watchdog, if present, must be the first filter or come right after the latency, where it sees the
+    latency's arrivals as fresh (see the module docstring). Per-dimension parameters have one value per entry
+    of ``components``. ``feedback = "closed_loop"`` needs ``applied`` at every call after the first (the
+    command the robot applied at the previous step, at least ``max(components) + 1`` wide); the acceleration
+    limiter then starts from it. ``watchdog_fired`` (batch-shaped) is the watchdog's report of the last call.
     """
 
-    def __init__(self, filters: Sequence[CommandFilter], components: Sequence[int] = DEFAULT_COMPONENTS) -> None:
+    def __init__(
+        self,
+        filters: Sequence[CommandFilter],
+        components: Sequence[int] = DEFAULT_COMPONENTS,
+        feedback: str = "open_loop",
+    ) -> None:
         self.filters: tuple[CommandFilter, ...] = tuple(filters)
         self.components = _components(list(components))
+        if feedback not in FEEDBACK_MODES:
+            raise ValueError(f"'feedback' must be one of {', '.join(FEEDBACK_MODES)}, got {feedback!r}")
+        self.feedback = feedback
         for position, command_filter in enumerate(self.filters):
             if not isinstance(command_filter, CommandFilter):
                 raise ValueError(f"filters[{position}] is {command_filter!r}, not a CommandFilter")
-            if isinstance(command_filter, CommandWatchdog) and position != 0:
+            if isinstance(command_filter, CommandWatchdog) and position != 0 and not (
+                position == 1 and isinstance(self.filters[0], CommandLatency)
+            ):
                 raise ValueError(
-                    "the watchdog must be the first filter: on stale steps the command carries no new "
-                    "information and only the watchdog knows to ignore it"
+                    "the watchdog must be the first filter or come right after the latency: on stale steps the "
+                    "command carries no new information and only the watchdog knows to ignore it"
                 )
             command_filter.check_dimension(len(self.components))
+        self.watchdog_fired: BoolArray = np.zeros(0, dtype=bool)
         self._index = np.array(self.components, dtype=np.intp)
         self._shape: tuple[int, ...] | None = None
 
@@ -566,6 +732,9 @@ class CommandFilterChain:
             names = tuple(name for name in DEFAULT_ORDER if name in config)
 
         components = _components(config.get("components", list(DEFAULT_COMPONENTS)))
+        feedback = config.get("feedback", "open_loop")
+        if feedback not in FEEDBACK_MODES:
+            raise ValueError(f"'feedback' must be one of {', '.join(FEEDBACK_MODES)}, got {feedback!r}")
         filters: list[CommandFilter] = []
         for name in names:
             params = config[name]
@@ -585,7 +754,7 @@ class CommandFilterChain:
                 raise ValueError(f"command filter section {name!r}: {err}") from err
             filters.append(command_filter)
         try:
-            return cls(filters, components)
+            return cls(filters, components, feedback)
         except ValueError as err:
             raise ValueError(f"'order': {err}") from err
 
@@ -602,6 +771,7 @@ class CommandFilterChain:
             _leading_mask(mask, self._shape[:-1], "mask")
             for command_filter in self.filters:
                 command_filter.reset(mask=mask)
+            self.watchdog_fired[_leading_mask(mask, self._shape[:-1], "mask")] = False
             return
         if command_shape is None:
             if self._shape is None:
@@ -619,8 +789,12 @@ class CommandFilterChain:
         for command_filter in self.filters:
             command_filter.reset(filtered_shape)
         self._shape = shape
+        self.watchdog_fired = np.zeros(shape[:-1], dtype=bool)
 
-    def __call__(self, command: ArrayLike, fresh: ArrayLike | None = None) -> FloatArray:
+    def __call__(
+        self, command: ArrayLike, fresh: ArrayLike | None = None, applied: ArrayLike | None = None
+    ) -> FloatArray:
+        """Filter one step of commands; see the class docstring for ``fresh`` and ``applied``."""
         x = np.asarray(command, dtype=np.float64)
         if x.ndim == 0:
             raise ValueError("command must have at least one dimension (the action components)")
@@ -631,11 +805,27 @@ class CommandFilterChain:
         if not np.isfinite(x).all():
             count = int(np.size(x) - np.count_nonzero(np.isfinite(x)))
             raise ValueError(f"command has {count} non-finite entries; sanitise commands before the filters")
+        if self.feedback == "closed_loop" and applied is not None:
+            feedback = np.asarray(applied, dtype=np.float64)
+            if feedback.shape[:-1] != x.shape[:-1] or feedback.shape[-1] <= max(self.components):
+                raise ValueError(
+                    f"applied has shape {feedback.shape}; closed-loop feedback needs the batch shape {x.shape[:-1]} "
+                    f"and at least {max(self.components) + 1} components"
+                )
+            for command_filter in self.filters:
+                if isinstance(command_filter, AccelerationLimiter):
+                    command_filter.set_previous(feedback[..., self._index])
         output = x.copy()
         y = x[..., self._index]
+        arrived = fresh
         for command_filter in self.filters:
-            if isinstance(command_filter, CommandWatchdog):
-                y = command_filter(y, fresh)
+            if isinstance(command_filter, CommandLatency):
+                # behind a controller-side watchdog every step carries a command (the watchdog's output)
+                y = command_filter(y, None if self.filters[0] is not command_filter else fresh)
+                arrived = command_filter.arrived
+            elif isinstance(command_filter, CommandWatchdog):
+                y = command_filter(y, arrived)
+                self.watchdog_fired = command_filter.fired.copy()
             else:
                 y = command_filter(y)
         output[..., self._index] = y
@@ -648,14 +838,20 @@ CONFIG_SCHEMA: dict[str, str] = {
     "order": f"list of filter names, each with its section, each at most once, watchdog first; "
     f"default: the configured sections in {list(DEFAULT_ORDER)}",
     "components": f"list of distinct action indices >= 0 to filter; default {list(DEFAULT_COMPONENTS)}",
+    "feedback": f"one of {list(FEEDBACK_MODES)}; default 'open_loop'",
     "saturation.max_velocity": "float or list, >= 0 (inf allowed); required",
     "saturation.min_velocity": "float or list, <= 0 (-inf allowed); default -max_velocity",
+    "saturation.scale_velocities": "bool or list of lists of component positions; default false",
     "accel.max_accel": "float or list, finite > 0 (units/s^2); required",
     "accel.max_decel": "float or list, finite > 0 (a magnitude); default max_accel",
+    "accel.scale_velocities": "bool or list of lists of component positions; default false",
     "lowpass.time_constant": "float or list, finite > 0 (s); exactly one of time_constant / cutoff_hz",
     "lowpass.cutoff_hz": "float or list, finite > 0 (Hz); tau = 1 / (2 pi cutoff_hz)",
     "deadband.deadband": "float or list, finite >= 0; required",
-    "latency.latency_steps": "int >= 0 (control steps); required",
+    "latency.delay": "float, finite >= 0 (s); required",
+    "latency.jitter": "float, finite >= 0 (s, uniform extra delay in [0, jitter)); default 0",
+    "latency.drop_probability": "float in [0, 1); default 0",
+    "latency.seed": "int >= 0, seeds the jitter and drop draws; default 0",
     "watchdog.velocity_timeout": "float, finite >= 0 (s); required",
 }
 """The config keys ``CommandFilterChain.from_config`` accepts, with types, ranges and defaults."""

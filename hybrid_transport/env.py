@@ -14,7 +14,9 @@
    each episode's table top. ``info`` carries the command applied (``applied_command``, float64,
    (N, 2, 5)), the previous command the filter will use at the next step (``previous_command``:
    the applied one, or the new episode's where an episode was reset), the filter's per-robot
-   rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`)
+   rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`),
+   where the chain's watchdog is stopping a robot whose commands stopped arriving (``watchdog_stop``,
+   (N, 2); the chain's closed-loop feedback is the applied command of the previous step)
    and, at episode ends, the per-episode count of each fallback rung (``episode_filter_rungs``,
    (N, 4): softened, acceleration relaxed, braked, invalid input);
 3. physics for ``control_period / timestep`` substeps through ``mujoco.rollout`` (C++ threads,
@@ -248,7 +250,11 @@ class TransportEnv:
 
         reference = actions[..., :5] * VELOCITY_SCALE
         if self.command_filters is not None:
-            reference = self.command_filters(reference, fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)))
+            reference = self.command_filters(
+                reference,
+                fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)),
+                applied=self._prev_command.reshape(self.num_envs, NUM_AGENTS, 5),
+            )
         reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
         q = self._robot_q()  # (N, 2, 8)
         offsets = None
@@ -309,6 +315,11 @@ class TransportEnv:
             "interventions": interventions,
             "filter_status": filter_status,
             "applied_command": command.copy(),
+            "watchdog_stop": (
+                self.command_filters.watchdog_fired.copy()
+                if self.command_filters is not None
+                else np.zeros((self.num_envs, NUM_AGENTS), dtype=bool)
+            ),
             "episode_filter_rungs": np.where(done[:, None], self._episode_rungs, 0),
             "limit_violations": limit_violations,
             "diverged": diverged,

@@ -410,7 +410,7 @@ MAX_LATENCY_S = 1.0
 
 
 def _check_command_filters(chain: dict, dt: float) -> None:
-    """The command-filter chain, enabled or not: its own checks, a latency of at most MAX_LATENCY_S and a
+    """The command-filter chain, enabled or not: its own checks, a delay plus jitter of at most MAX_LATENCY_S and a
     deadband below the velocity limit of each component (the saturation's, else the actuators')."""
     from hybrid_transport.env import VELOCITY_SCALE
 
@@ -419,11 +419,13 @@ def _check_command_filters(chain: dict, dt: float) -> None:
         CommandFilterChain.from_config(chain, dt=dt)
     except ValueError as error:
         raise ScenarioError(f"scenario key '{key}': {error}") from error
-    steps = chain.get("latency", {}).get("latency_steps", 0)
-    if steps * dt > MAX_LATENCY_S:
+    latency = chain.get("latency", {})
+    delay, jitter = latency.get("delay", 0.0), latency.get("jitter", 0.0)
+    if delay + jitter > MAX_LATENCY_S:
+        name = "delay" if jitter == 0.0 else "delay' + 'jitter"
         raise ScenarioError(
-            f"scenario key '{key}.latency.latency_steps' = {steps} is {steps * dt:g} s at the {dt} s control "
-            f"period: allowed [0, {int(round(MAX_LATENCY_S / dt))}] ({MAX_LATENCY_S:g} s)"
+            f"scenario key '{key}.latency.{name}' = {delay + jitter:g} s: allowed [0, {MAX_LATENCY_S:g}] s "
+            "(a robot a second behind its controller is broken)"
         )
     if "deadband" not in chain:
         return

@@ -13,7 +13,7 @@ from hybrid_transport.command_filters import (
     CommandFilterChain,
     CommandWatchdog,
     Deadband,
-    FixedLatency,
+    CommandLatency,
     LowPassFilter,
     VelocitySaturation,
 )
@@ -124,17 +124,55 @@ def test_deadband_zeroes_small_values_only() -> None:
 
 
 @pytest.mark.parametrize("steps", [0, 1, 3])
-def test_latency_delays_by_exactly_k_steps(steps: int) -> None:
+def test_latency_of_whole_periods_delays_by_exactly_k_steps(steps: int) -> None:
     rng = np.random.default_rng(steps)
     inputs = rng.normal(size=(20, 4, 2, 5))
-    latency = FixedLatency(steps)
+    latency = CommandLatency(DT, delay=steps * DT)
     outputs = np.array([latency(x) for x in inputs])
     np.testing.assert_array_equal(outputs[:steps], 0.0)
-    np.testing.assert_array_equal(outputs[steps:], inputs[: len(inputs) - steps])
+    np.testing.assert_allclose(outputs[steps:], inputs[: len(inputs) - steps], rtol=0, atol=1e-15)
+
+
+def test_latency_of_a_fractional_period_blends_the_two_commands_in_force() -> None:
+    """delay = 1.4 dt: command n arrives 0.4 dt into period n + 1, so y = 0.4 x_{n-2} + 0.6 x_{n-1}."""
+    latency = CommandLatency(DT, delay=1.4 * DT)
+    inputs = [1.0, 2.0, 4.0, 8.0, 16.0]
+    outputs = [latency(np.array([x]))[0] for x in inputs]
+    expected = [0.0, 0.6 * 1.0, 0.4 * 1.0 + 0.6 * 2.0, 0.4 * 2.0 + 0.6 * 4.0, 0.4 * 4.0 + 0.6 * 8.0]
+    np.testing.assert_allclose(outputs, expected, rtol=0, atol=1e-12)
+
+
+def test_latency_jitter_and_drops_are_seeded_and_bounded() -> None:
+    inputs = np.arange(1.0, 201.0)[:, None, None] * np.ones((1, 6, 1))
+    runs = []
+    for _ in range(2):
+        latency = CommandLatency(DT, delay=DT, jitter=2 * DT, drop_probability=0.2, seed=11)
+        runs.append(np.array([latency(x) for x in inputs]))
+    np.testing.assert_array_equal(runs[0], runs[1])  # the same seed replays the same link
+    other = CommandLatency(DT, delay=DT, jitter=2 * DT, drop_probability=0.2, seed=12)
+    assert not np.array_equal(runs[0], np.array([other(x) for x in inputs]))
+    # every output blends commands sent between delay and delay + jitter + a run of drops ago, never newer
+    step = np.arange(200)[:, None, None]
+    age = step + 1 - runs[0]  # input k + 1 was sent at step k, the held value is the age-weighted blend
+    assert (age[5:] >= 1.0 - 1e-12).all()
+    assert (np.diff(runs[0], axis=0) >= -1e-12).all()  # stale (older) arrivals are ignored: never goes back
+
+
+def test_latency_unsent_or_dropped_commands_never_arrive() -> None:
+    latency = CommandLatency(DT, delay=0.0)
+    assert latency(np.array([[1.0]]), sent=np.array([True]))[0, 0] == 1.0 and latency.arrived.all()
+    assert latency(np.array([[5.0]]), sent=np.array([False]))[0, 0] == 1.0  # held, nothing new
+    assert not latency.arrived.any()
+    lossy = CommandLatency(DT, delay=0.0, drop_probability=0.5, seed=0)
+    arrivals = []
+    for _ in range(400):
+        lossy(np.ones((1, 1)))
+        arrivals.append(lossy.arrived[0])
+    assert 0.4 < np.mean(arrivals) < 0.6
 
 
 def test_latency_masked_reset_clears_only_those_rows() -> None:
-    latency = FixedLatency(2)
+    latency = CommandLatency(DT, delay=2 * DT)
     first, second = np.ones((3, 2, 5)), 2.0 * np.ones((3, 2, 5))
     latency(first)
     latency(second)
@@ -184,19 +222,19 @@ def test_watchdog_fresh_mask_per_robot_and_per_environment() -> None:
     np.testing.assert_array_equal(per_env[[0, 2]], 0.0)
 
 
-def test_watchdog_then_latency_equals_latency_then_robot_side_watchdog() -> None:
-    """The justification for putting the watchdog first: a fixed delay commutes with it."""
-    rng = np.random.default_rng(3)
-    steps, batch = 60, (5, 2)
-    commands = rng.normal(size=(steps, *batch, 3))
-    fresh = rng.random(size=(steps, *batch)) < 0.6
-    first_watchdog, first_latency = CommandWatchdog(DT, 0.1), FixedLatency(3)
-    late_watchdog, late_latency, flag_latency = CommandWatchdog(DT, 0.1), FixedLatency(3), FixedLatency(3)
-    for command, arrived in zip(commands, fresh):
-        controller_side = first_latency(first_watchdog(command, fresh=arrived))
-        delayed_fresh = flag_latency(arrived[..., None].astype(float))[..., 0] > 0.5
-        robot_side = late_watchdog(late_latency(command), fresh=delayed_fresh)
-        np.testing.assert_array_equal(controller_side, robot_side)
+def test_dropped_commands_fire_the_robot_side_watchdog_and_the_robot_stops() -> None:
+    """latency -> watchdog: a run of dropped commands longer than velocity_timeout stops the robot."""
+    config = {"dt": DT, "latency": {"delay": DT}, "watchdog": {"velocity_timeout": 2 * DT}}
+    chain = CommandFilterChain.from_config(config)
+    command = np.full((1, 1, 5), 0.1)
+    sent = [True] * 3 + [False] * 5 + [True] * 2
+    outputs, fired = [], []
+    for fresh in sent:
+        outputs.append(chain(command, fresh=np.array([[fresh]]))[0, 0, 0])
+        fired.append(bool(chain.watchdog_fired[0, 0]))
+    # step 0: nothing arrived yet; 1..3: arrivals; 4, 5: held for 2 dt; 6..8: stopped; 9: a command arrived
+    np.testing.assert_array_equal(outputs, [0.0, 0.1, 0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.0, 0.1])
+    assert fired == [False] * 6 + [True] * 3 + [False]
 
 
 # -------------------------------------------------------------------------------------------------- chain
@@ -207,7 +245,7 @@ FULL_CONFIG = {
     "accel": {"max_accel": [0.5, 0.5, 0.4, 2.0, 3.0], "max_decel": 1.0},
     "lowpass": {"cutoff_hz": 3.0},
     "deadband": {"deadband": 0.01},
-    "latency": {"latency_steps": 2},
+    "latency": {"delay": 2 * DT},
     "watchdog": {"velocity_timeout": 0.15},
 }
 
@@ -277,11 +315,13 @@ def test_chain_default_order_output_respects_velocity_and_acceleration_bounds() 
     assert np.all(np.abs(outputs) <= max_velocity + 1e-12)
     steps = np.diff(np.concatenate([np.zeros((1, 8, 2, 5)), outputs]), axis=0)
     largest_rate = np.maximum(FULL_CONFIG["accel"]["max_accel"], FULL_CONFIG["accel"]["max_decel"])
-    assert np.all(np.abs(steps) <= largest_rate * DT + 1e-12)
+    # the deadband on the output snaps values below it to zero: a jump of at most the deadband on top
+    snap = np.where((outputs == 0.0) | (np.concatenate([np.zeros((1, 8, 2, 5)), outputs[:-1]]) == 0.0), 0.01, 0.0)
+    assert np.all(np.abs(steps) <= largest_rate * DT + snap + 1e-12)
     previous = np.concatenate([np.zeros((1, 8, 2, 5)), outputs[:-1]])
     speeding_up = (previous * outputs >= 0.0) & (np.abs(outputs) > np.abs(previous))
     accel_bound = np.broadcast_to(np.array(FULL_CONFIG["accel"]["max_accel"]) * DT, steps.shape)
-    assert np.all(np.abs(steps[speeding_up]) <= accel_bound[speeding_up] + 1e-12)
+    assert np.all(np.abs(steps[speeding_up]) <= accel_bound[speeding_up] + snap[speeding_up] + 1e-12)
     assert np.all(np.abs(outputs).max(axis=(0, 1, 2)) > 0.99 * max_velocity)  # the bounds are approached
 
 
@@ -313,16 +353,21 @@ def test_chain_dt_may_come_from_the_caller() -> None:
         ({"dt": DT, "accel": {"max_accel": 1.0, "max_decel": 0.0}}, "max_decel must be > 0"),
         ({"dt": DT, "accel": {"max_acceleration": 1.0}}, "unknown key 'accel.max_acceleration'"),
         ({"dt": DT, "watchdog": {"velocity_timeout": -0.1}}, "velocity_timeout must be a finite number >= 0"),
-        ({"latency": {"latency_steps": 1.5}}, "latency_steps must be a non-negative int"),
-        ({"latency": {"latency_steps": -1}}, "latency_steps must be a non-negative int"),
-        ({"latency": {"latency_steps": True}}, "latency_steps must be a non-negative int"),
+        ({"dt": DT, "latency": {"delay": -0.1}}, "delay must be a finite number >= 0"),
+        ({"dt": DT, "latency": {"latency_steps": 2}}, "unknown key 'latency.latency_steps'"),
+        ({"dt": DT, "latency": {"delay": 0.1, "drop_probability": 1.0}}, "drop_probability must be in"),
+        ({"dt": DT, "latency": {"delay": 0.1, "seed": -1}}, "seed must be a non-negative int"),
+        ({"latency": {"delay": 0.1}}, "needs the control period 'dt'"),
+        ({"deadband": {"deadband": 0.1}, "feedback": "odometry"}, "'feedback' must be one of open_loop"),
+        ({"saturation": {"max_velocity": 1.0, "scale_velocities": [[0, 7]]}}, "scale_velocities names a component"),
+        ({"saturation": {"max_velocity": 1.0, "scale_velocities": [[0, 1], [1]]}}, "more than one group"),
         ({"deadband": {"deadband": 0.1}, "order": ["deadband", "kalman"]}, "unknown filter 'kalman'"),
         ({"deadband": {"deadband": 0.1}, "order": ["latency"]}, "no 'latency' section"),
-        ({"deadband": {"deadband": 0.1}, "latency": {"latency_steps": 1}, "order": ["latency"]},
+        ({"dt": DT, "deadband": {"deadband": 0.1}, "latency": {"delay": 0.1}, "order": ["latency"]},
          "'deadband' is configured but not listed in 'order'"),
         ({"deadband": {"deadband": 0.1}, "order": ["deadband", "deadband"]}, "more than once"),
         ({"dt": DT, "deadband": {"deadband": 0.1}, "watchdog": {"velocity_timeout": 0.1},
-          "order": ["deadband", "watchdog"]}, "watchdog must be the first filter"),
+          "order": ["deadband", "watchdog"]}, "watchdog must be the first filter or come right after the latency"),
         ({"lowpass": {"time_constant": 0.1}}, "needs the control period 'dt'"),
         ({"dt": DT, "lowpass": {"time_constant": 0.1, "cutoff_hz": 2.0}}, "exactly one of time_constant"),
         ({"dt": -DT}, "'dt' must be a finite number > 0"),
@@ -351,3 +396,59 @@ def test_chain_refuses_non_finite_commands_and_shape_changes() -> None:
         chain.reset((4, 2, 3))
     with pytest.raises(ValueError, match="mask has shape"):
         chain.reset(mask=np.ones(3, dtype=bool))
+
+
+# ------------------------------------------------------------------------------ nav2 order and semantics
+
+
+def test_deadband_on_the_output_leaves_no_creep_velocity_in_the_low_pass_tail() -> None:
+    """Default order: the deadband comes after the low-pass, so its decaying tail snaps to zero."""
+    config = {"dt": DT, "lowpass": {"time_constant": 0.1}, "deadband": {"deadband": 0.02}, "components": [0]}
+    commands = np.concatenate([np.full((20, 1), 0.2), np.zeros((40, 1))])
+    outputs = _run(CommandFilterChain.from_config(config), commands)[:, 0]
+    # hand-computed: the low-pass state decays as y_20 exp(-k dt / tau) after the command drops to zero
+    alpha = 1.0 - math.exp(-DT / 0.1)
+    state = 0.2 * (1.0 - (1.0 - alpha) ** 20) * (1.0 - alpha) ** np.arange(1, 41)
+    np.testing.assert_allclose(outputs[20:], np.where(state < 0.02, 0.0, state), rtol=0, atol=1e-15)
+    assert outputs[-1] == 0.0 and np.count_nonzero(outputs[20:]) == np.count_nonzero(state >= 0.02)
+    before = _run(CommandFilterChain.from_config({**config, "order": ["deadband", "lowpass"]}), commands)[:, 0]
+    assert 0.0 < before[-1] < 0.02  # deadband first: the tail creeps on
+
+
+def test_scale_velocities_keeps_the_direction_when_one_axis_saturates() -> None:
+    command = np.array([[0.4, 0.1]])  # vx saturates at 0.2: per axis gives (0.2, 0.1), scaled (0.2, 0.05)
+    per_axis = VelocitySaturation(max_velocity=0.2)(command)
+    scaled = VelocitySaturation(max_velocity=0.2, scale_velocities=True)(command)
+    np.testing.assert_allclose(per_axis, [[0.2, 0.1]])
+    np.testing.assert_allclose(scaled, [[0.2, 0.05]])
+    grouped = VelocitySaturation(max_velocity=0.2, scale_velocities=[[0, 1], [2]])(np.array([[0.4, 0.1, 0.1]]))
+    np.testing.assert_allclose(grouped, [[0.2, 0.05, 0.1]])  # the other group is left alone
+
+
+def test_scale_velocities_in_the_accel_limiter_keeps_the_direction_of_the_change() -> None:
+    """From rest towards (0.2, 0.1) with a dt = 0.025 on both axes: nav2's eta = 0.025 / 0.2 scales both."""
+    limiter = AccelerationLimiter(DT, max_accel=0.5, scale_velocities=True)
+    target = np.array([[0.2, 0.1]])
+    outputs = np.array([limiter(target)[0] for _ in range(10)])
+    np.testing.assert_allclose(outputs[:8], np.outer(np.arange(1, 9) * 0.125, [0.2, 0.1]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(outputs[8:], [[0.2, 0.1]] * 2, rtol=0, atol=1e-15)
+    assert np.all(np.abs(np.diff(np.vstack([[0.0, 0.0], outputs]), axis=0)) <= 0.5 * DT + 1e-15)
+    per_axis = AccelerationLimiter(DT, max_accel=0.5)
+    first = per_axis(target)[0]
+    np.testing.assert_allclose(first, [0.025, 0.025])  # per axis: the direction bends to 45 degrees
+
+
+def test_closed_loop_feedback_limits_relative_to_the_applied_command() -> None:
+    """Closed loop: the limiter starts from what the robot applied, not from its own last output."""
+    config = {"dt": DT, "accel": {"max_accel": 1.0}, "components": [0]}
+    open_loop = CommandFilterChain.from_config(config)
+    closed_loop = CommandFilterChain.from_config({**config, "feedback": "closed_loop"})
+    target = np.array([[1.0]])
+    applied = np.array([[0.0]])
+    for step in range(1, 5):
+        assert open_loop(target, applied=applied)[0, 0] == pytest.approx(0.05 * step)  # ignores applied
+        # the robot (e.g. the safety filter) held it at 0.0: each step starts again from zero
+        assert closed_loop(target, applied=applied)[0, 0] == pytest.approx(0.05)
+    assert closed_loop(target, applied=np.array([[0.5]]))[0, 0] == pytest.approx(0.55)
+    with pytest.raises(ValueError, match="closed-loop feedback needs"):
+        closed_loop(target, applied=np.zeros((2, 1)))

@@ -213,7 +213,7 @@ def test_command_filters_run_before_the_safety_filter(scenario):
     """
     import dataclasses
 
-    chain = {"latency": {"latency_steps": 1}, "saturation": {"max_velocity": [0.22, 0.22, 0.1, 1.2, 1.5]}}
+    chain = {"latency": {"delay": scenario.sim.control_period}, "saturation": {"max_velocity": [0.22, 0.22, 0.1, 1.2, 1.5]}}
     filtered = scenario.replace(command_filters=dataclasses.replace(scenario.command_filters, enabled=True, chain=chain))
     env = TransportEnv(filtered, num_envs=1)
     env.reset(seed=0)
