@@ -8,7 +8,10 @@
    are untouched;
 2. the base/arm part is scaled to velocity references (base 0.22 m/s, arm_lift 0.2 m/s, arm_flex
    1.2 rad/s, wrist_flex 1.5 rad/s), goes through the command filters (when the scenario enables
-   them) and then the safety-filter QP (all robots of all environments in one batched call),
+   them), the stop and slow-down zones and the latched emergency stop (when the scenario enables the
+   filters and configures ``command_filters.zones``, :mod:`hybrid_transport.safety_zones`; reported
+   in ``info["zone"]``, ``info["estop"]`` and ``info["estop_reason"]``) and then the safety-filter
+   QP (all robots of all environments in one batched call),
    which returns the joint velocities for the actuators; the gripper torque bypasses both. The
    table half-space keeps the finger pads and the palm ``safety_filter.table_clearance`` above
    each episode's table top. ``info`` carries the command applied (``applied_command``, float64,
@@ -56,6 +59,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
+from hybrid_transport.safety_zones import ZoneMonitor, parse_zones
 from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
@@ -173,6 +177,10 @@ class TransportEnv:
             if scenario.command_filters.enabled
             else None
         )
+        zones = parse_zones(scenario.command_filters.zones)
+        self.zone_monitor = (
+            ZoneMonitor(zones, self.num_envs) if scenario.command_filters.enabled and zones else None
+        )
 
         # Privileged information: shape one-hot, mass, friction, bounding-box extents.
         self.one_hot_shapes = scenario.objects.one_hot_shapes
@@ -255,8 +263,18 @@ class TransportEnv:
                 fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)),
                 applied=self._prev_command.reshape(self.num_envs, NUM_AGENTS, 5),
             )
-        reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
         q = self._robot_q()  # (N, 2, 8)
+        if self.zone_monitor is not None:
+            kin = self._kinematics()
+            reference = self.zone_monitor(
+                reference,
+                base_xy=self._world_bases(q)[..., :2],
+                base_yaw=self._placement_yaw[None, :] + q[..., 2],
+                ee_pos=kin["ee_pos"],
+                both_grasp=kin["grasp"].all(axis=1),
+                table_half_extents=np.array(SceneConfig.table_size) / 2.0,
+            )
+        reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
         offsets = None
         if self._table_clearance is not None:
             offsets = np.repeat(self._table_height + self._table_clearance, NUM_AGENTS)
@@ -322,6 +340,7 @@ class TransportEnv:
             ),
             "episode_filter_rungs": np.where(done[:, None], self._episode_rungs, 0),
             "limit_violations": limit_violations,
+            **self._zone_info(),
             "diverged": diverged,
             "goal_distance": kin["goal_distance"],
             "team_grasp": kin["grasp"].all(axis=1),
@@ -446,6 +465,8 @@ class TransportEnv:
         self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
         if self.command_filters is not None and self.command_filters.command_shape is not None:
             self.command_filters.reset(mask=mask)
+        if self.zone_monitor is not None:
+            self.zone_monitor.reset(mask)
         self._from_snapshot[mask] = False
         for k, snap in restored:
             self._from_snapshot[k] = True
@@ -468,6 +489,24 @@ class TransportEnv:
         """(N, 2, 8) joint configurations of both robots in ``state`` (default: the current state)."""
         qpos = (self._state if state is None else state)[:, self._qpos_offset :]
         return qpos[:, self._robot_qpos_adr]
+
+    def _zone_info(self) -> dict[str, np.ndarray]:
+        """``zone`` (N, 2): 0 free, 1 slowed, 2 stopped; ``estop`` (N,) latched; ``estop_reason`` (N,) why."""
+        monitor = self.zone_monitor
+        if monitor is None:
+            n = self.num_envs
+            return {"zone": np.zeros((n, NUM_AGENTS), dtype=np.int64), "estop": np.zeros(n, dtype=bool),
+                    "estop_reason": np.full(n, "", dtype=object)}
+        return {"zone": monitor.zone.copy(), "estop": monitor.estop.copy(), "estop_reason": monitor.estop_reason.copy()}
+
+    def _world_bases(self, q: np.ndarray) -> np.ndarray:
+        """(N, 2, 3): each robot's base origin in the world frame, from configurations (N, 2, 8)."""
+        world = np.empty((self.num_envs, NUM_AGENTS, 3))
+        for r, (rotation, origin) in enumerate(self._world_from_robot):
+            local = np.zeros((self.num_envs, 3))
+            local[:, :2] = q[:, r, :2]
+            world[:, r] = local @ rotation.T + origin
+        return world
 
     def partner_bases(self, q: np.ndarray) -> np.ndarray:
         """(N, 2, 3): for robot r, the partner's base origin in robot r's own origin frame (the frame

@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hybrid_transport.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
+from hybrid_transport.safety_zones import BASE_RADIUS, parse_zones
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
@@ -185,6 +186,8 @@ class CommandFiltersSection:
     enabled: bool = False
     #: the chain's configuration (see hybrid_transport.command_filters.CONFIG_SCHEMA); dt is the control period
     chain: dict = field(default_factory=dict)
+    #: stop and slow-down zones and the latched emergency stop (see hybrid_transport.safety_zones)
+    zones: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -362,6 +365,7 @@ def _resolve(scenario: Scenario) -> Scenario:
     except (TypeError, ValueError) as error:
         raise ScenarioError(f"scenario key 'safety_filter.options': {error}") from error
     _check_command_filters(scenario.command_filters.chain, sim.control_period)
+    parse_zones(scenario.command_filters.zones)
     _check_goal(scenario)
     try:
         resolve_output_dir(scenario.output.results_dir, "scenario key 'output.results_dir'")
@@ -446,8 +450,6 @@ def _check_command_filters(chain: dict, dt: float) -> None:
         )
 
 
-#: radius of a robot's base (m, models/hsr/hsr.xml ``base_body``)
-BASE_RADIUS = 0.215
 
 
 def _check_goal(scenario: Scenario) -> None:
