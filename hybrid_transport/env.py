@@ -10,7 +10,8 @@
    1.2 rad/s, wrist_flex 1.5 rad/s), goes through the command filters (when the scenario enables
    them), the stop and slow-down zones and the latched emergency stop (when the scenario enables the
    filters and configures ``command_filters.zones``, :mod:`hybrid_transport.safety_zones`; reported
-   in ``info["zone"]``, ``info["estop"]`` and ``info["estop_reason"]``) and then the safety-filter
+   in ``info["zone"]``, ``info["estop"]`` and ``info["estop_reason"]``, a code of
+   :data:`~hybrid_transport.safety_zones.ESTOP_REASONS`) and then the safety-filter
    QP (all robots of all environments in one batched call),
    which returns the joint velocities for the actuators; the gripper torque bypasses both. The
    table half-space keeps the finger pads and the palm ``safety_filter.table_clearance`` above
@@ -491,12 +492,13 @@ class TransportEnv:
         return qpos[:, self._robot_qpos_adr]
 
     def _zone_info(self) -> dict[str, np.ndarray]:
-        """``zone`` (N, 2): 0 free, 1 slowed, 2 stopped; ``estop`` (N,) latched; ``estop_reason`` (N,) why."""
+        """``zone`` (N, 2): 0 free, 1 slowed, 2 stopped; ``estop`` (N,) latched; ``estop_reason`` (N,) its code
+        (text in :data:`~hybrid_transport.safety_zones.ESTOP_REASONS`, numbers in ``zone_monitor.estop_message``)."""
         monitor = self.zone_monitor
         if monitor is None:
             n = self.num_envs
             return {"zone": np.zeros((n, NUM_AGENTS), dtype=np.int64), "estop": np.zeros(n, dtype=bool),
-                    "estop_reason": np.full(n, "", dtype=object)}
+                    "estop_reason": np.zeros(n, dtype=np.int64)}
         return {"zone": monitor.zone.copy(), "estop": monitor.estop.copy(), "estop_reason": monitor.estop_reason.copy()}
 
     def _world_bases(self, q: np.ndarray) -> np.ndarray:

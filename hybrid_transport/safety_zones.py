@@ -20,7 +20,8 @@ The zones (distances in metres, ``stop <= slow``; each zone is optional)
 ``grasp_drift``  while both robots grasp, the growth of the end-effectors' distance over its value when the
                  team grasp began: beyond ``slow`` both robots' commands (all five components) are multiplied
                  by ``slow_factor``; beyond ``stop`` the *emergency stop* latches: both robots of that
-                 environment get a zero command until the episode is reset, and ``estop_reason`` says why
+                 environment get a zero command until the episode is reset; ``estop_reason`` holds the code
+                 (``ESTOP_GRASP_DRIFT``, text in ``ESTOP_REASONS``) and ``estop_message`` the measured why
                  (e.g. ``"end-effectors drifted 0.061 m apart while both grasp (stop at 0.05 m)"``).
 
 Order of operations per step (per environment): (1) the grasp-drift check may latch the emergency stop;
@@ -43,6 +44,10 @@ from hybrid_transport.scenario_schema import ScenarioError, bounded, parse_table
 BASE_RADIUS = 0.215
 
 ZONE_FREE, ZONE_SLOW, ZONE_STOP = 0, 1, 2
+
+ESTOP_NONE, ESTOP_GRASP_DRIFT = 0, 1
+#: what each ``estop_reason`` code means (info arrays stay numeric; ``ZoneMonitor.estop_message`` has the numbers)
+ESTOP_REASONS = ("", "end-effectors drifted apart while both grasp")
 
 
 @dataclass(frozen=True)
@@ -95,7 +100,8 @@ class ZoneMonitor:
         self.zones = dict(zones)
         self.num_envs = int(num_envs)
         self.estop = np.zeros(self.num_envs, dtype=bool)
-        self.estop_reason = np.full(self.num_envs, "", dtype=object)
+        self.estop_reason = np.zeros(self.num_envs, dtype=np.int64)
+        self.estop_message = [""] * self.num_envs
         self.zone = np.zeros((self.num_envs, 2), dtype=np.int64)
         self._grasping = np.zeros(self.num_envs, dtype=bool)
         self._grasp_distance = np.zeros(self.num_envs)
@@ -104,7 +110,9 @@ class ZoneMonitor:
         """Clear the latched stop and the grasp reference where ``mask`` (N,) is True (everywhere if None)."""
         rows = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         self.estop[rows] = False
-        self.estop_reason[rows] = ""
+        self.estop_reason[rows] = ESTOP_NONE
+        for k in np.flatnonzero(rows):
+            self.estop_message[k] = ""
         self.zone[rows] = ZONE_FREE
         self._grasping[rows] = False
 
@@ -131,7 +139,8 @@ class ZoneMonitor:
             drift = np.where(self._grasping, distance - self._grasp_distance, 0.0)
             latch = self._grasping & (drift > drift_zone.stop) & ~self.estop
             for k in np.flatnonzero(latch):
-                self.estop_reason[k] = (
+                self.estop_reason[k] = ESTOP_GRASP_DRIFT
+                self.estop_message[k] = (
                     f"end-effectors drifted {drift[k]:.3f} m apart while both grasp (stop at {drift_zone.stop:g} m)"
                 )
             self.estop |= latch

@@ -9,7 +9,18 @@ import pytest
 
 from hybrid_transport.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.safety_zones import BASE_RADIUS, ZONE_FREE, ZONE_SLOW, ZONE_STOP, Zone, ZoneMonitor, parse_zones
+from hybrid_transport.safety_zones import (
+    BASE_RADIUS,
+    ESTOP_GRASP_DRIFT,
+    ESTOP_NONE,
+    ESTOP_REASONS,
+    ZONE_FREE,
+    ZONE_SLOW,
+    ZONE_STOP,
+    Zone,
+    ZoneMonitor,
+    parse_zones,
+)
 from hybrid_transport.scenario import load_scenario
 from hybrid_transport.scenario_schema import ScenarioError
 
@@ -72,14 +83,16 @@ def test_grasp_drift_slows_then_latches_the_emergency_stop_with_its_reason_until
     out = step(0.66)
     np.testing.assert_array_equal(out[0], 0.0)
     assert monitor.estop.tolist() == [True, False]
-    assert monitor.estop_reason[0] == "end-effectors drifted 0.060 m apart while both grasp (stop at 0.05 m)"
-    assert monitor.estop_reason[1] == ""
+    assert monitor.estop_reason.tolist() == [ESTOP_GRASP_DRIFT, ESTOP_NONE]
+    assert ESTOP_REASONS[ESTOP_GRASP_DRIFT] == "end-effectors drifted apart while both grasp"
+    assert monitor.estop_message[0] == "end-effectors drifted 0.060 m apart while both grasp (stop at 0.05 m)"
+    assert monitor.estop_message[1] == ""
     np.testing.assert_array_equal(step(0.60)[0], 0.0)  # latched: back within the limit, still stopped
     np.testing.assert_array_equal(step(0.60, grasp=(False, False))[0], 0.0)  # and after letting go
-    assert monitor.estop_reason[0].startswith("end-effectors drifted 0.060 m")
+    assert monitor.estop_message[0].startswith("end-effectors drifted 0.060 m")
     monitor.reset(np.array([True, False]))
     np.testing.assert_array_equal(step(0.60)[0], command[0])
-    assert monitor.estop_reason[0] == "" and not monitor.estop.any()
+    assert monitor.estop_message[0] == "" and monitor.estop_reason[0] == ESTOP_NONE and not monitor.estop.any()
 
 
 @pytest.mark.parametrize(
@@ -113,7 +126,7 @@ def test_environment_base_driving_at_the_table_slows_stops_short_and_reports_it(
     for _ in range(60):
         out = env.step(forward)
         seen.update(out.info["zone"][0].tolist())
-        assert not out.info["estop"].any() and out.info["estop_reason"][0] == ""
+        assert not out.info["estop"].any() and out.info["estop_reason"][0] == ESTOP_NONE
     assert seen == {ZONE_FREE, ZONE_SLOW, ZONE_STOP}
     np.testing.assert_allclose(out.info["applied_command"][0, :, 0], 0.0, atol=1e-9)  # stopped
     bases = env._world_bases(env._robot_q())[0, :, 0]
