@@ -281,3 +281,30 @@ def test_fingers_read_closed_on_every_catalog_object_held_and_open_at_home(catal
         hold = [data.act[model.actuator_actadr[r.velocity_actuators]].copy() for r in scene.robots]
         drive(scene, model, data, hold, grip=-1.0, seconds=1.0)
         assert np.all(data.qpos[scene.robots[0].qpos_adr[6:8]] > threshold), f"{name}: open fingers read closed"
+
+
+def test_closed_loop_command_filters_start_from_the_command_the_safety_filter_applied(scenario):
+    """At the top of the lift the QP holds the joint (applied 0) while the chain still asks to rise.
+
+    Commanded down again, the closed-loop chain ramps down from the applied 0 at once; the open-loop
+    chain first has to decelerate its own wound-up output, so the robot keeps still meanwhile.
+    """
+    import dataclasses
+
+    dt = scenario.sim.control_period
+    first_down = {}
+    for feedback in ("open_loop", "closed_loop"):
+        chain = {"feedback": feedback, "saturation": {"max_velocity": [0.22, 0.22, 0.1, 1.2, 1.5]},
+                 "accel": {"max_accel": 0.2}}
+        section = dataclasses.replace(scenario.command_filters, enabled=True, chain=chain)
+        env = TransportEnv(scenario.replace(command_filters=section), num_envs=1)
+        env.reset(seed=0)
+        up = np.zeros((1, 2, 6))
+        up[0, :, 2] = 1.0
+        for _ in range(120):
+            out = env.step(up)
+        assert out.info["applied_command"][0, 0, 2] == pytest.approx(0.0, abs=1e-9)  # held at the limit
+        first_down[feedback] = [env.step(-up).info["applied_command"][0, 0, 2] for _ in range(3)]
+        env.close()
+    np.testing.assert_allclose(first_down["closed_loop"], [-0.2 * dt, -0.4 * dt, -0.6 * dt], atol=1e-9)
+    assert all(v >= -1e-9 for v in first_down["open_loop"])
