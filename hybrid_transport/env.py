@@ -272,7 +272,7 @@ class TransportEnv:
                 base_xy=self._world_bases(q)[..., :2],
                 base_yaw=self._placement_yaw[None, :] + q[..., 2],
                 ee_pos=kin["ee_pos"],
-                both_grasp=kin["grasp"].all(axis=1),
+                both_grasp=kin["squeeze"].all(axis=1),  # both grippers closed on the object
                 table_half_extents=np.array(SceneConfig.table_size) / 2.0,
             )
         reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows

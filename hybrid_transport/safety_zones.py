@@ -17,8 +17,8 @@ The zones (distances in metres, ``stop <= slow``; each zone is optional)
                  acts on the base velocity ``(vx, vy)`` when it points towards the table.
 ``bases``        gap between the two bases' footprints; acts on each base's ``(vx, vy)`` when it points
                  towards the partner.
-``grasp_drift``  while both robots grasp, the growth of the end-effectors' distance over its value when the
-                 team grasp began: beyond ``slow`` both robots' commands (all five components) are multiplied
+``grasp_drift``  while both robots grasp (in the environment: both grippers squeeze the object), the growth
+                 of the end-effectors' distance over its value when the team grasp began: beyond ``slow`` both robots' commands (all five components) are multiplied
                  by ``slow_factor``; beyond ``stop`` the *emergency stop* latches: both robots of that
                  environment get a zero command until the episode is reset; ``estop_reason`` holds the code
                  (``ESTOP_GRASP_DRIFT``, text in ``ESTOP_REASONS``) and ``estop_message`` the measured why

@@ -155,3 +155,31 @@ def test_environment_dropped_commands_fire_the_watchdog_and_stop_the_robots(scen
     assert np.all(lift[1:][slowing] <= lift[:-1][slowing] + 1e-12)
     assert np.any(lift[1:][slowing] < lift[:-1][slowing] - 1e-6)
     env.close()
+
+
+def test_environment_emergency_stop_latches_on_grasp_drift_and_says_why() -> None:
+    """A scripted carry of the bar with a zero drift tolerance: the first drift after the team grasp latches
+    the emergency stop, which holds (zero references, so the QP brakes to rest) until the episode ends."""
+    from controllers.scripted import ScriptedController
+
+    seen = load_scenario(scenarios_dir() / "eval_seen.toml")
+    zones = {"grasp_drift": {"slow": 0.0, "stop": 0.0}}
+    section = dataclasses.replace(seen.command_filters, enabled=True, chain={}, zones=zones)
+    objects = dataclasses.replace(seen.objects, names=("bar",))
+    env = TransportEnv(seen.replace(command_filters=section, objects=objects), num_envs=1)
+    controller = ScriptedController(seen.sim.control_period)
+    out = env.reset(seed=21)
+    controller.reset(1)
+    latched_at = None
+    for t in range(env.episode_steps - 1):
+        out = env.step(controller.act(out.obs))
+        if latched_at is None and out.info["estop"][0]:
+            latched_at = t
+        if latched_at is not None:
+            assert out.info["estop"][0] and out.info["estop_reason"][0] == ESTOP_GRASP_DRIFT
+            np.testing.assert_array_equal(out.info["zone"][0], [ZONE_STOP, ZONE_STOP])
+    assert latched_at is not None, "the team never grasped"
+    assert env.zone_monitor.estop_message[0].startswith("end-effectors drifted ")
+    assert "apart while both grasp (stop at 0 m)" in env.zone_monitor.estop_message[0]
+    np.testing.assert_allclose(out.info["applied_command"][0], 0.0, atol=1e-9)  # braked to rest
+    env.close()
