@@ -11,7 +11,7 @@ robot's own view of its surroundings (here the simulator's exact poses): inside 
 that moves towards the obstacle is multiplied by ``slow_factor``, inside a *stop* zone it is zeroed. A
 command that moves away is left alone, so a robot that stopped at a table can still back off.
 
-The zones (distances in metres, ``stop <= slow``; each zone is optional)
+The zones (metres; each zone is optional; the stop zone lies inside the slow-down zone)
 ------------------------------------------------------------------------
 ``table``        gap between a base's footprint (a circle of ``BASE_RADIUS``) and the table top's rectangle;
                  acts on the base velocity ``(vx, vy)`` when it points towards the table.
@@ -63,7 +63,8 @@ ZONE_NAMES = ("table", "bases", "grasp_drift")
 
 
 def parse_zones(config: Any, path: str = "command_filters.zones") -> dict[str, Zone]:
-    """The zones of a scenario table, checked: known names, numbers in range, ``stop <= slow``."""
+    """The zones of a scenario table, checked: known names, numbers in range, the stop zone inside the
+    slow-down zone (``stop <= slow`` for the distances; ``slow <= stop`` for the drift, which grows)."""
     if not isinstance(config, Mapping):
         raise ScenarioError(f"scenario key '{path}' must be a table, got {config!r}")
     zones = {}
@@ -74,7 +75,12 @@ def parse_zones(config: Any, path: str = "command_filters.zones") -> dict[str, Z
             if isinstance(table, Mapping) and key not in table:
                 raise ScenarioError(f"scenario key '{path}.{name}' needs '{key}' (metres)")
         zone = parse_table(Zone, dict(table) if isinstance(table, Mapping) else table, f"{path}.{name}")
-        if zone.stop > zone.slow:
+        if name == "grasp_drift" and zone.stop < zone.slow:
+            raise ScenarioError(
+                f"scenario key '{path}.{name}.stop' = {zone.stop} would stop before the slow-down: a drift "
+                f"grows, so allowed [{zone.slow}, 5.0] (slow = {zone.slow})"
+            )
+        if name != "grasp_drift" and zone.stop > zone.slow:
             raise ScenarioError(
                 f"scenario key '{path}.{name}.stop' = {zone.stop} is beyond its slow-down zone: allowed "
                 f"[0, {zone.slow}] (slow = {zone.slow})"

@@ -103,11 +103,17 @@ def test_grasp_drift_slows_then_latches_the_emergency_stop_with_its_reason_until
         ({"table": {"slow": 0.1, "stop": 0.2}}, "'command_filters.zones.table.stop' = 0.2 is beyond"),
         ({"bases": {"slow": 0.3, "stop": 0.1, "slow_factor": 1.5}}, "'command_filters.zones.bases.slow_factor'"),
         ({"grasp_drift": {"slow": -0.1, "stop": 0.0}}, "'command_filters.zones.grasp_drift.slow'"),
+        ({"grasp_drift": {"slow": 0.05, "stop": 0.02}}, "'command_filters.zones.grasp_drift.stop' = 0.02 would stop"),
     ],
 )
 def test_zone_limits_are_refused_naming_the_key(zones: dict, message: str) -> None:
     with pytest.raises(ScenarioError, match=message):
         parse_zones(zones)
+
+
+def test_zone_limits_that_fit_are_accepted() -> None:
+    zones = parse_zones({"table": {"slow": 0.15, "stop": 0.05}, "grasp_drift": {"slow": 0.02, "stop": 0.05}})
+    assert zones["grasp_drift"] == Zone(slow=0.02, stop=0.05, slow_factor=0.5)
 
 
 @pytest.fixture(scope="module")
