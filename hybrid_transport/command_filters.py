@@ -652,9 +652,9 @@ class CommandFilterChain:
     the controller sent a command this step) goes to the latency, if the chain has one, else to the watchdog.
     A watchdog, if present, must be the first filter or come right after the latency, where it sees the
     latency's arrivals as fresh (see the module docstring). Per-dimension parameters have one value per entry
-    of ``components``. ``feedback = "closed_loop"`` needs ``applied`` at every call after the first (the
-    command the robot applied at the previous step, at least ``max(components) + 1`` wide); the acceleration
-    limiter then starts from it. ``watchdog_fired`` (batch-shaped) is the watchdog's report of the last call.
+    of ``components``. ``feedback = "closed_loop"`` needs ``applied`` at every call (the command the robot
+    applied at the previous step, zeros at the start, at least ``max(components) + 1`` wide); the
+    acceleration limiter then starts from it. ``"open_loop"`` ignores ``applied``. ``watchdog_fired`` (batch-shaped) is the watchdog's report of the last call.
     """
 
     def __init__(
@@ -805,7 +805,12 @@ class CommandFilterChain:
         if not np.isfinite(x).all():
             count = int(np.size(x) - np.count_nonzero(np.isfinite(x)))
             raise ValueError(f"command has {count} non-finite entries; sanitise commands before the filters")
-        if self.feedback == "closed_loop" and applied is not None:
+        if self.feedback == "closed_loop":
+            if applied is None:
+                raise ValueError(
+                    "closed-loop feedback needs applied=, the command the robot applied at the previous step "
+                    "(zeros at the start)"
+                )
             feedback = np.asarray(applied, dtype=np.float64)
             if feedback.shape[:-1] != x.shape[:-1] or feedback.shape[-1] <= max(self.components):
                 raise ValueError(

@@ -452,3 +452,5 @@ def test_closed_loop_feedback_limits_relative_to_the_applied_command() -> None:
     assert closed_loop(target, applied=np.array([[0.5]]))[0, 0] == pytest.approx(0.55)
     with pytest.raises(ValueError, match="closed-loop feedback needs"):
         closed_loop(target, applied=np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="closed-loop feedback needs applied="):
+        closed_loop(target)
