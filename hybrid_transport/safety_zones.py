@@ -8,26 +8,28 @@ Where this sits
 
 Like nav2's collision monitor, the zones act on the velocity command the robot is about to execute, from the
 robot's own view of its surroundings (here the simulator's exact poses): inside a *slow-down* zone a command
-that moves towards the obstacle is multiplied by ``slow_factor``, inside a *stop* zone it is zeroed. A
-command that moves away is left alone, so a robot that stopped at a table can still back off.
+that moves towards the obstacle is multiplied by ``slowdown_ratio`` (nav2's name), inside a *stop* zone it is
+zeroed. A command that moves away is left alone, so a robot that stopped at a table can still back off.
 
 The zones (metres; each zone is optional; the stop zone lies inside the slow-down zone)
-------------------------------------------------------------------------
+---------------------------------------------------------------------------------------
 ``table``        gap between a base's footprint (a circle of ``BASE_RADIUS``) and the table top's rectangle;
                  acts on the base velocity ``(vx, vy)`` when it points towards the table.
 ``bases``        gap between the two bases' footprints; acts on each base's ``(vx, vy)`` when it points
                  towards the partner.
 ``grasp_drift``  while both robots grasp (in the environment: both grippers squeeze the object), the growth
-                 of the end-effectors' distance over its value when the team grasp began: beyond ``slow`` both robots' commands (all five components) are multiplied
-                 by ``slow_factor``; beyond ``stop`` the *emergency stop* latches: both robots of that
-                 environment get a zero command until the episode is reset; ``estop_reason`` holds the code
-                 (``ESTOP_GRASP_DRIFT``, text in ``ESTOP_REASONS``) and ``estop_message`` the measured why
-                 (e.g. ``"end-effectors drifted 0.061 m apart while both grasp (stop at 0.05 m)"``).
+                 of the end-effectors' distance over its value when the team grasp began: beyond ``slow``
+                 both robots' commands (all five components) are multiplied by ``slowdown_ratio``; beyond
+                 ``stop`` the *emergency stop* latches: both robots of that environment get a zero command
+                 until the episode is reset; ``estop_reason`` holds the code (``ESTOP_GRASP_DRIFT``, text in
+                 ``ESTOP_REASONS``) and ``estop_message`` the measured why (e.g. ``"end-effectors drifted
+                 0.061 m apart while both grasp (stop at 0.05 m)"``).
 
 Order of operations per step (per environment): (1) the grasp-drift check may latch the emergency stop;
 (2) the drift slow-down scales every component; (3) per robot, the table and partner zones each give a factor
-for the base velocity (1, ``slow_factor`` or 0 where the command approaches; the smallest wins); (4) a latched
-emergency stop zeroes everything. ``zone`` reports, per robot, 0 (free), 1 (slowed) or 2 (stopped).
+for the base velocity (1, ``slowdown_ratio`` or 0 where the command approaches; the smallest wins); (4) a
+latched emergency stop zeroes everything. ``zone`` reports, per robot, 0 (free), 1 (slowed) or 2 (stopped).
+The zeroed command goes to the safety-filter QP, which brakes within its acceleration limit.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ class Zone:
 
     slow: float = field(metadata=bounded(0.0, 5.0))
     stop: float = field(metadata=bounded(0.0, 5.0))
-    slow_factor: float = field(default=0.5, metadata=bounded(0.0, 1.0))
+    slowdown_ratio: float = field(default=0.5, metadata=bounded(0.0, 1.0))
 
 
 ZONE_NAMES = ("table", "bases", "grasp_drift")
@@ -151,8 +153,8 @@ class ZoneMonitor:
                 )
             self.estop |= latch
             slow = self._grasping & (drift > drift_zone.slow)
-            out[slow] *= drift_zone.slow_factor
-            factor[slow] = drift_zone.slow_factor
+            out[slow] *= drift_zone.slowdown_ratio
+            factor[slow] = drift_zone.slowdown_ratio
         # base velocity in the world frame: the command's (vx, vy) is in each base's own frame
         c, s = np.cos(base_yaw), np.sin(base_yaw)
         velocity = np.stack([c * out[..., 0] - s * out[..., 1], s * out[..., 0] + c * out[..., 1]], axis=-1)
@@ -169,7 +171,7 @@ class ZoneMonitor:
             obstacles.append((self.zones["bases"], distance - 2.0 * BASE_RADIUS, direction))
         for zone, gap, direction in obstacles:
             approaching = (np.sum(velocity * direction, axis=-1) > 0.0) | ~(np.abs(direction).sum(axis=-1) > 0.0)
-            zone_factor = np.where(gap <= zone.stop, 0.0, np.where(gap <= zone.slow, zone.slow_factor, 1.0))
+            zone_factor = np.where(gap <= zone.stop, 0.0, np.where(gap <= zone.slow, zone.slowdown_ratio, 1.0))
             base_factor = np.minimum(base_factor, np.where(approaching, zone_factor, 1.0))
         out[..., :2] *= base_factor[..., None]
         stopped |= base_factor == 0.0

@@ -37,7 +37,7 @@ def _run(monitor: ZoneMonitor, command: np.ndarray, base_xy: np.ndarray, yaw=(0.
 
 
 def test_table_zone_slows_then_stops_an_approaching_base_and_lets_it_back_off() -> None:
-    monitor = ZoneMonitor({"table": Zone(slow=0.15, stop=0.05, slow_factor=0.3)}, num_envs=1)
+    monitor = ZoneMonitor({"table": Zone(slow=0.15, stop=0.05, slowdown_ratio=0.3)}, num_envs=1)
     toward = np.array([[[0.2, 0.1, 0.1, 0.1, 0.1], [0.0] * 5]])  # robot 0 faces +x, the table is at +x
     edge = -TABLE[0] - BASE_RADIUS  # base centre where its footprint touches the table's edge
     free = _run(monitor, toward, _bases(edge - 0.2))
@@ -55,7 +55,7 @@ def test_table_zone_slows_then_stops_an_approaching_base_and_lets_it_back_off() 
 
 
 def test_bases_zone_acts_on_each_robot_approaching_its_partner() -> None:
-    monitor = ZoneMonitor({"bases": Zone(slow=0.3, stop=0.1, slow_factor=0.5)}, num_envs=1)
+    monitor = ZoneMonitor({"bases": Zone(slow=0.3, stop=0.1, slowdown_ratio=0.5)}, num_envs=1)
     # bases 2 r + 0.2 m apart along x; robot 0 (yaw 0) drives +x towards robot 1, robot 1 (yaw pi) drives
     # its own +x, which is world -x: also towards robot 0
     command = np.array([[[0.2, 0.0, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0, 0.0, 0.0]]])
@@ -68,7 +68,7 @@ def test_bases_zone_acts_on_each_robot_approaching_its_partner() -> None:
 
 
 def test_grasp_drift_slows_then_latches_the_emergency_stop_with_its_reason_until_reset() -> None:
-    monitor = ZoneMonitor({"grasp_drift": Zone(slow=0.02, stop=0.05, slow_factor=0.25)}, num_envs=2)
+    monitor = ZoneMonitor({"grasp_drift": Zone(slow=0.02, stop=0.05, slowdown_ratio=0.25)}, num_envs=2)
     command = np.full((2, 2, 5), 0.1)
     far = np.zeros((2, 2, 2)) + np.array([[-3.0, 0.0], [3.0, 0.0]])
 
@@ -101,7 +101,7 @@ def test_grasp_drift_slows_then_latches_the_emergency_stop_with_its_reason_until
         ({"wall": {"slow": 0.1, "stop": 0.0}}, "unknown scenario key 'command_filters.zones.wall'"),
         ({"table": {"slow": 0.1}}, "'command_filters.zones.table' needs 'stop'"),
         ({"table": {"slow": 0.1, "stop": 0.2}}, "'command_filters.zones.table.stop' = 0.2 is beyond"),
-        ({"bases": {"slow": 0.3, "stop": 0.1, "slow_factor": 1.5}}, "'command_filters.zones.bases.slow_factor'"),
+        ({"bases": {"slow": 0.3, "stop": 0.1, "slowdown_ratio": 1.5}}, "'command_filters.zones.bases.slowdown_ratio'"),
         ({"grasp_drift": {"slow": -0.1, "stop": 0.0}}, "'command_filters.zones.grasp_drift.slow'"),
         ({"grasp_drift": {"slow": 0.05, "stop": 0.02}}, "'command_filters.zones.grasp_drift.stop' = 0.02 would stop"),
     ],
@@ -113,7 +113,7 @@ def test_zone_limits_are_refused_naming_the_key(zones: dict, message: str) -> No
 
 def test_zone_limits_that_fit_are_accepted() -> None:
     zones = parse_zones({"table": {"slow": 0.15, "stop": 0.05}, "grasp_drift": {"slow": 0.02, "stop": 0.05}})
-    assert zones["grasp_drift"] == Zone(slow=0.02, stop=0.05, slow_factor=0.5)
+    assert zones["grasp_drift"] == Zone(slow=0.02, stop=0.05, slowdown_ratio=0.5)
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +122,7 @@ def scenario():
 
 
 def test_environment_base_driving_at_the_table_slows_stops_short_and_reports_it(scenario) -> None:
-    zones = {"table": {"slow": 0.15, "stop": 0.05, "slow_factor": 0.3}}
+    zones = {"table": {"slow": 0.15, "stop": 0.05, "slowdown_ratio": 0.3}}
     section = dataclasses.replace(scenario.command_filters, enabled=True, chain={}, zones=zones)
     env = TransportEnv(scenario.replace(command_filters=section), num_envs=1)
     env.reset(seed=0)
