@@ -454,3 +454,23 @@ def test_closed_loop_feedback_limits_relative_to_the_applied_command() -> None:
         closed_loop(target, applied=np.zeros((2, 1)))
     with pytest.raises(ValueError, match="closed-loop feedback needs applied="):
         closed_loop(target)
+
+
+def test_scale_velocities_on_random_commands_keeps_every_limit_and_every_direction() -> None:
+    rng = np.random.default_rng(8)
+    max_velocity = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
+    saturation = VelocitySaturation(max_velocity, scale_velocities=[[0, 1], [2, 3, 4]])
+    limiter = AccelerationLimiter(DT, max_accel=[0.5, 0.5, 0.4, 2.5, 3.0], max_decel=1.0, scale_velocities=True)
+    previous = np.zeros((16, 5))
+    for command in 0.5 * rng.normal(size=(100, 16, 5)) * max_velocity * 3:
+        saturated = saturation(command)
+        assert np.all(np.abs(saturated) <= max_velocity + 1e-12)
+        for group in ([0, 1], [2, 3, 4]):  # each group is a non-negative multiple of the command
+            ratio = np.linalg.norm(saturated[:, group], axis=1) / np.linalg.norm(command[:, group], axis=1)
+            np.testing.assert_allclose(saturated[:, group], ratio[:, None] * command[:, group], atol=1e-12)
+        output = limiter(saturated)
+        change, wanted = output - previous, saturated - previous
+        eta = np.linalg.norm(change, axis=1) / np.linalg.norm(wanted, axis=1)
+        np.testing.assert_allclose(change, eta[:, None] * wanted, atol=1e-12)  # one factor for the whole change
+        assert np.all(np.abs(change) <= np.maximum([0.5, 0.5, 0.4, 2.5, 3.0], 1.0) * DT + 1e-12)
+        previous = output
