@@ -8,13 +8,19 @@
    are untouched;
 2. the base/arm part is scaled to velocity references (base 0.22 m/s, arm_lift 0.2 m/s, arm_flex
    1.2 rad/s, wrist_flex 1.5 rad/s), goes through the command filters (when the scenario enables
-   them) and then the safety-filter QP (all robots of all environments in one batched call),
+   them), the stop and slow-down zones and the latched emergency stop (when the scenario enables the
+   filters and configures ``command_filters.zones``, :mod:`hybrid_transport.safety_zones`; reported
+   in ``info["zone"]``, ``info["estop"]`` and ``info["estop_reason"]``, a code of
+   :data:`~hybrid_transport.safety_zones.ESTOP_REASONS`) and then the safety-filter
+   QP (all robots of all environments in one batched call),
    which returns the joint velocities for the actuators; the gripper torque bypasses both. The
    table half-space keeps the finger pads and the palm ``safety_filter.table_clearance`` above
    each episode's table top. ``info`` carries the command applied (``applied_command``, float64,
    (N, 2, 5)), the previous command the filter will use at the next step (``previous_command``:
    the applied one, or the new episode's where an episode was reset), the filter's per-robot
-   rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`)
+   rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`),
+   where the chain's watchdog is stopping a robot whose commands stopped arriving (``watchdog_stop``,
+   (N, 2); the chain's closed-loop feedback is the applied command of the previous step)
    and, at episode ends, the per-episode count of each fallback rung (``episode_filter_rungs``,
    (N, 4): softened, acceleration relaxed, braked, invalid input);
 3. physics for ``control_period / timestep`` substeps through ``mujoco.rollout`` (C++ threads,
@@ -54,6 +60,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
+from hybrid_transport.safety_zones import ZoneMonitor, parse_zones
 from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
@@ -171,6 +178,10 @@ class TransportEnv:
             if scenario.command_filters.enabled
             else None
         )
+        zones = parse_zones(scenario.command_filters.zones)
+        self.zone_monitor = (
+            ZoneMonitor(zones, self.num_envs) if scenario.command_filters.enabled and zones else None
+        )
 
         # Privileged information: shape one-hot, mass, friction, bounding-box extents.
         self.one_hot_shapes = scenario.objects.one_hot_shapes
@@ -248,9 +259,23 @@ class TransportEnv:
 
         reference = actions[..., :5] * VELOCITY_SCALE
         if self.command_filters is not None:
-            reference = self.command_filters(reference, fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)))
-        reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
+            reference = self.command_filters(
+                reference,
+                fresh=np.broadcast_to(valid[:, None], (self.num_envs, 2)),
+                applied=self._prev_command.reshape(self.num_envs, NUM_AGENTS, 5),
+            )
         q = self._robot_q()  # (N, 2, 8)
+        if self.zone_monitor is not None:
+            kin = self._kinematics()
+            reference = self.zone_monitor(
+                reference,
+                base_xy=self._world_bases(q)[..., :2],
+                base_yaw=self._placement_yaw[None, :] + q[..., 2],
+                ee_pos=kin["ee_pos"],
+                both_grasp=kin["squeeze"].all(axis=1),  # both grippers closed on the object
+                table_half_extents=np.array(SceneConfig.table_size) / 2.0,
+            )
+        reference = np.where(valid[:, None, None], reference, np.nan)  # the filter brakes invalid rows
         offsets = None
         if self._table_clearance is not None:
             offsets = np.repeat(self._table_height + self._table_clearance, NUM_AGENTS)
@@ -309,8 +334,14 @@ class TransportEnv:
             "interventions": interventions,
             "filter_status": filter_status,
             "applied_command": command.copy(),
+            "watchdog_stop": (
+                self.command_filters.watchdog_fired.copy()
+                if self.command_filters is not None
+                else np.zeros((self.num_envs, NUM_AGENTS), dtype=bool)
+            ),
             "episode_filter_rungs": np.where(done[:, None], self._episode_rungs, 0),
             "limit_violations": limit_violations,
+            **self._zone_info(),
             "diverged": diverged,
             "goal_distance": kin["goal_distance"],
             "team_grasp": kin["grasp"].all(axis=1),
@@ -435,6 +466,8 @@ class TransportEnv:
         self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
         if self.command_filters is not None and self.command_filters.command_shape is not None:
             self.command_filters.reset(mask=mask)
+        if self.zone_monitor is not None:
+            self.zone_monitor.reset(mask)
         self._from_snapshot[mask] = False
         for k, snap in restored:
             self._from_snapshot[k] = True
@@ -457,6 +490,25 @@ class TransportEnv:
         """(N, 2, 8) joint configurations of both robots in ``state`` (default: the current state)."""
         qpos = (self._state if state is None else state)[:, self._qpos_offset :]
         return qpos[:, self._robot_qpos_adr]
+
+    def _zone_info(self) -> dict[str, np.ndarray]:
+        """``zone`` (N, 2): 0 free, 1 slowed, 2 stopped; ``estop`` (N,) latched; ``estop_reason`` (N,) its code
+        (text in :data:`~hybrid_transport.safety_zones.ESTOP_REASONS`, numbers in ``zone_monitor.estop_message``)."""
+        monitor = self.zone_monitor
+        if monitor is None:
+            n = self.num_envs
+            return {"zone": np.zeros((n, NUM_AGENTS), dtype=np.int64), "estop": np.zeros(n, dtype=bool),
+                    "estop_reason": np.zeros(n, dtype=np.int64)}
+        return {"zone": monitor.zone.copy(), "estop": monitor.estop.copy(), "estop_reason": monitor.estop_reason.copy()}
+
+    def _world_bases(self, q: np.ndarray) -> np.ndarray:
+        """(N, 2, 3): each robot's base origin in the world frame, from configurations (N, 2, 8)."""
+        world = np.empty((self.num_envs, NUM_AGENTS, 3))
+        for r, (rotation, origin) in enumerate(self._world_from_robot):
+            local = np.zeros((self.num_envs, 3))
+            local[:, :2] = q[:, r, :2]
+            world[:, r] = local @ rotation.T + origin
+        return world
 
     def partner_bases(self, q: np.ndarray) -> np.ndarray:
         """(N, 2, 3): for robot r, the partner's base origin in robot r's own origin frame (the frame

@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hybrid_transport.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
+from hybrid_transport.safety_zones import BASE_RADIUS, parse_zones
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
@@ -185,6 +186,8 @@ class CommandFiltersSection:
     enabled: bool = False
     #: the chain's configuration (see hybrid_transport.command_filters.CONFIG_SCHEMA); dt is the control period
     chain: dict = field(default_factory=dict)
+    #: stop and slow-down zones and the latched emergency stop (see hybrid_transport.safety_zones)
+    zones: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -362,6 +365,7 @@ def _resolve(scenario: Scenario) -> Scenario:
     except (TypeError, ValueError) as error:
         raise ScenarioError(f"scenario key 'safety_filter.options': {error}") from error
     _check_command_filters(scenario.command_filters.chain, sim.control_period)
+    parse_zones(scenario.command_filters.zones)
     _check_goal(scenario)
     try:
         resolve_output_dir(scenario.output.results_dir, "scenario key 'output.results_dir'")
@@ -410,7 +414,7 @@ MAX_LATENCY_S = 1.0
 
 
 def _check_command_filters(chain: dict, dt: float) -> None:
-    """The command-filter chain, enabled or not: its own checks, a latency of at most MAX_LATENCY_S and a
+    """The command-filter chain, enabled or not: its own checks, a delay plus jitter of at most MAX_LATENCY_S and a
     deadband below the velocity limit of each component (the saturation's, else the actuators')."""
     from hybrid_transport.env import VELOCITY_SCALE
 
@@ -419,11 +423,13 @@ def _check_command_filters(chain: dict, dt: float) -> None:
         CommandFilterChain.from_config(chain, dt=dt)
     except ValueError as error:
         raise ScenarioError(f"scenario key '{key}': {error}") from error
-    steps = chain.get("latency", {}).get("latency_steps", 0)
-    if steps * dt > MAX_LATENCY_S:
+    latency = chain.get("latency", {})
+    delay, jitter = latency.get("delay", 0.0), latency.get("jitter", 0.0)
+    if delay + jitter > MAX_LATENCY_S:
+        name = "delay" if jitter == 0.0 else "delay' + 'jitter"
         raise ScenarioError(
-            f"scenario key '{key}.latency.latency_steps' = {steps} is {steps * dt:g} s at the {dt} s control "
-            f"period: allowed [0, {int(round(MAX_LATENCY_S / dt))}] ({MAX_LATENCY_S:g} s)"
+            f"scenario key '{key}.latency.{name}' = {delay + jitter:g} s: allowed [0, {MAX_LATENCY_S:g}] s "
+            "(a robot a second behind its controller is broken)"
         )
     if "deadband" not in chain:
         return
@@ -444,8 +450,6 @@ def _check_command_filters(chain: dict, dt: float) -> None:
         )
 
 
-#: radius of a robot's base (m, models/hsr/hsr.xml ``base_body``)
-BASE_RADIUS = 0.215
 
 
 def _check_goal(scenario: Scenario) -> None:
