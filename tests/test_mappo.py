@@ -103,13 +103,7 @@ class RecordingEnv:
         return self.outputs[-1]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def single_thread():
-    """These toy batches are tiny: one thread is faster and keeps the timing stable on a shared machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 FAST = MAPPOConfig(rollout_length=16, ppo_epochs=5, num_minibatches=4, actor_lr=2e-3)

@@ -17,12 +17,7 @@ ADAPTIVE = MAPPOConfig(rollout_length=8, ppo_epochs=2, num_minibatches=2, actor_
                        kl_target=0.01, min_lr=1e-5, max_lr=1e-2)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def single_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _trainer(config: MAPPOConfig, *, normalize_inputs: bool = False) -> MAPPOTrainer:
