@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,7 +40,7 @@ from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
 from hybrid_transport.output_dir import resolve_output_dir
-from hybrid_transport.scenario_schema import InputError, ScenarioError, bounded, check_table, convert, parse_table
+from hybrid_transport.scenario_schema import InputError, ScenarioError, bounded, check_table, convert, parse_table, read_toml
 
 if TYPE_CHECKING:
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
@@ -483,13 +482,7 @@ def _check_goal(scenario: Scenario) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; an error's message starts with the file's path."""
     path = Path(path)
-    if not path.is_file():
-        raise ScenarioError(f"scenario file {path} does not exist")
-    with open(path, "rb") as handle:
-        try:
-            document = tomllib.load(handle)
-        except tomllib.TOMLDecodeError as error:
-            raise ScenarioError(f"{path}: not valid TOML: {error}") from error
+    document = read_toml(path, ScenarioError, "scenario")
     try:
         return parse_scenario(document, source=str(path))
     except ScenarioError as error:

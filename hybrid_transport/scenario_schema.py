@@ -18,6 +18,9 @@ and what is allowed. A new key is one annotated field.
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 import dataclasses
 import math
 import types
@@ -180,3 +183,16 @@ def check_table(
 def parse_table(cls: type, table: Any, path: str) -> Any:
     """An instance of dataclass ``cls`` built from ``table`` after :func:`check_table`."""
     return cls(**check_table(cls, table, path))
+
+
+def read_toml(path: "str | Path", error: type[InputError], kind: str) -> dict:
+    """The TOML document in ``path``; ``error`` names the file when it is missing (``'<kind> file ... does not
+    exist'``) or not valid TOML (``'<path>: not valid TOML: ...'``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{kind} file {path} does not exist")
+    with open(path, "rb") as handle:
+        try:
+            return tomllib.load(handle)
+        except tomllib.TOMLDecodeError as problem:
+            raise error(f"{path}: not valid TOML: {problem}") from problem

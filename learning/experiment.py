@@ -50,7 +50,7 @@ from typing import Any
 
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import Scenario, load_scenario
-from hybrid_transport.scenario_schema import bounded, one_of
+from hybrid_transport.scenario_schema import bounded, one_of, read_toml
 from learning.mappo import PPOSettings
 from learning.methods import METHODS, get_method
 from learning.seeds import MAX_RUN_SEED
@@ -322,13 +322,7 @@ def apply_overrides(document: dict[str, Any], overrides: list[str] | tuple[str, 
 def load_experiment(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Experiment:
     """Read and validate an experiment TOML file, with ``section.key=value`` overrides applied first."""
     path = Path(path)
-    if not path.is_file():
-        raise ExperimentError(f"experiment file {path} does not exist")
-    with open(path, "rb") as handle:
-        try:
-            document = tomllib.load(handle)
-        except tomllib.TOMLDecodeError as error:
-            raise ExperimentError(f"experiment {path}: not valid TOML: {error}") from error
+    document = read_toml(path, ExperimentError, "experiment")
     experiment = parse_experiment(apply_overrides(document, overrides), source=str(path))
     if not experiment.scenario_path.is_file():
         raise ExperimentError(f"experiment key 'scenario' = {experiment.scenario!r}: no file "
