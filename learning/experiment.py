@@ -119,6 +119,21 @@ class ExpertStartsSection:
     episodes: int = field(default=64, metadata=bounded(1, 100_000))
 
 
+@dataclass(frozen=True)
+class Stage1Section:
+    """DeReCo's stage 1 (the teacher) beyond the MAPPO settings."""
+
+    #: share of the stage-1 episodes whose actor sees the prior mean p for its first steps, then the true p
+    #: (learning/delayed_privilege.py): a teacher that has acted without the object's identity, as its student
+    #: must before contact; 0: the actor always sees p
+    delayed_priv_fraction: float = field(default=0.0, metadata=bounded(0.0, 1.0))
+    #: the withheld stretch k is uniform in {1, ..., delayed_priv_max_steps} control steps
+    delayed_priv_max_steps: int = field(default=120, metadata=bounded(1, 100_000))
+    #: a stage-1 checkpoint (stage1.pt or stage1_best.pt; repository-relative or absolute) whose actor, critic and
+    #: value normalizer start this stage 1 instead of a fresh initialisation (optimizers start afresh); "": none
+    init_from: str = ""
+
+
 STAGE2_READOUTS = ("embedding", "privileged")
 
 
@@ -181,6 +196,7 @@ _SECTIONS: dict[str, tuple[type, Any]] = {
     "mappo": (PPOSettings, TRAIN_MAPPO),
     "model": (ModelSection, ModelSection()),
     "expert_starts": (ExpertStartsSection, ExpertStartsSection()),
+    "stage1": (Stage1Section, Stage1Section()),
     "stage2": (Stage2Section, Stage2Section()),
     "stage3": (Stage3Section, Stage3Section()),
     "evaluation": (EvaluationSection, EvaluationSection()),
@@ -201,6 +217,7 @@ class Experiment:
     mappo: PPOSettings = TRAIN_MAPPO
     model: ModelSection = field(default_factory=ModelSection)
     expert_starts: ExpertStartsSection = field(default_factory=ExpertStartsSection)
+    stage1: Stage1Section = field(default_factory=Stage1Section)
     stage2: Stage2Section = field(default_factory=Stage2Section)
     stage3: Stage3Section = field(default_factory=Stage3Section)
     evaluation: EvaluationSection = field(default_factory=EvaluationSection)

@@ -5,7 +5,8 @@ SEEDS_PER_RUN * K``. An episode seed is the ``seed`` of a batch reset (``env.res
 of the batch then draw from generators seeded by ``(s, env index)``). Offsets inside the range::
 
     [0, 50 000)         stage-1 / end-to-end iterations (the trainer resets with config.seed + iteration)
-    50 000 + r          the stage-2 collection (r > 0: round r of the relabelled student rollouts)
+    50 000 + r          the stage-2 collection (r > 0: round r of the relabelled student rollouts; after the
+                        R rounds, 50 000 + R + 1: the student's own rollouts that judge the encoder)
     55 000              the expert runs that give the expert start states
     [60 000, 80 000)    stage-3 iterations
     80 000 + 1009 j     held-out evaluation during training (object j of the scenario): checkpoint selection

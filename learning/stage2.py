@@ -265,6 +265,31 @@ def train_adaptive_encoder(
     return encoder, report
 
 
+@torch.no_grad()
+def student_rollout_losses(env: MultiAgentVecEnv, teacher: Actor, student: Actor, encoder: Encoder,
+                           priv_mean: torch.Tensor, *, episodes: int, seed: int, early_steps: int) -> dict[str, float]:
+    """The encoder judged on the states it will meet: fresh rollouts of ``student`` (the stage-1 actor with
+    ``encoder``; sampled actions), every step labelled with the teacher's g_t from the true p.
+
+    The fitted encoder's validation loss is measured on the data it was fitted to, whose actions a_{t-1} (part
+    of o_t) and visited states the teacher chose knowing p: an encoder can read p back from the teacher's own
+    behaviour and score well there while telling its student nothing. Here the history is the student's own.
+    Reports the encoder's and the trivial predictor's (``priv_mean``: the layer-space mean p of the training
+    data) MSE over all steps and over the first ``early_steps`` steps, and their ratios."""
+    data = collect_encoder_dataset(env, teacher, episodes, seed, behaviour=student)
+    teacher_encoder = _check_teacher(teacher)
+    early = data.first_steps(early_steps)
+
+    def trivial(part: EncoderDataset) -> float:
+        return float(_masked_mse(teacher_encoder.encode(part.obs, priv_mean.expand_as(part.priv)), part))
+
+    report = {"episodes": float(episodes), "loss": float(encoder_loss(encoder, data)), "trivial_loss": trivial(data),
+              "early_loss": float(encoder_loss(encoder, early)), "early_trivial_loss": trivial(early)}
+    report["loss_ratio_to_trivial"] = report["loss"] / report["trivial_loss"]
+    report["early_loss_ratio_to_trivial"] = report["early_loss"] / report["early_trivial_loss"]
+    return report
+
+
 def mean_raw_priv(dataset: EncoderDataset, teacher: Actor) -> np.ndarray:
     """The mean privileged information p_mean of the dataset in raw units (for the mean-PI teacher)."""
     mean = dataset.priv[dataset.mask].mean(dim=0).double()

@@ -39,12 +39,14 @@ import dataclasses
 import shutil
 import time
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from hybrid_transport.env import TransportEnv
+from hybrid_transport.paths import data_root
 from hybrid_transport.scenario import Scenario
 from learning.checkpoints import (
     EXPERIMENT_COPY,
@@ -58,6 +60,7 @@ from learning.checkpoints import (
     without_trainer,
     write_json,
 )
+from learning.delayed_privilege import DelayedPrivilege
 from learning.experiment import Experiment
 from learning.held_out import evaluate_held_out
 from learning.mappo import MAPPOConfig, MAPPOTrainer
@@ -74,7 +77,13 @@ from learning.seeds import (
     STAGE3_SEED_OFFSET,
     held_out_seed,
 )
-from learning.stage2 import STAGE2_LOG_COLUMNS, collect_encoder_dataset, mean_raw_priv, train_adaptive_encoder
+from learning.stage2 import (
+    STAGE2_LOG_COLUMNS,
+    collect_encoder_dataset,
+    mean_raw_priv,
+    student_rollout_losses,
+    train_adaptive_encoder,
+)
 from learning.stage3 import blended_actor, deployable, set_blend, stage3_actor
 from learning.tensorboard_log import ScalarLog
 from learning.training_log import RolloutMonitor, TrainingLog
@@ -205,15 +214,49 @@ def _train_end_to_end(context: RunContext, method: MethodSpec) -> dict[str, Any]
                            target_steps=context.experiment.budget.steps, seed_offset=STAGE1_SEED_OFFSET)
 
 
+def resolve_init_from(path: str) -> Path:
+    """``stage1.init_from`` as a file: absolute, or relative to the repository root."""
+    file = Path(path) if Path(path).is_absolute() else data_root() / path
+    if not file.is_file():
+        raise ValueError(f"experiment key 'stage1.init_from' = {path!r}: no file {file}")
+    return file
+
+
+def _start_from(initial: dict[str, Any], trainer: MAPPOTrainer) -> None:
+    """Start a stage-1 trainer from another stage-1 checkpoint's actor, critic and value normalizer."""
+    if initial.get("stage") != STAGE1_NAME or "trainer" not in initial:
+        raise ValueError("stage1.init_from must name a stage-1 checkpoint with its trainer (stage1.pt)")
+    trainer.actor.load_state_dict(initial["actor"])
+    trainer.critic.load_state_dict(initial["trainer"]["critic"])
+    if trainer.value_norm is not None:
+        trainer.value_norm.load_state_dict(initial["trainer"]["value_norm"])
+
+
 def _train_dereco(context: RunContext) -> dict[str, Any]:
     experiment, run_dir = context.experiment, context.run_dir
     stage1_steps, stage3_steps = experiment.stage_steps()
     if not (run_dir / STAGE1).is_file():
         actor, critic, spec = _build_networks(context, get_method("dereco"))
         stage1_context = dataclasses.replace(context, seed_ranges_before=use_expert_starts(context, True))
+        settings = experiment.stage1
+        if settings.delayed_priv_fraction > 0.0:
+            stage1_context = dataclasses.replace(stage1_context, env=DelayedPrivilege(
+                context.env, context.env.env, fraction=settings.delayed_priv_fraction,
+                max_steps=settings.delayed_priv_max_steps))
+        initialize = None
+        if settings.init_from:
+            initial = load_checkpoint(resolve_init_from(settings.init_from))
+            stage1_context = dataclasses.replace(stage1_context, steps_before=int(initial["stage_env_steps"]),
+                                                 seed_ranges_before=(*stage1_context.seed_ranges_before,
+                                                                     *map(tuple, initial["training_seed_ranges"])))
+            initialize = partial(_start_from, initial)
+            context.log(f"stage 1 starts from {repo_relative(resolve_init_from(settings.init_from))} "
+                        f"({int(initial['stage_env_steps'])} environment steps)")
         config = MAPPOConfig.from_settings(experiment.mappo, seed=context.seed_base + STAGE1_SEED_OFFSET)
         state = run_mappo_stage(stage1_context, stage=STAGE1_NAME, actor=actor, critic=critic, spec=spec,
-                                config=config, target_steps=stage1_steps, seed_offset=STAGE1_SEED_OFFSET)
+                                config=config, target_steps=stage1_steps, seed_offset=STAGE1_SEED_OFFSET,
+                                initialize=initialize)
+        state["init_env_steps"] = stage1_context.steps_before  # steps of the checkpoint it started from
         save_checkpoint(run_dir / STAGE1, state)
     # Stages 2 and 3 start every episode from the scene's initial state: the LSTM encoder reads whole episodes
     # from their first step, as it will when the policy is deployed.
@@ -239,7 +282,8 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
 
     stage3_context = dataclasses.replace(
         context,
-        steps_before=int(stage1.get("stage_env_steps", stage1["env_steps"])) + int(stage2["env_steps"]),
+        steps_before=int(stage1.get("init_env_steps", 0)) + int(stage1.get("stage_env_steps", stage1["env_steps"]))
+        + int(stage2["env_steps"]),
         seed_ranges_before=(*map(tuple, stage1["training_seed_ranges"]), tuple(stage2["seed_range"])),
     )
     settings = dataclasses.replace(experiment.mappo, actor_lr=stage3.actor_lr, critic_lr=stage3.critic_lr)
@@ -312,6 +356,15 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
         f"{settings.early_steps} steps {losses['early_validation_loss']:.5f} against "
         f"{losses['early_trivial_loss']:.5f} (ratio {losses['early_loss_ratio_to_trivial']:.2f}); predicting the "
         f"mean embedding {losses['mean_target_loss']:.5f}")
+    probe_seed = seed + 1 + settings.dagger_rounds
+    probe = student_rollout_losses(context.env, teacher, stage3_actor(teacher, encoder), encoder,
+                                   dataset.priv[dataset.mask].mean(dim=0), episodes=settings.episodes,
+                                   seed=probe_seed, early_steps=settings.early_steps)
+    context.log(
+        f"stage 2 encoder on the student's own rollouts ({settings.episodes} episodes): MSE {probe['loss']:.5f} "
+        f"against the trivial predictor's {probe['trivial_loss']:.5f} (ratio {probe['loss_ratio_to_trivial']:.2f}); "
+        f"first {settings.early_steps} steps {probe['early_loss']:.5f} against {probe['early_trivial_loss']:.5f} "
+        f"(ratio {probe['early_loss_ratio_to_trivial']:.2f})")
     collected_steps = int(dataset.mask[:, :: context.env.num_agents].sum())  # steps of the recorded episodes
     state = {
         "method": context.method,
@@ -320,15 +373,17 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
         "encoder_spec": {"readout": settings.readout, "obs_dim": teacher.obs_dim, "priv_dim": teacher.encoder.priv_dim,
                          "hidden_size": encoder.hidden_size, "out_dim": encoder.out_dim},
         "losses": losses,
+        "student_rollouts": probe,
         "episodes": settings.episodes,
         "env_steps": collected_steps,
-        "seed_range": [seed, seed + 1 + settings.dagger_rounds],
+        "seed_range": [seed, probe_seed + 1],
         "provenance": context.provenance,
     }
     state["pipeline"] = (_pipeline_report(context, stage1, teacher, encoder, state, mean_raw_priv(dataset, teacher))
                          if context.experiment.evaluation.every > 0 else {})
     state["wall_time_s"] = time.perf_counter() - start
-    write_json(context.run_dir / STAGE2_REPORT, {"losses": losses, "pipeline": state["pipeline"]})
+    write_json(context.run_dir / STAGE2_REPORT, {"losses": losses, "student_rollouts": probe,
+                                                 "pipeline": state["pipeline"]})
     return state
 
 

@@ -10,15 +10,17 @@ from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
 from learning.experiment import Stage2Section
 from learning.methods import build_networks, get_method
-from learning.networks import FeedForwardEncoder
+from learning.networks import FeedForwardEncoder, PrivilegedLSTMEncoder
 from learning.stage2 import (
     EncoderDataset,
     collect_encoder_dataset,
     encoder_loss,
     mean_target_loss,
+    student_rollout_losses,
     train_adaptive_encoder,
     trivial_loss,
 )
+from learning.stage3 import stage3_actor
 
 EPISODE_STEPS = 20
 
@@ -84,3 +86,27 @@ def test_encoder_recovers_the_object_and_reports_both_errors(readout):
     assert report["early_validation_loss"] < 0.5 * report["early_trivial_loss"]
     if readout == "privileged":  # the stage-1 layer it reads out through stays the teacher's
         torch.testing.assert_close(encoder.layer.layer.weight, teacher.layer.weight)
+
+
+def test_an_encoder_that_always_answers_the_mean_object_scores_as_the_trivial_predictor_on_student_rollouts():
+    """Known answer: a privileged read-out fixed at p_mean (LSTM read-out weights zero, bias p_mean) *is* the
+    trivial predictor g(o_t, p_mean), so on the student's own rollouts both errors agree and the ratio is 1."""
+    scenario = load_scenario(scenarios_dir() / "train.toml")
+    scenario = scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=EPISODE_STEPS * 0.05))
+    env = TransportEnv(scenario, num_envs=2)
+    try:
+        torch.manual_seed(0)
+        teacher, _, _ = build_networks(get_method("mappo_w_pi"), env, normalize_inputs=True)
+        encoder = PrivilegedLSTMEncoder.from_teacher(teacher.encoder, hidden_size=16)
+        priv_mean = torch.linspace(-0.5, 0.5, teacher.encoder.priv_dim)
+        with torch.no_grad():
+            encoder.history.readout.weight.zero_()
+            encoder.history.readout.bias.copy_(priv_mean)
+        report = student_rollout_losses(env, teacher, stage3_actor(teacher, encoder), encoder, priv_mean,
+                                        episodes=2, seed=7, early_steps=5)
+    finally:
+        env.close()
+    assert report["trivial_loss"] > 0.0 and report["episodes"] == 2
+    assert report["loss"] == pytest.approx(report["trivial_loss"], rel=1e-5)
+    assert report["early_loss"] == pytest.approx(report["early_trivial_loss"], rel=1e-5)
+    assert report["loss_ratio_to_trivial"] == pytest.approx(1.0, rel=1e-5)

@@ -14,6 +14,7 @@ from learning.experiment import (
     BudgetSection,
     EvaluationSection,
     ExpertStartsSection,
+    Stage1Section,
     Stage2Section,
     Stage3Section,
     load_experiment,
@@ -43,7 +44,8 @@ def tiny_experiment(steps: int = 200, *, evaluation_every: int = 0, **sections):
         budget=BudgetSection(steps=steps, stage3_fraction=0.2, num_envs=2, checkpoint_every=1),
         mappo=dataclasses.replace(experiment.mappo, rollout_length=10, ppo_epochs=2, num_minibatches=2),
         expert_starts=ExpertStartsSection(fraction=0.0),
-        stage2=dataclasses.replace(experiment.stage2, episodes=4, epochs=3, batch_size=4, early_steps=5),
+        stage2=dataclasses.replace(experiment.stage2, episodes=4, epochs=3, batch_size=4, early_steps=5,
+                                   dagger_rounds=0),
         stage3=dataclasses.replace(experiment.stage3, warmup_iterations=1),
         evaluation=EvaluationSection(every=evaluation_every, trials=1, final_trials=1),
     )
@@ -134,6 +136,11 @@ def test_stage2_reports_the_encoder_against_the_trivial_predictor(dereco_run):
     for name in ("teacher", "teacher_mean_priv", "encoder_before_finetuning"):
         assert pipeline[name]["episodes"] == 3 and 0.0 <= pipeline[name]["success"] <= 1.0
     assert "stage 2 (privileged read-out): validation MSE" in (run_dir / "run.log").read_text()
+    # ... and on the student's own rollouts, whose actions the teacher did not choose
+    probe = report["student_rollouts"]
+    assert probe["loss_ratio_to_trivial"] == pytest.approx(probe["loss"] / probe["trivial_loss"])
+    assert probe["early_loss"] >= 0.0 and probe["early_trivial_loss"] > 0.0
+    assert "encoder on the student's own rollouts" in (run_dir / "run.log").read_text()
 
 
 def test_best_and_last_are_kept_evaluated_and_the_choice_logged(dereco_run):
@@ -336,6 +343,28 @@ def test_stage2_relabels_rollouts_of_the_student(tiny_scenario, tmp_path):
     train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
     stage2 = load_checkpoint(tmp_path / "stage2.pt")
     assert stage2["env_steps"] == 2 * 4 * EPISODE_STEPS  # the teacher's 4 episodes and the student's 4
-    assert stage2["seed_range"][1] - stage2["seed_range"][0] == 2
+    assert stage2["seed_range"][1] - stage2["seed_range"][0] == 3  # teacher, round 1, the student's probe
     assert column(read_log(tmp_path / "stage2_log.csv"), "epoch").tolist() == [1, 2, 3, 4, 5, 6]
     assert "stage 2 round 1: 8 episodes" in (tmp_path / "run.log").read_text()
+
+
+def test_a_stage1_can_start_from_another_teacher_with_the_privilege_delayed(dereco_run, tiny_scenario, tmp_path):
+    first_dir, _ = dereco_run
+    initial = load_checkpoint(first_dir / "stage1.pt")
+    experiment = tiny_experiment(budget=BudgetSection(steps=40, stage3_fraction=0.5, num_envs=2),
+                                 stage1=Stage1Section(delayed_priv_fraction=1.0, delayed_priv_max_steps=5,
+                                                      init_from=str(first_dir / "stage1.pt")))
+    train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
+    stage1 = load_checkpoint(tmp_path / "stage1.pt")
+    # the continued teacher counts the steps of the one it started from, and so does the shipped policy
+    assert stage1["init_env_steps"] == initial["stage_env_steps"]
+    policy = load_checkpoint(tmp_path / "policy.pt")
+    assert policy["total_env_steps"] == (initial["stage_env_steps"] + stage1["stage_env_steps"]
+                                         + load_checkpoint(tmp_path / "stage2.pt")["env_steps"] + policy["env_steps"])
+    assert "stage 1 starts from" in (tmp_path / "run.log").read_text()
+
+
+def test_a_missing_init_from_checkpoint_is_refused_by_name(tiny_scenario, tmp_path):
+    experiment = tiny_experiment(stage1=Stage1Section(init_from="checkpoints/nowhere/stage1.pt"))
+    with pytest.raises(ValueError, match="stage1.init_from"):
+        train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)

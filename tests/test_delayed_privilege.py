@@ -1,0 +1,70 @@
+"""The delayed-privilege teacher wrapper: p withheld from the actor, not from the critic, for a drawn stretch."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
+from learning.delayed_privilege import DelayedPrivilege, prior_privileged_information
+from learning.training_log import RolloutMonitor
+
+EPISODE_STEPS = 12
+
+
+@pytest.fixture(scope="module")
+def env():
+    scenario = load_scenario(scenarios_dir() / "train.toml")
+    scenario = scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=EPISODE_STEPS * 0.05))
+    transport = TransportEnv(scenario, num_envs=4)
+    yield transport
+    transport.close()
+
+
+def test_the_prior_is_the_expectation_of_p_over_the_training_draws(env):
+    prior = prior_privileged_information(env)
+    shapes = env.one_hot_shapes
+    assert prior[: len(shapes)] == pytest.approx([1.0 / len(shapes)] * len(shapes))  # three shapes, uniform
+    assert prior[len(shapes)] == pytest.approx(np.mean(env.scenario.randomization.mass))
+    assert prior[len(shapes) + 1] == pytest.approx(np.mean(env.scenario.randomization.friction))
+    extents = np.mean([env.scene.shapes[name].spec.extents() for name in env.scenario.objects.names], axis=0)
+    assert prior[len(shapes) + 2 :] == pytest.approx(extents)
+
+
+def test_the_actor_sees_the_prior_until_the_drawn_step_and_the_critic_always_sees_p(env):
+    wrapped = DelayedPrivilege(RolloutMonitor(env), env, fraction=1.0, max_steps=5)
+    zero = np.zeros((env.num_envs, env.num_agents, env.act_dim))
+    outputs = [wrapped.reset(seed=3)] + [wrapped.step(zero) for _ in range(EPISODE_STEPS + 3)]
+    true_p = [o.critic_obs[:, 0, 2 * env.obs_dim :] for o in outputs]  # the critic's p: the truth
+    first_episode_reveal = None
+    for t, (output, p) in enumerate(zip(outputs[:EPISODE_STEPS], true_p)):
+        hidden = np.all(output.priv == wrapped.prior, axis=1)
+        shown = np.all(output.priv == p, axis=1)
+        assert np.all(hidden | shown)
+        if first_episode_reveal is None:
+            first_episode_reveal = np.where(hidden, EPISODE_STEPS, t)
+        else:
+            first_episode_reveal = np.where(~hidden & (first_episode_reveal == EPISODE_STEPS), t,
+                                            first_episode_reveal)
+        # once shown, p stays shown for the rest of the episode
+        assert np.all(shown | (first_episode_reveal > t))
+    assert np.all((first_episode_reveal >= 1) & (first_episode_reveal <= 5))  # k ~ U{1..5}, fraction 1
+    # a new episode withholds p again from its first step
+    assert np.all(outputs[EPISODE_STEPS].priv == wrapped.prior)
+    assert wrapped.obs_dim == env.obs_dim and callable(wrapped.pop)  # the rest passes through
+
+
+def test_without_delay_the_actor_sees_the_true_p_and_draws_are_seeded(env):
+    plain = DelayedPrivilege(RolloutMonitor(env), env, fraction=0.0, max_steps=5)
+    output = plain.reset(seed=1)
+    np.testing.assert_array_equal(output.priv, output.critic_obs[:, 0, 2 * env.obs_dim :])
+    draws = []
+    for _ in range(2):
+        delayed = DelayedPrivilege(RolloutMonitor(env), env, fraction=0.5, max_steps=50)
+        delayed.reset(seed=9)
+        draws.append(delayed._reveal_step.copy())
+    np.testing.assert_array_equal(draws[0], draws[1])
+    with pytest.raises(ValueError, match="fraction"):
+        DelayedPrivilege(RolloutMonitor(env), env, fraction=1.5, max_steps=5)
