@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -308,3 +309,54 @@ def test_closed_loop_command_filters_start_from_the_command_the_safety_filter_ap
         env.close()
     np.testing.assert_allclose(first_down["closed_loop"], [-0.2 * dt, -0.4 * dt, -0.6 * dt], atol=1e-9)
     assert all(v >= -1e-9 for v in first_down["open_loop"])
+
+
+#: what the environment returned on the paper scenarios before the sensor models existed (issue 14):
+#: regenerate with ``python tests/test_env.py`` only when a change of behaviour is intended
+RECORDED_ROLLOUTS = Path(__file__).parent / "data" / "paper_scenario_rollouts.npz"
+RECORDED_SCENARIOS = ("train.toml", "quickstart.toml")
+
+
+def record_rollouts(steps: int = 100) -> dict[str, np.ndarray]:
+    """Observations, rewards and goal distances of the scripted controller, 2 environments, seed 11, on each
+    of RECORDED_SCENARIOS as shipped (no sensor models, no servo variation; quickstart has command filters)."""
+    from controllers.registry import controller_factory
+
+    arrays = {}
+    for name in RECORDED_SCENARIOS:
+        shipped = load_scenario(scenarios_dir() / name)
+        shipped = shipped.replace(sim=dataclasses.replace(shipped.sim, num_envs=2, threads=1))
+        controller = controller_factory("scripted", shipped, {})()
+        with TransportEnv(shipped) as env:
+            out = env.reset(seed=11)
+            controller.reset(2)
+            obs, rewards, distances = [out.obs], [], []
+            for _ in range(steps):
+                out = env.step(controller.act(out.obs))
+                obs.append(out.obs)
+                rewards.append(out.reward)
+                distances.append(out.info["goal_distance"])
+        key = name.removesuffix(".toml")
+        arrays[f"{key}/obs"] = np.array(obs)
+        arrays[f"{key}/reward"] = np.array(rewards)
+        arrays[f"{key}/goal_distance"] = np.array(distances)
+    return arrays
+
+
+def test_paper_scenarios_without_sensor_settings_reproduce_the_recorded_rollouts():
+    """Sensor models and servo variation are off when a scenario does not set them: the shipped scenarios give
+    the observations, rewards and errors recorded before those models existed, the discrete signals (ternary
+    force, finger bits) exactly and the rest to float32 rounding."""
+    recorded = np.load(RECORDED_ROLLOUTS)
+    current = record_rollouts()
+    assert sorted(recorded.files) == sorted(current)
+    discrete = np.r_[OBS_SLICES["fingers_closed"], OBS_SLICES["force_ternary"]]
+    for key, value in current.items():
+        if key.endswith("/obs"):
+            np.testing.assert_array_equal(value[..., discrete], recorded[key][..., discrete], err_msg=key)
+        np.testing.assert_allclose(value, recorded[key], rtol=0.0, atol=1e-6, err_msg=key)
+
+
+if __name__ == "__main__":
+    np.savez_compressed(RECORDED_ROLLOUTS, **record_rollouts())
+    print(f"wrote {RECORDED_ROLLOUTS}")
