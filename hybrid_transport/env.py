@@ -26,7 +26,9 @@
 3. physics for ``control_period / timestep`` substeps through ``mujoco.rollout`` (C++ threads,
    one ``MjModel`` per environment so that every episode has its own shape, mass, friction and
    table height, see :mod:`hybrid_transport.scene`);
-4. observations, privileged information, rewards (:mod:`hybrid_transport.observations`,
+4. the sensor models, where the scenario enables them, sample the substeps' readings
+   (:mod:`hybrid_transport.sensor_models`);
+5. observations, privileged information, rewards (:mod:`hybrid_transport.observations`,
    :mod:`hybrid_transport.rewards`), episode bookkeeping and automatic reset.
 
 Observations are read at the *measured state*: the state at the start of the last physics
@@ -34,6 +36,16 @@ substep, which is the state MuJoCo evaluated the step's sensors at (fingertip fo
 end-effector's world pose). They are therefore one physics step (5 ms by default) old, like a
 real sensor's reading, and consistent with each other. The end-effector pose comes from
 ``framepos``/``framequat`` sensors, so no per-environment Python runs to read it.
+
+Sensor models (``[sensors]``, off by default): with ``sensors.force`` the ternary force signal is computed
+from the fingertip force sensors' sampled, noisy, biased and held readings; with ``sensors.motion_capture``
+the object pose and both end-effector poses the observation uses (goal vector, object pose in the
+end-effector frame) are one motion-capture reading shared by both robots. The arm joints and the finger
+bits stay the encoders' exact values. Rewards, outcomes, the zones and the object knowledge given to an
+object-aware controller keep reading the simulator's state. Servo variation (``randomization.servo_kp``,
+``servo_kv``, ``joint_damping``, off by default) writes each episode's servo gains and joint damping into its
+environment's model at the reset (:mod:`hybrid_transport.servo_variation`), from per-environment generators
+apart from the episodes' (turning it on changes no episode's object, mass, friction or table height).
 
 An environment whose physics diverges (non-finite state, exploding velocity, or MuJoCo's own
 reset after a bad acceleration, seen as a jump of the simulation clock) ends its episode with
@@ -61,6 +73,8 @@ from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
 from hybrid_transport.safety_zones import ZoneMonitor, parse_zones
+from hybrid_transport.sensor_models import MotionCaptureModel, build_sensor_models
+from hybrid_transport.servo_variation import ServoVariation
 from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
@@ -94,6 +108,9 @@ FALLBACK_RUNGS = np.array(
     [FilterStatus.SOFTENED, FilterStatus.ACCELERATION_RELAXED, FilterStatus.BRAKED, FilterStatus.INVALID_REFERENCE]
 )
 MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
+#: the random streams apart from the episodes' ([seed, env index]): servo factors [seed, env index, 1], the
+#: force sensors' and the motion capture's draws [seed, num_envs, 2] and [seed, num_envs, 3]
+_SERVO_STREAM, _FORCE_STREAM, _MOTION_CAPTURE_STREAM = 1, 2, 3
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
@@ -225,7 +242,15 @@ class TransportEnv:
         self._episode_interventions = np.zeros(n, dtype=np.int64)
         self._episode_limit_violations = np.zeros(n, dtype=np.int64)
         self._episode_rungs = np.zeros((n, len(FALLBACK_RUNGS)), dtype=np.int64)
-        self._obs_noise_rng = np.random.default_rng(0)
+        self.force_sensor, self.motion_capture = build_sensor_models(
+            scenario.sensor_settings(), n, sim.timestep
+        )
+        randomization = scenario.randomization
+        variation = ServoVariation(
+            self.scene, randomization.servo_kp, randomization.servo_kv, randomization.joint_damping
+        )
+        self.servo_variation = variation if variation.varies else None
+        self._servo_rngs: list[np.random.Generator] = []
         self._seeded = False
         self._start_states: tuple[EpisodeSnapshot, ...] = ()
         self._start_fraction = 0.0
@@ -237,7 +262,12 @@ class TransportEnv:
         if seed is not None or not self._seeded:
             base = 0 if seed is None else int(seed)
             self._rngs = [np.random.default_rng([base, k]) for k in range(self.num_envs)]
-            self._obs_noise_rng = np.random.default_rng([base, self.num_envs])
+            if self.servo_variation is not None:
+                self._servo_rngs = [np.random.default_rng([base, k, _SERVO_STREAM]) for k in range(self.num_envs)]
+            if self.force_sensor is not None:
+                self.force_sensor.seed([base, self.num_envs, _FORCE_STREAM])
+            if self.motion_capture is not None:
+                self.motion_capture.seed([base, self.num_envs, _MOTION_CAPTURE_STREAM])
             self._seeded = True
         everything = np.ones(self.num_envs, dtype=bool)
         self._reset_envs(everything)
@@ -293,6 +323,7 @@ class TransportEnv:
         self._write_controls(q, command, actions[..., 5])
 
         self._rollout_control[:] = self._ctrl[:, None, :]
+        start = self._state
         self._rollout.rollout(
             self.models,
             self._thread_data,
@@ -311,6 +342,8 @@ class TransportEnv:
         self._state = self._rollout_state[:, -1].copy()
         self._sensors = self._rollout_sensors[:, -1].copy()
         diverged = self._diverged(expected_time)
+        if self.force_sensor is not None or self.motion_capture is not None:
+            self._sense(start)
 
         self._prev_action = actions
         kin = self._kinematics()
@@ -444,6 +477,8 @@ class TransportEnv:
             else:
                 params = sample_episode_params(rng, self.scenario.objects.names, self.randomization)
             model = self.models[k]
+            if self.servo_variation is not None:
+                self.servo_variation.apply(model, self.servo_variation.sample(self._servo_rngs[k]))
             self.scene.apply_episode(model, scratch, params)
             mujoco.mj_getState(model, scratch, self._state[k], _STATE_SPEC)
             self._sensors[k] = scratch.sensordata
@@ -476,6 +511,13 @@ class TransportEnv:
             self._prev_command[k * NUM_AGENTS : (k + 1) * NUM_AGENTS] = snap.prev_command
             self._steps[k] = snap.steps
             self._outcomes.lifted[k], self._outcomes.dropped[k] = snap.lifted, snap.dropped
+        rows = np.flatnonzero(mask)
+        if self.force_sensor is not None:
+            self.force_sensor.reset(rows, self._fingertip_forces(self._sensors[rows]))
+            fresh = mask & ~self._from_snapshot
+            self._prev_force[fresh] = self.force_sensor.value[fresh]
+        if self.motion_capture is not None:
+            self.motion_capture.reset(rows, self._capture_reading(self._measured[rows], self._sensors[rows]))
 
     def _home_relative_quat(self) -> np.ndarray:
         """Relative orientation (ee to object) at the home pose over a level object: the sign reference."""
@@ -543,6 +585,29 @@ class TransportEnv:
         """
         return -np.nan_to_num(sensors[..., self._force_adr])
 
+    def _capture_reading(self, states: np.ndarray, sensors: np.ndarray) -> np.ndarray:
+        """(..., 21): the motion capture's true reading (object, then each end-effector: position, quaternion)
+        at full-physics ``states`` (..., nstate) with their ``sensors`` (..., nsensordata)."""
+        start = self._qpos_offset + self._obj_adr
+        states, sensors = np.nan_to_num(states), np.nan_to_num(sensors)
+        return MotionCaptureModel.reading(
+            states[..., start : start + 3], states[..., start + 3 : start + 7],
+            sensors[..., self._ee_pos_adr], sensors[..., self._ee_quat_adr],
+        )
+
+    def _sense(self, start: np.ndarray) -> None:
+        """Feed the enabled sensor models the step's substep readings; ``start`` is the state the step began at.
+
+        The rollout's sensors of substep j were evaluated at the state before it: ``start`` for j = 0, the
+        rollout's state j - 1 after that; its instants are ``round(t_0 / dt) + j``.
+        """
+        first = np.rint(start[:, 0] / self.scene.model.opt.timestep).astype(np.int64)
+        if self.force_sensor is not None:
+            self.force_sensor.update(first, self._fingertip_forces(self._rollout_sensors))
+        if self.motion_capture is not None:
+            states = np.concatenate([start[:, None], self._rollout_state[:, :-1]], axis=1)
+            self.motion_capture.update(first, self._capture_reading(states, self._rollout_sensors))
+
     def _diverged(self, expected_time: np.ndarray) -> np.ndarray:
         state = self._state
         finite = np.isfinite(state).all(axis=1)
@@ -590,24 +655,21 @@ class TransportEnv:
         n = self.num_envs
         obs = np.zeros((n, 2, OBS_DIM))
         q = kin["q"]
-        observed_obj = kin["obj_pos"]
-        noise = self.scenario.observation.object_position_noise
-        if noise > 0:
-            # One motion-capture reading for both robots, or an independent draw per robot.
-            draws = 1 if self.scenario.observation.object_noise_shared else 2
-            observed_obj = observed_obj[:, None, :] + self._obs_noise_rng.normal(0.0, noise, size=(n, draws, 3))
-            observed_obj = np.broadcast_to(observed_obj, (n, 2, 3))
+        if self.motion_capture is None:
+            obj_pos, obj_quat, ee_pos, ee_quat = kin["obj_pos"], kin["obj_quat"], kin["ee_pos"], kin["ee_quat"]
         else:
-            observed_obj = np.broadcast_to(observed_obj[:, None, :], (n, 2, 3))
-        obj_quat = quat_multiply(kin["obj_quat"][:, None, :], self._object_turn[None])
+            obj_pos, obj_quat, ee_pos, ee_quat = self.motion_capture.poses()
+        force = kin["force"] if self.force_sensor is None else self.force_sensor.value
+        observed_obj = np.broadcast_to(obj_pos[:, None, :], (n, 2, 3))  # one reading for both robots
+        obj_quat = quat_multiply(obj_quat[:, None, :], self._object_turn[None])
         yaw = self._placement_yaw[None, :] + q[..., 2]
         obs[..., 0:6] = self._prev_action
         obs[..., 6:9] = q[..., 3:6]
         obs[..., 9:11] = q[..., 6:8] < self.scenario.observation.finger_closed_below
         obs[..., 11:14] = yaw_rotate_into(self.goal - observed_obj, yaw)
-        obs[..., 14:21] = relative_pose(kin["ee_pos"], kin["ee_quat"], observed_obj, obj_quat, self._quat_hemisphere)
-        obs[..., 21:27] = ternary_force(kin["force"], self._prev_force, self.scenario.observation.force_threshold)
-        self._prev_force = kin["force"].copy()
+        obs[..., 14:21] = relative_pose(ee_pos, ee_quat, observed_obj, obj_quat, self._quat_hemisphere)
+        obs[..., 21:27] = ternary_force(force, self._prev_force, self.scenario.observation.force_threshold)
+        self._prev_force = force.copy()
         return obs.astype(np.float32)
 
     def _critic_obs(self, obs: np.ndarray) -> np.ndarray:

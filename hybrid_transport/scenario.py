@@ -1,7 +1,8 @@
 """Scenario files: one TOML file defines a run, validated completely before anything runs.
 
-A scenario names the objects, the randomization ranges, the task, the simulation rates, the
-safety filter and command filters, the controller, the evaluation protocol and the outputs.
+A scenario names the objects, the randomization ranges (servo variation included), the task, the
+simulation rates, the sensor models, the safety filter and command filters, the controller, the
+evaluation protocol and the outputs.
 Every section is a frozen dataclass below; its fields are the allowed keys, with their types,
 defaults and ranges (:mod:`hybrid_transport.scenario_schema`). Unknown keys, wrong types, non-finite
 numbers and out-of-range values raise :class:`ScenarioError` naming the key path
@@ -9,7 +10,8 @@ numbers and out-of-range values raise :class:`ScenarioError` naming the key path
 machine bounds are checked too: threads and environments within this machine
 (:mod:`hybrid_transport.machine_limits`), the goal within the robots' workspace, the command-filter chain
 (even when disabled) with a latency of at most a second and a deadband below the velocity limit, the objects'
-grasp geometry, and a relative ``output.results_dir`` that stays inside the working directory
+grasp geometry, the sensors' rates within the physics rate (:mod:`hybrid_transport.sensor_models`), and a
+relative ``output.results_dir`` that stays inside the working directory
 (:mod:`hybrid_transport.output_dir`). Controllers'
 options are checked by :func:`controllers.registry.check_controller_section`, which knows the controllers.
 
@@ -36,6 +38,7 @@ import numpy as np
 
 from hybrid_transport.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
 from hybrid_transport.safety_zones import BASE_RADIUS, parse_zones
+from hybrid_transport.sensor_models import SensorSettings, parse_sensors
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
@@ -67,13 +70,27 @@ class ObjectsSection:
     catalog: str = ""
 
 
+#: allowed factors of the servo variation: 200 steps of random full-speed commands with the safety filter off
+#: diverged in no environment at kp, kv, damping factors (4, 4, 4), (0.25, 0.25, 0.25), (4, 0.25, 0.25),
+#: (0.25, 4, 4) and (4, 4, 0.25) (measured on the HSR-like MJCF)
+_SERVO_FACTOR = _range(0.25, 4.0)
+
+
 @dataclass(frozen=True)
 class RandomizationSection:
-    """Uniform ranges [low, high] sampled per episode (paper values by default)."""
+    """Uniform ranges [low, high] sampled per episode (paper values by default).
+
+    ``servo_kp``, ``servo_kv`` and ``joint_damping`` are factors on the robots' nominal servo gains and joint
+    damping, drawn per servo and per joint (:mod:`hybrid_transport.servo_variation`); ``[1, 1]`` (the default)
+    is no variation.
+    """
 
     table_height: tuple[float, float] = field(default=(0.3, 0.6), metadata=_range(0.2, 0.7))
     mass: tuple[float, float] = field(default=(0.2, 1.0), metadata=_range(0.0, 1.2, lo_open=True))
     friction: tuple[float, float] = field(default=(0.5, 1.0), metadata=_range(0.05, 2.0))
+    servo_kp: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SERVO_FACTOR)
+    servo_kv: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SERVO_FACTOR)
+    joint_damping: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SERVO_FACTOR)
 
 
 @dataclass(frozen=True)
@@ -119,10 +136,17 @@ class ObservationSection:
     #: a finger reads "closed" once its joint is below this (m): fully open is 0.065 (0.06 at home), and a
     #: finger holding an object w wide sits at w / 2 - 0.002, e.g. 0.053 on the 0.11 m real-robot board
     finger_closed_below: float = field(default=0.058, metadata=_range(0.0, 0.065, lo_open=True))
-    #: standard deviation of Gaussian noise on the observed object position (m), as from motion capture
-    object_position_noise: float = field(default=0.0, metadata=_range(0.0, 0.1))
-    #: true: one motion-capture reading per step, shared by both robots; false: each robot's own draw
-    object_noise_shared: bool = False
+
+
+@dataclass(frozen=True)
+class SensorsSection:
+    """The sensor models, each off by default (the observation then reads the simulator's measured state):
+    ``[sensors.force]`` the fingertip force sensors, ``[sensors.motion_capture]`` the motion-capture system; their
+    keys are the fields of :class:`~hybrid_transport.sensor_models.ForceSensorConfig` and
+    :class:`~hybrid_transport.sensor_models.MotionCaptureConfig`."""
+
+    force: dict = field(default_factory=dict)
+    motion_capture: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -236,6 +260,7 @@ class Scenario:
     sim: SimSection = field(default_factory=SimSection)
     robots: RobotsSection = field(default_factory=RobotsSection)
     observation: ObservationSection = field(default_factory=ObservationSection)
+    sensors: SensorsSection = field(default_factory=SensorsSection)
     rewards: RewardsSection = field(default_factory=RewardsSection)
     safety_filter: SafetyFilterSection = field(default_factory=SafetyFilterSection)
     command_filters: CommandFiltersSection = field(default_factory=CommandFiltersSection)
@@ -281,6 +306,10 @@ class Scenario:
         options.setdefault("position_margin", section.position_margin)
         return SafetyFilterConfig(solver=section.solver, half_space=half_space, **options)
 
+    def sensor_settings(self) -> SensorSettings:
+        """The checked sensor models of ``[sensors]``."""
+        return parse_sensors(self.sensors.force, self.sensors.motion_capture, self.sim.timestep)
+
     def replace(self, **sections: Any) -> "Scenario":
         """A copy with some sections (or top-level fields) replaced, e.g. ``replace(sim=...)``."""
         return dataclasses.replace(self, **sections)
@@ -293,6 +322,7 @@ _SECTIONS = {
     "sim": SimSection,
     "robots": RobotsSection,
     "observation": ObservationSection,
+    "sensors": SensorsSection,
     "rewards": RewardsSection,
     "safety_filter": SafetyFilterSection,
     "command_filters": CommandFiltersSection,
@@ -350,6 +380,7 @@ def _resolve(scenario: Scenario) -> Scenario:
             f"'sim.timestep' = {sim.timestep}"
         )
     _check_machine(sim)
+    scenario.sensor_settings()
     if scenario.safety_filter.solver not in SAFETY_SOLVERS:
         raise ScenarioError(
             f"scenario key 'safety_filter.solver' = {scenario.safety_filter.solver!r}; allowed: {', '.join(SAFETY_SOLVERS)}"

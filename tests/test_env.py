@@ -244,25 +244,6 @@ def test_command_filters_run_before_the_safety_filter(scenario):
     env.close()
 
 
-@pytest.mark.parametrize("shared", [True, False])
-def test_motion_capture_noise_is_one_reading_for_both_robots_when_shared(scenario, shared):
-    observation = dataclasses.replace(scenario.observation, object_position_noise=0.01, object_noise_shared=shared)
-    with TransportEnv(scenario.replace(observation=observation), num_envs=2) as env:
-        env.reset(seed=3)
-        kin = env._kinematics()
-        obs = env._observe(kin)
-    # Each robot's goal vector is (goal - observed object) in its own base frame; turn both back to the world.
-    world = []
-    for robot in range(2):
-        yaw = env._placement_yaw[robot] + kin["q"][:, robot, 2]
-        c, s = np.cos(yaw), np.sin(yaw)
-        g = obs[:, robot, OBS_SLICES["goal_vector"]].astype(float)
-        world.append(np.column_stack([c * g[:, 0] - s * g[:, 1], s * g[:, 0] + c * g[:, 1], g[:, 2]]))
-    same = np.allclose(world[0], world[1], atol=1e-5)
-    assert same == shared
-    assert not np.allclose(world[0], env.goal - kin["obj_pos"], atol=1e-4)  # noise is there
-
-
 def test_fingers_read_closed_on_every_catalog_object_held_and_open_at_home(catalog):
     """The observation's finger bits, from the finger joints while each object is squeezed and after opening."""
     from hybrid_transport.analytic_grasp import drive, grasp_and_lift
