@@ -146,15 +146,20 @@ def run_episodes(
 
 
 def summarize(records: list[EpisodeRecord], split: str) -> dict:
-    """Per-object summary in the JSON shape of ``run`` and ``compare``."""
+    """Per-object summary in the JSON shape of ``run`` and ``compare``: success and failure rates, the final
+    object-goal distance's mean ``final_error_m`` and standard deviation ``final_error_std_m`` over the trials
+    (``sqrt(mean((e - mean e)^2))``; the paper's Table II reports both per object), filter and limit counts."""
     n = len(records)
     outcomes = [r.outcome for r in records]
+    errors = np.array([r.final_error_m for r in records])
     return {
         "split": split,
         "trials": n,
+        "successes": outcomes.count("success"),
         "success_rate": outcomes.count("success") / n,
         "failures": {name: outcomes.count(name) / n for name in FAILURES},
-        "final_error_m": float(np.mean([r.final_error_m for r in records])),
+        "final_error_m": float(errors.mean()),
+        "final_error_std_m": float(errors.std()),
         "interventions_per_episode": float(np.mean([r.interventions for r in records])),
         "limit_violations_per_episode": float(np.mean([r.limit_violations for r in records])),
         "mean_return": float(np.mean([r.episode_return for r in records])),
@@ -207,21 +212,28 @@ def evaluate(
 
 
 def format_table(results: dict) -> str:
-    """A plain-text per-object table of one or more controllers' results."""
+    """A plain-text per-object table of one or more controllers' results: successes of trials and the success
+    rate, failure rates by type, the final error's mean and standard deviation (m), filter interventions and
+    limit violations per episode."""
     lines = []
-    header = f"{'controller':<22} {'object':<14} {'success':>7} {'grasp':>6} {'drop':>6} {'transp':>6} {'err[m]':>7} {'interv':>7} {'limviol':>7}"
+    header = (
+        f"{'controller':<22} {'object':<14} {'succ/n':>9} {'success':>7} {'grasp':>6} {'drop':>6} {'transp':>6} "
+        f"{'err[m] mean+-sd':>15} {'interv':>7} {'limviol':>7}"
+    )
     lines.append(header)
     lines.append("-" * len(header))
     for controller, result in results["controllers"].items():
         for name, o in result["objects"].items():
             f = o["failures"]
+            count = f"{o['successes']}/{o['trials']}"
+            error = f"{o['final_error_m']:.3f} +- {o['final_error_std_m']:.3f}"
             lines.append(
-                f"{controller:<22} {name:<14} {o['success_rate']:>7.2f} {f['grasp_lift']:>6.2f} {f['drop']:>6.2f} "
-                f"{f['transport']:>6.2f} {o['final_error_m']:>7.3f} {o['interventions_per_episode']:>7.1f} "
-                f"{o['limit_violations_per_episode']:>7.1f}"
+                f"{controller:<22} {name:<14} {count:>9} {o['success_rate']:>7.2f} "
+                f"{f['grasp_lift']:>6.2f} {f['drop']:>6.2f} {f['transport']:>6.2f} {error:>15} "
+                f"{o['interventions_per_episode']:>7.1f} {o['limit_violations_per_episode']:>7.1f}"
             )
-        for split in ("seen", "unseen"):
+        for split in ("seen", "unseen", "real"):
             if result.get(f"{split}_avg") is not None:
-                lines.append(f"{controller:<22} {split + ' avg':<14} {result[f'{split}_avg']:>7.2f}")
+                lines.append(f"{controller:<22} {split + ' avg':<14} {'':>9} {result[f'{split}_avg']:>7.2f}")
     return "\n".join(lines)
 

@@ -5,6 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from hybrid_transport.cli import main
 
 TINY = Path(__file__).parent / "data" / "tiny.toml"
@@ -51,3 +54,33 @@ def test_malformed_scenario_is_refused_before_running(tmp_path, capsys):
     assert main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
     assert "sim.num_envs" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_compare_on_the_real_robot_scenario_reports_success_and_final_error_mean_and_std_per_object(
+    tmp_path, monkeypatch, capsys
+):
+    """The real-robot scenario (sensor models, servo variation and the deployment chain on), shortened to 1 s
+    episodes: two episodes per object and controller, Table II's columns in the JSON and the printed table."""
+    from conftest import shortened_scenario_text
+
+    monkeypatch.chdir(tmp_path)
+    scenario = tmp_path / "real_robot.toml"
+    scenario.write_text(shortened_scenario_text("real_robot.toml"))
+    args = ["compare", str(scenario), "--controllers", "oracle,scripted", "--filter-on-only", "--trials", "2"]
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    results = json.loads((tmp_path / "results" / "real_robot" / "results.json").read_text())
+    assert set(results["controllers"]) == {"oracle", "scripted"}
+    rows = {tuple(row.split()[:2]): row.split()[2:] for row in table.splitlines()[2:]}
+    for name, block in results["controllers"].items():
+        assert set(block["objects"]) == {"real_board", "frame"} and block["real_avg"] is not None
+        for obj, entry in block["objects"].items():
+            errors = [episode["final_error_m"] for episode in entry["episodes"]]
+            assert entry["trials"] == 2 and entry["successes"] == round(2 * entry["success_rate"])
+            assert entry["final_error_m"] == pytest.approx(np.mean(errors))
+            assert entry["final_error_std_m"] == pytest.approx(np.std(errors)) and entry["final_error_std_m"] > 0.0
+            # controller, object, successes/trials, success, grasp, drop, transport, error mean +- sd, ...
+            printed = rows[(name, obj)]
+            assert printed[0] == f"{entry['successes']}/2"
+            assert printed[5:8] == [f"{entry['final_error_m']:.3f}", "+-", f"{entry['final_error_std_m']:.3f}"]
+        assert rows[(name, "real")][1] == f"{block['real_avg']:.2f}"

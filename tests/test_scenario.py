@@ -9,7 +9,8 @@ import pytest
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import ScenarioError, load_scenario, parse_scenario
 
-SHIPPED = ["train", "eval_seen", "eval_unseen", "quickstart"]
+SHIPPED = ["train", "eval_seen", "eval_unseen", "quickstart", "real_robot"]
+PAPER = ["train", "eval_seen", "eval_unseen", "quickstart"]
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -18,6 +19,36 @@ def test_shipped_scenarios_load(name):
     assert scenario.name == name
     assert scenario.episode_steps * scenario.sim.control_period == pytest.approx(scenario.task.episode_seconds)
     assert set(scenario.objects.names) <= set(scenario.catalog)
+
+
+@pytest.mark.parametrize("name", PAPER)
+def test_paper_scenarios_leave_the_sensor_models_and_the_servo_variation_off(name):
+    scenario = load_scenario(scenarios_dir() / f"{name}.toml")
+    sensors = scenario.sensor_settings()
+    assert not sensors.force.enabled and not sensors.motion_capture.enabled
+    for key in ("servo_kp", "servo_kv", "joint_damping"):
+        assert getattr(scenario.randomization, key) == (1.0, 1.0)
+
+
+def test_real_robot_scenario_is_the_papers_real_robot_test():
+    """RQ3's objects and sensors (GelSight at 60 Hz, motion capture at 120 Hz), 100 trials per object, the object
+    at the table centre (the scene's start) on one table, and the deployment chain on."""
+    scenario = load_scenario(scenarios_dir() / "real_robot.toml")
+    assert scenario.objects.names == ("real_board", "frame")
+    assert {scenario.catalog[name].split for name in scenario.objects.names} == {"real"}
+    assert scenario.evaluation.trials == 100
+    low, high = scenario.randomization.table_height
+    assert low == high
+    sensors = scenario.sensor_settings()
+    assert sensors.force.enabled and sensors.force.rate == 60.0 and sensors.force.noise > 0 and sensors.force.bias > 0
+    capture = sensors.motion_capture
+    assert capture.enabled and capture.rate == 120.0 and capture.position_noise > 0 and capture.latency > 0
+    assert scenario.randomization.servo_kp != (1.0, 1.0) and scenario.randomization.joint_damping != (1.0, 1.0)
+    chain = scenario.command_filters
+    assert chain.enabled and {"latency", "watchdog", "saturation", "accel"} <= set(chain.chain)
+    latency = chain.chain["latency"]
+    assert latency["delay"] > 0 and latency["jitter"] > 0 and latency["drop_probability"] > 0
+    assert set(chain.zones) == {"table", "bases", "grasp_drift"}
 
 
 def test_training_scenario_is_the_papers():
