@@ -65,9 +65,11 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     plot.add_argument("--smooth", type=int, default=10, help="moving-average window in iterations")
     plot.set_defaults(func=_cmd_plot)
 
+    from learning.encoder_probe import add_probe_command
     from learning.sweep_command import add_sweep_command
 
     add_sweep_command(subparsers)
+    add_probe_command(subparsers)
 
 
 def _scenario(path: str) -> Scenario:

@@ -7,6 +7,7 @@ of the batch then draw from generators seeded by ``(s, env index)``). Offsets in
     [0, 50 000)         stage-1 / end-to-end iterations (the trainer resets with config.seed + iteration)
     50 000 + r          the stage-2 collection (r > 0: round r of the relabelled student rollouts; after the
                         R rounds, 50 000 + R + 1: the student's own rollouts that judge the encoder)
+    50 900              `hybrid-transport probe-encoder`: the student's rollouts that judge a finished encoder
     55 000              the expert runs that give the expert start states
     [60 000, 80 000)    stage-3 iterations
     80 000 + 1009 j     held-out evaluation during training (object j of the scenario): checkpoint selection
@@ -23,6 +24,7 @@ TRAINING_SEED_BASE = 1_000_000_000
 SEEDS_PER_RUN = 100_000
 STAGE1_SEED_OFFSET = 0
 STAGE2_SEED_OFFSET = 50_000
+ENCODER_PROBE_SEED_OFFSET = 50_900
 EXPERT_START_SEED_OFFSET = 55_000
 STAGE3_SEED_OFFSET = 60_000
 SELECTION_SEED_OFFSET = 80_000
