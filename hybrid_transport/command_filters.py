@@ -27,6 +27,15 @@ in place; nothing loops over environments in Python. ``reset(mask=m)`` resets on
 refused with a ``ValueError`` (a NaN would poison the low-pass and acceleration state for good): bringing a
 NaN-emitting controller to a safe stop is the caller's job, before the chain.
 
+Per-row parameters (domain randomisation, :mod:`hybrid_transport.domain_randomization`): the latency's ``delay``,
+``jitter`` and ``drop_probability`` and the low-pass's time constant may differ between rows. A full reset (or the
+first call) gives every row the configured value; ``set_rows(m, ...)`` then replaces the values of the rows where
+``m`` is True (one value per selected row, broadcast over the rest of the batch, e.g. both robots of an
+environment), and they hold until the next ``set_rows`` or full reset (a masked reset keeps them). The step itself
+works on the per-row arrays with the same arithmetic as on the configured scalars, so rows left at the configured
+values filter exactly as before. A latency whose rows may take delays beyond the configured one needs its buffer
+sized first: ``reserve(longest)``.
+
 The filters (``dt`` is the control period)
 -------------------------------------------
 ``saturation``  ``y = clip(x, v_min, v_max)``, ``v_min <= 0 <= v_max`` (nav2 ``min_velocity``/``max_velocity``);
@@ -158,6 +167,30 @@ def _leading_mask(mask: ArrayLike, batch_shape: tuple[int, ...], name: str) -> B
         raise ValueError(f"{name} has shape {array.shape}; allowed: a leading part of the batch shape ({prefixes})")
     expanded = array.reshape(array.shape + (1,) * (len(batch_shape) - array.ndim))
     return np.broadcast_to(expanded, batch_shape)
+
+
+def _set_rows(array: NDArray[Any], mask: ArrayLike, values: FloatArray, name: str) -> None:
+    """``array[mask] = values``: ``mask`` boolean over a leading part of ``array``'s batch (the shape but the last
+    axis for per-component arrays), ``values`` one per selected row (M,) or shaped like the selection (M, ...),
+    broadcast over the remaining axes."""
+    rows = np.asarray(mask)
+    _leading_mask(rows, array.shape[: rows.ndim], "mask")
+    selected = array[rows].shape
+    if values.ndim == 0 or values.shape[0] != selected[0]:
+        raise ValueError(f"{name} needs one value per selected row ({selected[0]}), got shape {values.shape}")
+    expanded = values.reshape(values.shape + (1,) * (len(selected) - values.ndim))
+    try:
+        array[rows] = np.broadcast_to(expanded, selected)
+    except ValueError as err:
+        raise ValueError(f"{name} of shape {values.shape} does not fit the selected rows {selected}") from err
+
+
+def _row_parameter(value: ArrayLike, name: str, *, allow_zero: bool = True) -> FloatArray:
+    """Per-row parameter values as a float array: finite and >= 0 (> 0 unless ``allow_zero``)."""
+    array = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(array).all() or (array < 0.0).any() or (not allow_zero and (array == 0.0).any()):
+        raise ValueError(f"{name} must be finite and {'>= 0' if allow_zero else '> 0'} in every row, got {value!r}")
+    return array
 
 
 def _scale_groups(value: Any, name: str) -> tuple[tuple[int, ...], ...] | None:
@@ -397,7 +430,8 @@ class LowPassFilter(CommandFilter):
     ``alpha = 1 - exp(-dt / tau)`` (computed as ``-expm1(-dt / tau)``), so from ``y_0 = 0`` a unit step
     gives ``y_k = 1 - (1 - alpha)^k = 1 - exp(-k dt / tau)``. Give exactly one of ``time_constant`` (``tau``, s)
     or ``cutoff_hz`` (``f_c``, the -3 dB frequency; ``tau = 1 / (2 pi f_c)``); either may be per-dimension.
-    Since ``0 < alpha <= 1`` the output lies between ``y_{k-1}`` and ``x_k``. Initial state: zero.
+    Since ``0 < alpha <= 1`` the output lies between ``y_{k-1}`` and ``x_k``. Initial state: zero. Per row
+    (module docstring): ``set_rows`` gives rows their own ``tau`` and so their own ``alpha``.
     """
 
     name = "lowpass"
@@ -414,19 +448,29 @@ class LowPassFilter(CommandFilter):
         self.time_constant: FloatArray = parameter if time_constant is not None else 1.0 / (2.0 * np.pi * parameter)
         self.alpha: FloatArray = -np.expm1(-self.dt / self.time_constant)
         self._state: FloatArray = np.zeros(0)
+        self._row_alpha: FloatArray = np.zeros(0)
 
     def check_dimension(self, dim: int) -> None:
         _check_width(self.time_constant, self._parameter_name, dim)
 
+    def set_rows(self, mask: ArrayLike, time_constant: ArrayLike) -> None:
+        """Rows ``mask`` (leading batch mask) filter with time constants ``time_constant`` (s, > 0): one per selected
+        row (every component) or (M, D); ``alpha = 1 - exp(-dt / tau)`` as for the configured one."""
+        if self._shape is None:
+            raise ValueError("set_rows needs allocated state: call reset(command_shape) or filter once first")
+        tau = _row_parameter(time_constant, "time_constant", allow_zero=False)
+        _set_rows(self._row_alpha, mask, -np.expm1(-self.dt / tau), "time_constant")
+
     def _allocate(self, shape: tuple[int, ...]) -> None:
         self._state = np.zeros(shape)
+        self._row_alpha = np.broadcast_to(self.alpha, shape).copy()
 
     def _reset_rows(self, rows: BoolArray) -> None:
         self._state[rows] = 0.0
 
     def __call__(self, command: ArrayLike) -> FloatArray:
         x = self._prepare(command)
-        self._state += self.alpha * (x - self._state)
+        self._state += self._row_alpha * (x - self._state)
         return self._state.copy()
 
 
@@ -465,6 +509,11 @@ class CommandLatency(CommandFilter):
     a new command arrived during the period: it is what a robot-side watchdog placed right after this filter
     sees as fresh. The draws come from ``numpy.random.default_rng(seed)``, restarted by a full ``reset``, so a
     run is reproducible; a masked reset forgets the rows' commands in flight without restarting the draws.
+
+    Per row (module docstring): ``set_rows`` gives rows their own ``delay``, ``jitter`` and ``drop_probability``;
+    the arrival of row r's command is ``t_n + delay_r + u_n jitter_r`` and it is dropped where ``v_n <
+    drop_probability_r`` (``u_n``, ``v_n`` the same batch-wide draws as with one configuration). The buffer holds
+    commands for ``delay + jitter`` up to the configured sum, or up to ``reserve(longest)``.
     """
 
     name = "latency"
@@ -485,8 +534,48 @@ class CommandLatency(CommandFilter):
         # delays in control periods, rounded so that e.g. 0.15 s / 0.05 s is exactly 3 periods
         self._delay_periods = round(self.delay / self.dt, 9)
         self._jitter_periods = round(self.jitter / self.dt, 9)
+        # a command sent at n arrives before n + ceil(delay + jitter) + 1: the buffer keeps that many and the newest
         self._slots = math.ceil(self._delay_periods + self._jitter_periods) + 2
         self.arrived: BoolArray = np.zeros(0, dtype=bool)
+
+    @property
+    def longest(self) -> float:
+        """The longest ``delay + jitter`` (s) a row may take: the configured one or what :meth:`reserve` made room
+        for."""
+        return (self._slots - 2) * self.dt
+
+    def reserve(self, longest: float) -> None:
+        """Make room for rows whose ``delay + jitter`` reaches ``longest`` seconds; allocated state is reset."""
+        periods = round(_positive_scalar(longest, "longest", allow_zero=True) / self.dt, 9)
+        self._slots = max(self._slots, math.ceil(periods) + 2)
+        if self._shape is not None:
+            self.reset(self._shape)
+
+    def set_rows(self, mask: ArrayLike, *, delay: ArrayLike | None = None, jitter: ArrayLike | None = None,
+                 drop_probability: ArrayLike | None = None) -> None:
+        """Rows ``mask`` (leading batch mask) take these link parameters (one value per selected row; the ones left
+        out keep their values); a row's ``delay + jitter`` must fit :attr:`longest`."""
+        if self._shape is None:
+            raise ValueError("set_rows needs allocated state: call reset(command_shape) or filter once first")
+        delays, jitters = self._row_delay.copy(), self._row_jitter.copy()
+        if delay is not None:
+            _set_rows(delays, mask, np.round(_row_parameter(delay, "delay") / self.dt, 9), "delay")
+        if jitter is not None:
+            _set_rows(jitters, mask, np.round(_row_parameter(jitter, "jitter") / self.dt, 9), "jitter")
+        if (np.ceil(delays + jitters) + 2 > self._slots).any():
+            raise ValueError(f"a row's delay + jitter exceeds the {self.longest:g} s the buffer holds; reserve() first")
+        if drop_probability is not None:
+            drops = _row_parameter(drop_probability, "drop_probability")
+            if (drops >= 1.0).any():
+                raise ValueError(f"drop_probability must be in [0, 1) in every row, got {drop_probability!r}")
+            _set_rows(self._row_drop, mask, drops, "drop_probability")
+        self._row_delay, self._row_jitter = delays, jitters
+
+    @property
+    def row_parameters(self) -> dict[str, FloatArray]:
+        """Each row's ``delay``, ``jitter`` (s) and ``drop_probability``, batch-shaped."""
+        return {"delay": self._row_delay * self.dt, "jitter": self._row_jitter * self.dt,
+                "drop_probability": self._row_drop.copy()}
 
     def _allocate(self, shape: tuple[int, ...]) -> None:
         batch = shape[:-1]
@@ -498,6 +587,9 @@ class CommandLatency(CommandFilter):
         self._held_sequence = np.full(batch, -1, dtype=np.int64)
         self._step = 0
         self.arrived = np.zeros(batch, dtype=bool)
+        self._row_delay = np.full(batch, self._delay_periods)
+        self._row_jitter = np.full(batch, self._jitter_periods)
+        self._row_drop = np.full(batch, self.drop_probability)
 
     def _reset_rows(self, rows: BoolArray) -> None:
         self._arrival[:, rows] = np.inf
@@ -510,9 +602,9 @@ class CommandLatency(CommandFilter):
         batch = x.shape[:-1]
         sent_mask = np.ones(batch, dtype=bool) if sent is None else _leading_mask(sent, batch, "fresh")
         n = self._step
-        arrival = n + self._delay_periods + self._jitter_periods * self._rng.random(batch)
-        if self.drop_probability > 0.0:
-            sent_mask = sent_mask & (self._rng.random(batch) >= self.drop_probability)
+        arrival = n + self._row_delay + self._row_jitter * self._rng.random(batch)
+        if self._row_drop.any():
+            sent_mask = sent_mask & (self._rng.random(batch) >= self._row_drop)
         slot = n % self._slots
         self._values[slot] = x
         self._arrival[slot] = np.where(sent_mask, arrival, np.inf)
@@ -691,6 +783,10 @@ class CommandFilterChain:
     @property
     def command_shape(self) -> tuple[int, ...] | None:
         return self._shape
+
+    def named(self, name: str) -> CommandFilter | None:
+        """The chain's filter called ``name`` (one of the config sections, e.g. ``"latency"``), None if it has none."""
+        return next((f for f in self.filters if f.name == name), None)
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any], *, dt: float | None = None) -> CommandFilterChain:

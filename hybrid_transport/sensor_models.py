@@ -39,12 +39,17 @@ Reset. An environment's reset makes one sample of the reset state its held value
 episode (the scene at rest, as the sensor saw it before the episode started); its episode constants (the force
 sensors' biases) are drawn anew.
 
+Per environment (domain randomisation, :mod:`hybrid_transport.domain_randomization`): every model holds its noise,
+bias and latency as arrays over the environments, the configured value in each until ``set_rows`` changes some
+(at an episode's reset, before the model's own ``reset`` of those rows); the measurement of a sample of environment
+``k`` then uses ``k``'s values, with the same draws and arithmetic as one configuration. Latencies beyond the
+configured one need the history sized first: ``reserve(longest)``.
+
 Everything is batched over the environments: no Python loop runs per environment in :meth:`SampleAndHold.update`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -114,23 +119,55 @@ def parse_sensors(force: Any, motion_capture: Any, timestep: float, path: str = 
     return settings
 
 
+def _lag(latency: Any, timestep: float) -> np.ndarray:
+    """``b = max(1, ceil(latency / dt))`` physics instants (module docstring), elementwise."""
+    latency = np.asarray(latency, dtype=np.float64)
+    if not np.isfinite(latency).all() or (latency < 0.0).any():
+        raise ValueError(f"latency must be finite and >= 0, got {latency!r}")
+    return np.maximum(1, np.ceil(latency / timestep - 1e-9)).astype(np.int64)
+
+
+def _row_noise(value: Any, name: str) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if not np.isfinite(array).all() or (array < 0.0).any():
+        raise ValueError(f"{name} must be finite and >= 0 in every row, got {value!r}")
+    return array
+
+
 class SampleAndHold:
     """The timing of a batch of sensors of one rate and latency: sampling, latency and hold (module docstring).
 
     ``num_envs`` environments, ``width`` numbers per environment (all of one rate and latency, e.g. both robots'
     fingertip forces). ``value`` (num_envs, width) is what the robots observe after the last :meth:`update` or
-    :meth:`reset`.
+    :meth:`reset`. The history keeps the held signal of the last ``L`` instants, ``L`` the largest lag it has room
+    for; environment ``k`` observes the one ``lag[k]`` instants before the observation.
     """
 
     def __init__(self, num_envs: int, width: int, rate: float, latency: float, timestep: float) -> None:
         if not (rate > 0.0 and timestep > 0.0 and latency >= 0.0):
             raise ValueError(f"need rate > 0, timestep > 0 and latency >= 0, got {rate}, {timestep}, {latency}")
+        self.timestep = timestep
         #: samples per physics step, f dt (at most 1 for a representable rate)
         self.samples_per_step = rate * timestep
-        #: b: the observation reads the held signal this many physics instants before it is formed
-        self.lag = max(1, math.ceil(latency / timestep - 1e-9))
-        self._history = np.zeros((num_envs, self.lag, width))
+        #: b per environment: the observation reads the held signal this many physics instants before it is formed
+        self.lag = np.full(num_envs, _lag(latency, timestep))
+        self._rows = np.arange(num_envs)
+        self._history = np.zeros((num_envs, int(_lag(latency, timestep)), width))
         self.value = np.zeros((num_envs, width))
+
+    def reserve(self, longest: float) -> None:
+        """Room for latencies up to ``longest`` seconds (:meth:`set_latency`); the held values are reset to zero."""
+        capacity = max(self._history.shape[1], int(_lag(longest, self.timestep)))
+        self._history = np.zeros((len(self._rows), capacity, self._history.shape[2]))
+        self.value = np.zeros_like(self.value)
+
+    def set_latency(self, rows: np.ndarray, latency: Any) -> None:
+        """Environments ``rows`` (indices) observe with ``latency`` (s, one per row) from their next :meth:`reset`."""
+        lags = _lag(latency, self.timestep)
+        if (lags > self._history.shape[1]).any():
+            longest = self._history.shape[1] * self.timestep
+            raise ValueError(f"latency {latency!r} s exceeds the {longest:g} s the history holds; reserve() first")
+        self.lag[rows] = lags
 
     def sample_instants(self, first: np.ndarray, substeps: int) -> np.ndarray:
         """(N, S) bool: which of the instants ``first[k] + j``, ``j < substeps``, are sample instants."""
@@ -153,14 +190,15 @@ class SampleAndHold:
         measurements = measure(readings[taken], np.nonzero(taken)[0])  # m(n) of the samples, in row-major order
         # h(n) is needed at the last min(lag, S) instants of the step only: the latest sample of the row up to n
         # (its ordinal among all samples), or the held value from before the step where the row took none yet
-        needed = min(self.lag, substeps)
+        capacity = self._history.shape[1]
+        needed = min(capacity, substeps)
         ordinal = (np.cumsum(taken, axis=None).reshape(n, substeps) - 1)[:, -needed:]
         any_yet = np.cumsum(taken, axis=1)[:, -needed:] > 0
         held = np.broadcast_to(self._history[:, -1:, :], (n, needed, self._history.shape[-1]))
         if len(measurements):
             held = np.where(any_yet[..., None], measurements[np.maximum(ordinal, 0)], held)
-        self._history = np.concatenate([self._history, held], axis=1)[:, -self.lag :]
-        self.value = self._history[:, 0].copy()
+        self._history = np.concatenate([self._history, held], axis=1)[:, -capacity:]
+        self.value = self._history[self._rows, capacity - self.lag]
 
 
 class ForceSensorModel:
@@ -169,7 +207,8 @@ class ForceSensorModel:
     Measurement of a sample (per axis): ``m = f + beta + sigma eps``, ``eps ~ N(0, 1)`` drawn per sample and
     ``beta ~ U[-bias, bias]`` drawn per episode for each axis of each sensor, ``sigma`` = ``noise``. The observation's
     ternary signal is computed from consecutive observed values, where a constant bias cancels; it matters to
-    anything that reads the force itself, and the noise and the hold matter to the signal.
+    anything that reads the force itself, and the noise and the hold matter to the signal. ``noise``, ``bias`` and
+    ``latency`` may differ per environment (:meth:`set_rows`): ``sigma_k`` and ``bias_k`` of the sample's environment.
     """
 
     width = 12
@@ -177,8 +216,26 @@ class ForceSensorModel:
     def __init__(self, config: ForceSensorConfig, num_envs: int, timestep: float) -> None:
         self.config = config
         self.timing = SampleAndHold(num_envs, self.width, config.rate, config.latency, timestep)
+        #: each environment's offsets beta (N, 12), drawn at its reset
         self.bias = np.zeros((num_envs, self.width))
+        #: each environment's sigma (N,) and bias bound (N,): the configured ones unless set_rows changed them
+        self.noise = np.full(num_envs, config.noise)
+        self.bias_range = np.full(num_envs, config.bias)
         self._rng = np.random.default_rng(0)
+
+    def reserve(self, longest: float) -> None:
+        """Room for latencies up to ``longest`` seconds (see :meth:`SampleAndHold.reserve`)."""
+        self.timing.reserve(longest)
+
+    def set_rows(self, rows: np.ndarray, *, noise: Any = None, bias: Any = None, latency: Any = None) -> None:
+        """Environments ``rows`` (indices) take these values (one per row) from their next :meth:`reset` on; the
+        ones left out keep theirs."""
+        if noise is not None:
+            self.noise[rows] = _row_noise(noise, "noise")
+        if bias is not None:
+            self.bias_range[rows] = _row_noise(bias, "bias")
+        if latency is not None:
+            self.timing.set_latency(rows, latency)
 
     def seed(self, seed_sequence: Any) -> None:
         """Restart the noise and bias draws from ``numpy.random.default_rng(seed_sequence)``."""
@@ -191,15 +248,19 @@ class ForceSensorModel:
 
     def _measure(self, force: np.ndarray, env: np.ndarray) -> np.ndarray:
         measured = force + self.bias[env]
-        if self.config.noise > 0.0:
-            measured = measured + self.config.noise * self._rng.standard_normal(force.shape)
+        sigma = self.noise[env]
+        if (sigma > 0.0).any():
+            measured = measured + sigma[:, None] * self._rng.standard_normal(force.shape)
         return measured
 
     def reset(self, rows: np.ndarray, force: np.ndarray) -> None:
         """New episodes in ``rows`` (indices): new biases, and the reset state's force (M, 2, 6) held."""
         rows = np.asarray(rows)
-        if self.config.bias > 0.0:
-            self.bias[rows] = self._rng.uniform(-self.config.bias, self.config.bias, (len(rows), self.width))
+        bound = self.bias_range[rows][:, None]
+        if (bound > 0.0).any():
+            self.bias[rows] = self._rng.uniform(-bound, bound, (len(rows), self.width))
+        else:
+            self.bias[rows] = 0.0
         self.timing.reset(rows, self._measure(force.reshape(len(rows), self.width), rows))
 
     def update(self, first: np.ndarray, force: np.ndarray) -> None:
@@ -228,7 +289,8 @@ class MotionCaptureModel:
     Measurement of a sample, per tracked body: position ``p + sigma_p eps``, ``eps ~ N(0, I_3)``; orientation
     ``q (x) exp(omega / 2)``, ``omega ~ N(0, sigma_o^2 I_3)`` (:func:`perturb_orientation`), so the orientation
     error is an angle ``|omega|`` with ``E |omega|^2 = 3 sigma_o^2``. Both robots observe the same object reading,
-    each its own end-effector's reading of the same instant.
+    each its own end-effector's reading of the same instant. ``sigma_p``, ``sigma_o`` and the latency may differ per
+    environment (:meth:`set_rows`).
     """
 
     width = 7 * len(TRACKED)
@@ -236,7 +298,25 @@ class MotionCaptureModel:
     def __init__(self, config: MotionCaptureConfig, num_envs: int, timestep: float) -> None:
         self.config = config
         self.timing = SampleAndHold(num_envs, self.width, config.rate, config.latency, timestep)
+        #: each environment's sigma_p and sigma_o (N,): the configured ones unless set_rows changed them
+        self.position_noise = np.full(num_envs, config.position_noise)
+        self.orientation_noise = np.full(num_envs, config.orientation_noise)
         self._rng = np.random.default_rng(0)
+
+    def reserve(self, longest: float) -> None:
+        """Room for latencies up to ``longest`` seconds (see :meth:`SampleAndHold.reserve`)."""
+        self.timing.reserve(longest)
+
+    def set_rows(self, rows: np.ndarray, *, position_noise: Any = None, orientation_noise: Any = None,
+                 latency: Any = None) -> None:
+        """Environments ``rows`` (indices) take these values (one per row) from their next :meth:`reset` on; the
+        ones left out keep theirs."""
+        if position_noise is not None:
+            self.position_noise[rows] = _row_noise(position_noise, "position_noise")
+        if orientation_noise is not None:
+            self.orientation_noise[rows] = _row_noise(orientation_noise, "orientation_noise")
+        if latency is not None:
+            self.timing.set_latency(rows, latency)
 
     def seed(self, seed_sequence: Any) -> None:
         """Restart the noise draws from ``numpy.random.default_rng(seed_sequence)``."""
@@ -259,10 +339,11 @@ class MotionCaptureModel:
 
     def _measure(self, reading: np.ndarray, env: np.ndarray) -> np.ndarray:
         bodies = reading.reshape(-1, len(TRACKED), 7).copy()
-        if self.config.position_noise > 0.0:
-            bodies[..., :3] += self.config.position_noise * self._rng.standard_normal(bodies[..., :3].shape)
-        if self.config.orientation_noise > 0.0:
-            omega = self.config.orientation_noise * self._rng.standard_normal(bodies[..., :3].shape)
+        sigma_p, sigma_o = self.position_noise[env][:, None, None], self.orientation_noise[env][:, None, None]
+        if (sigma_p > 0.0).any():
+            bodies[..., :3] += sigma_p * self._rng.standard_normal(bodies[..., :3].shape)
+        if (sigma_o > 0.0).any():
+            omega = sigma_o * self._rng.standard_normal(bodies[..., :3].shape)
             bodies[..., 3:] = perturb_orientation(bodies[..., 3:], omega)
         return bodies.reshape(reading.shape)
 

@@ -184,6 +184,74 @@ def test_latency_masked_reset_clears_only_those_rows() -> None:
     np.testing.assert_array_equal(out_b[1], 0.0)
 
 
+def test_latency_per_row_delays_give_the_hand_computed_sequences() -> None:
+    """Rows with delays of 1, 1.5 and 2.25 periods, inputs x_n = n + 1: y = x_{n-1}; y = 0.5 x_{n-2} + 0.5 x_{n-1};
+    y = 0.25 x_{n-3} + 0.75 x_{n-2} (x_n = 0 before the first command)."""
+    latency = CommandLatency(DT, delay=0.0)
+    latency.reserve(2.25 * DT)
+    latency.reset((3, 1))
+    latency.set_rows(np.ones(3, dtype=bool), delay=[DT, 1.5 * DT, 2.25 * DT])
+    outputs = np.array([latency(np.full((3, 1), n + 1.0))[:, 0] for n in range(6)])
+    expected = np.array([
+        [0.0, 1.0, 2.0, 3.0, 4.0, 5.0],
+        [0.0, 0.5, 1.5, 2.5, 3.5, 4.5],
+        [0.0, 0.0, 0.75, 1.75, 2.75, 3.75],
+    ]).T
+    np.testing.assert_allclose(outputs, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(latency.row_parameters["delay"], [DT, 1.5 * DT, 2.25 * DT], atol=1e-15)
+
+
+def test_latency_per_row_parameters_hold_through_masked_resets_and_a_full_reset_restores_the_configured_ones():
+    latency = CommandLatency(DT, delay=DT, drop_probability=0.0, seed=3)
+    latency.reset((2, 2, 5))
+    latency.set_rows(np.array([False, True]), drop_probability=[0.5])  # both robots of environment 1
+    np.testing.assert_array_equal(latency.row_parameters["drop_probability"], [[0.0, 0.0], [0.5, 0.5]])
+    latency.reset(mask=np.array([True, True]))
+    arrivals = []
+    for _ in range(400):
+        latency(np.ones((2, 2, 5)))
+        arrivals.append(latency.arrived.copy())
+    arrivals = np.array(arrivals)
+    assert arrivals[1:, 0].all() and 0.4 < arrivals[:, 1].mean() < 0.6  # delay DT: nothing arrives at first
+    latency.reset()
+    np.testing.assert_array_equal(latency.row_parameters["drop_probability"], 0.0)
+
+
+def test_latency_per_row_values_are_checked() -> None:
+    latency = CommandLatency(DT, delay=DT, jitter=DT)
+    latency.reset((2, 5))
+    with pytest.raises(ValueError, match="buffer holds"):
+        latency.set_rows(np.array([True, False]), delay=[2 * DT])  # 2 + 1 periods: beyond the configured 2
+    latency.reserve(3 * DT)
+    assert latency.longest == pytest.approx(3 * DT)
+    latency.set_rows(np.array([True, False]), delay=[2 * DT])
+    with pytest.raises(ValueError, match="drop_probability"):
+        latency.set_rows(np.array([True, True]), drop_probability=[0.1, 1.0])
+    with pytest.raises(ValueError, match="delay"):
+        latency.set_rows(np.array([True, True]), delay=[0.0, -DT])
+    with pytest.raises(ValueError, match="one value per selected row"):
+        latency.set_rows(np.array([True, True]), jitter=[0.0])
+    with pytest.raises(ValueError, match="allocated state"):
+        CommandLatency(DT, delay=0.0).set_rows(np.array([True]), delay=[0.0])
+
+
+def test_lowpass_per_row_time_constants_give_each_row_its_step_response() -> None:
+    lowpass = LowPassFilter(DT, time_constant=0.1)
+    lowpass.reset((3, 2))
+    lowpass.set_rows(np.array([True, False, True]), [0.2, 0.4])
+    outputs = np.array([lowpass(np.ones((3, 2))) for _ in range(10)])
+    k = np.arange(1, 11)[:, None]
+    for row, tau in enumerate((0.2, 0.1, 0.4)):
+        np.testing.assert_allclose(outputs[:, row], np.broadcast_to(1.0 - np.exp(-k * DT / tau), (10, 2)), atol=1e-12)
+    with pytest.raises(ValueError, match="time_constant"):
+        lowpass.set_rows(np.array([True, False, False]), [0.0])
+
+
+def test_the_chain_names_its_filters() -> None:
+    chain = CommandFilterChain.from_config({"dt": DT, "latency": {"delay": DT}, "saturation": {"max_velocity": 1.0}})
+    assert isinstance(chain.named("latency"), CommandLatency) and chain.named("lowpass") is None
+
+
 # ----------------------------------------------------------------------------------------------- watchdog
 
 

@@ -90,6 +90,57 @@ def test_latency_is_in_seconds(latency, expected):
     assert _steps(SampleAndHold(1, 1, rate=200.0, latency=latency, timestep=DT), substeps=10, count=3) == expected
 
 
+def test_per_environment_latencies_observe_each_its_own_instant():
+    """Three environments at the physics rate with latencies 0, 0.02 and 0.012 s (lags 1, 4 and 3 instants) in one
+    history: each observes what a sensor of its own latency does (test_latency_is_in_seconds)."""
+    sensor = SampleAndHold(3, 1, rate=200.0, latency=0.0, timestep=DT)
+    sensor.reserve(0.02)
+    sensor.set_latency(np.arange(3), [0.0, 0.02, 0.012])
+    sensor.reset(np.arange(3), np.full((3, 1), -1.0))
+    values = []
+    for step in range(3):
+        first = np.full(3, step * 10)
+        readings = np.broadcast_to((first[0] + np.arange(10.0)).reshape(1, 10, 1), (3, 10, 1))
+        sensor.update(first, readings, lambda samples, env: samples)
+        values.append(sensor.value[:, 0].copy())
+    np.testing.assert_array_equal(np.array(values).T, [[9.0, 19.0, 29.0], [6.0, 16.0, 26.0], [7.0, 17.0, 27.0]])
+    with pytest.raises(ValueError, match="reserve"):
+        sensor.set_latency(np.array([0]), [0.05])
+
+
+def test_per_environment_force_noise_and_bias_bounds():
+    n = 3000
+    sensor = ForceSensorModel(ForceSensorConfig(enabled=True, rate=200.0, noise=0.3, bias=0.5), 2 * n, DT)
+    sensor.seed(5)
+    half = np.arange(n, 2 * n)
+    sensor.set_rows(half, noise=np.full(n, 0.0), bias=np.full(n, 2.0))  # the second half: no noise, wider bias
+    sensor.reset(np.arange(2 * n), np.zeros((2 * n, 2, 6)))
+    assert np.abs(sensor.bias[:n]).max() <= 0.5 and np.abs(sensor.bias[n:]).max() > 1.9
+    assert sensor.bias[n:].std() == pytest.approx(2.0 / np.sqrt(3.0), rel=0.02)
+    sensor.update(np.zeros(2 * n, dtype=np.int64), np.full((2 * n, 10, 2, 6), 2.0))
+    error = sensor.value.reshape(2 * n, 12) - 2.0 - sensor.bias
+    assert error[:n].std() == pytest.approx(0.3, rel=0.03)
+    np.testing.assert_allclose(error[n:], 0.0, atol=1e-12)
+    sensor.set_rows(half, bias=np.zeros(n))
+    sensor.reset(half, np.zeros((n, 2, 6)))
+    np.testing.assert_array_equal(sensor.bias[n:], 0.0)  # a zero bound clears the last episode's bias
+
+
+def test_per_environment_motion_capture_noise():
+    n = 2000
+    config = MotionCaptureConfig(enabled=True, rate=200.0, position_noise=0.002, orientation_noise=0.0)
+    capture = MotionCaptureModel(config, 2 * n, DT)
+    capture.set_rows(np.arange(n), position_noise=np.zeros(n), orientation_noise=np.full(n, 0.01))
+    reading = MotionCaptureModel.reading(np.zeros((2 * n, 3)), np.tile([1.0, 0, 0, 0], (2 * n, 1)),
+                                         np.zeros((2 * n, 2, 3)), np.tile([1.0, 0, 0, 0], (2 * n, 2, 1)))
+    capture.reset(np.arange(2 * n), reading)
+    obj_pos, obj_quat, _, _ = capture.poses()
+    np.testing.assert_array_equal(obj_pos[:n], 0.0)
+    assert obj_pos[n:].std() == pytest.approx(0.002, rel=0.05)
+    angle = 2.0 * np.arccos(np.clip(np.abs(obj_quat[:, 0]), 0.0, 1.0))
+    assert np.mean(angle[:n] ** 2) == pytest.approx(3.0 * 0.01**2, rel=0.1) and np.all(angle[n:] < 1e-7)
+
+
 def test_force_noise_and_bias_have_the_configured_statistics_and_the_same_seed_gives_the_same_draws():
     n = 4000
     config = ForceSensorConfig(enabled=True, rate=200.0, noise=0.3, bias=0.5)
