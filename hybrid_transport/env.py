@@ -47,6 +47,12 @@ object-aware controller keep reading the simulator's state. Servo variation (``r
 environment's model at the reset (:mod:`hybrid_transport.servo_variation`), from per-environment generators
 apart from the episodes' (turning it on changes no episode's object, mass, friction or table height).
 
+Domain randomisation (``domain_randomization=``, training only, off by default): a
+:class:`~hybrid_transport.domain_randomization.DomainRandomizationSettings` makes every reset draw each
+environment's link, low-pass and sensor parameters anew (:mod:`hybrid_transport.domain_randomization`), from a
+generator of its own, and its servo ranges replace the scenario's. Without it no randomizer exists and nothing
+changes.
+
 An environment whose physics diverges (non-finite state, exploding velocity, or MuJoCo's own
 reset after a bad acceleration, seen as a jump of the simulation clock) ends its episode with
 ``info["diverged"]`` set; the rest of the batch is unaffected. The same seed gives bit-identical
@@ -72,6 +78,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.command_filters import CommandFilterChain
+from hybrid_transport.domain_randomization import DomainRandomizationSettings, DomainRandomizer
 from hybrid_transport.safety_zones import ZoneMonitor, parse_zones
 from hybrid_transport.sensor_models import MotionCaptureModel, build_sensor_models
 from hybrid_transport.servo_variation import ServoVariation
@@ -109,8 +116,9 @@ FALLBACK_RUNGS = np.array(
 )
 MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
 #: the random streams apart from the episodes' ([seed, env index]): servo factors [seed, env index, 1], the
-#: force sensors' and the motion capture's draws [seed, num_envs, 2] and [seed, num_envs, 3]
-_SERVO_STREAM, _FORCE_STREAM, _MOTION_CAPTURE_STREAM = 1, 2, 3
+#: force sensors', the motion capture's and the domain randomisation's draws [seed, num_envs, 2], [seed, num_envs, 3]
+#: and [seed, num_envs, 4]
+_SERVO_STREAM, _FORCE_STREAM, _MOTION_CAPTURE_STREAM, _DOMAIN_STREAM = 1, 2, 3, 4
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
@@ -142,7 +150,8 @@ class TransportEnv:
     obs_dim = OBS_DIM
     act_dim = ACT_DIM
 
-    def __init__(self, scenario: Scenario, *, safety_filter: bool | None = None, num_envs: int | None = None) -> None:
+    def __init__(self, scenario: Scenario, *, safety_filter: bool | None = None, num_envs: int | None = None,
+                 domain_randomization: DomainRandomizationSettings | None = None) -> None:
         self.scenario = scenario
         self.num_envs = num_envs if num_envs is not None else scenario.sim.num_envs
         if self.num_envs < 1:
@@ -246,11 +255,21 @@ class TransportEnv:
             scenario.sensor_settings(), n, sim.timestep
         )
         randomization = scenario.randomization
+        if domain_randomization is not None:
+            randomization = domain_randomization.training_randomization(randomization)
         variation = ServoVariation(
             self.scene, randomization.servo_kp, randomization.servo_kv, randomization.joint_damping
         )
         self.servo_variation = variation if variation.varies else None
         self._servo_rngs: list[np.random.Generator] = []
+        self.randomizer = (
+            DomainRandomizer(domain_randomization, scenario, n, self.command_filters, self.force_sensor,
+                             self.motion_capture)
+            if domain_randomization is not None
+            else None
+        )
+        if self.command_filters is not None:  # allocated now, so that resets (and the randomizer) reach its rows
+            self.command_filters.reset((n, NUM_AGENTS, 5))
         self._seeded = False
         self._start_states: tuple[EpisodeSnapshot, ...] = ()
         self._start_fraction = 0.0
@@ -268,6 +287,8 @@ class TransportEnv:
                 self.force_sensor.seed([base, self.num_envs, _FORCE_STREAM])
             if self.motion_capture is not None:
                 self.motion_capture.seed([base, self.num_envs, _MOTION_CAPTURE_STREAM])
+            if self.randomizer is not None:
+                self.randomizer.seed([base, self.num_envs, _DOMAIN_STREAM])
             self._seeded = True
         everything = np.ones(self.num_envs, dtype=bool)
         self._reset_envs(everything)
@@ -499,7 +520,9 @@ class TransportEnv:
         self._episode_limit_violations[mask] = 0
         self._episode_rungs[mask] = 0
         self._prev_command[np.repeat(mask, NUM_AGENTS)] = 0.0
-        if self.command_filters is not None and self.command_filters.command_shape is not None:
+        if self.randomizer is not None:  # this episode's link and sensors, before they reset the rows
+            self.randomizer.draw(mask)
+        if self.command_filters is not None:
             self.command_filters.reset(mask=mask)
         if self.zone_monitor is not None:
             self.zone_monitor.reset(mask)

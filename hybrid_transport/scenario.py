@@ -14,6 +14,8 @@ grasp geometry, the sensors' rates within the physics rate (:mod:`hybrid_transpo
 relative ``output.results_dir`` that stays inside the working directory
 (:mod:`hybrid_transport.output_dir`). Controllers'
 options are checked by :func:`controllers.registry.check_controller_section`, which knows the controllers.
+:func:`with_deployment` gives a scenario another one's command pipeline and sensors (a training run through the
+real robots' chain, :mod:`hybrid_transport.domain_randomization`), checked against its rates.
 
 Example (see ``scenarios/`` for complete files)::
 
@@ -518,3 +520,22 @@ def load_scenario(path: str | Path) -> Scenario:
         return parse_scenario(document, source=str(path))
     except ScenarioError as error:
         raise ScenarioError(f"{path}: {error}") from error
+
+
+#: the sections a deployment scenario gives a training scenario (:func:`with_deployment`)
+DEPLOYMENT_SECTIONS = ("command_filters", "sensors")
+
+
+def with_deployment(scenario: Scenario, deployment: Scenario) -> Scenario:
+    """``scenario`` with ``deployment``'s command pipeline and sensors: its ``[command_filters]`` and ``[sensors]``
+    sections replace ``scenario``'s, everything else (name, objects, rates, rewards, evaluation) stays. They are
+    checked against ``scenario``'s rates as if its file held them: the chain at its control period, the sensors
+    within its physics rate."""
+    composed = scenario.replace(**{name: getattr(deployment, name) for name in DEPLOYMENT_SECTIONS})
+    try:
+        composed.sensor_settings()
+        _check_command_filters(composed.command_filters.chain, composed.sim.control_period)
+    except ScenarioError as error:
+        raise ScenarioError(f"deployment {deployment.source or deployment.name} on scenario "
+                            f"{scenario.source or scenario.name}: {error}") from error
+    return composed

@@ -2,8 +2,9 @@
 
 A field's annotation is its type: ``float`` (a finite number), ``int``, ``bool``, ``str``, ``dict``,
 ``tuple[float, ...]`` (a list), ``tuple[float, float]`` (a list of exactly that length) or a union such as
-``float | tuple[float, ...]``. :func:`bounded` metadata adds an allowed range for every number in the value
-(each entry of a list) and, for a list, its length; :func:`one_of` lists the allowed values::
+``float | tuple[float, ...]``; ``X | None`` with the default None is a key that may be left out and then means
+"not set" (TOML has no null, so a file never gives None). :func:`bounded` metadata adds an allowed range for every
+number in the value (each entry of a list) and, for a list, its length; :func:`one_of` lists the allowed values::
 
     @dataclass(frozen=True)
     class RandomOptions:
@@ -82,7 +83,7 @@ def describe(annotation: Any) -> str:
             return f"a list of {_plural(args[0])}"
         return f"a list of {len(args)} {_plural(args[0])}"
     if origin in (typing.Union, types.UnionType):
-        return " or ".join(describe(arg) for arg in typing.get_args(annotation))
+        return " or ".join(describe(arg) for arg in typing.get_args(annotation) if arg is not type(None))
     name = _TYPE_NAMES.get(annotation, str(annotation))
     return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
 
@@ -122,6 +123,8 @@ def _is_a(value: Any, annotation: Any) -> bool:
         return isinstance(value, list)
     if origin in (typing.Union, types.UnionType):
         return False
+    if annotation is type(None):
+        return value is None
     if annotation in (int, float):
         return isinstance(value, (int, float) if annotation is float else int) and not isinstance(value, bool)
     if annotation in (bool, str, dict):
@@ -130,7 +133,10 @@ def _is_a(value: Any, annotation: Any) -> bool:
 
 
 def check_bounds(value: Any, metadata: typing.Mapping[str, Any], key: str) -> None:
-    """Refuse ``value`` (a converted field value) outside its :func:`bounded` or :func:`one_of` metadata."""
+    """Refuse ``value`` (a converted field value) outside its :func:`bounded` or :func:`one_of` metadata (None, the
+    default of an ``X | None`` key left out, has none to break)."""
+    if value is None:
+        return
     if "choices" in metadata and value not in metadata["choices"]:
         allowed = ", ".join(repr(choice) for choice in metadata["choices"])
         raise ScenarioError(f"scenario key '{key}' = {value!r} is not allowed: allowed {allowed}")

@@ -33,6 +33,20 @@ Example (``scenarios/experiments/dereco.toml`` is a complete file)::
     actor_lr = 1e-4
     warmup_iterations = 5
 
+Domain randomisation (``[domain_randomization]``, :mod:`hybrid_transport.domain_randomization`; absent: none, and
+the run is exactly what it was before the section existed, its digest and run.json included)::
+
+    [domain_randomization]
+    deployment = "real_robot.toml"      # its [command_filters] and [sensors] replace the training scenario's
+    latency.delay = [0.015, 0.06]       # s, drawn per episode and environment
+    force.noise = [0.05, 0.2]           # N
+    servo.kp = [0.7, 1.3]               # replaces the scenario's randomization.servo_kp
+
+The ranges apply to the training environment only (:func:`learning.stages.train`); held-out evaluation during
+training runs the training scenario (with the deployment's chain and sensors) at its written values. A range of a
+filter or sensor the training scenario does not have, or a deployment file that does not exist, is refused by
+:func:`load_experiment` naming the key.
+
 The experiment's hash (:meth:`Experiment.digest`) is over its validated content, not its text, so comments and
 key order do not change it.
 """
@@ -48,9 +62,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hybrid_transport.domain_randomization import TABLES, DomainRandomizationSettings, check_applies
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import Scenario, load_scenario
-from hybrid_transport.scenario_schema import bounded, one_of, read_toml
+from hybrid_transport.scenario import Scenario, load_scenario, with_deployment
+from hybrid_transport.scenario_schema import InputError, bounded, one_of, read_toml
 from learning.mappo import PPOSettings
 from learning.methods import METHODS, get_method
 from learning.seeds import MAX_RUN_SEED
@@ -201,7 +216,8 @@ _SECTIONS: dict[str, tuple[type, Any]] = {
     "stage3": (Stage3Section, Stage3Section()),
     "evaluation": (EvaluationSection, EvaluationSection()),
 }
-_TOP_LEVEL = ("name", "description", "scenario", "methods", "seeds")
+DOMAIN_RANDOMIZATION = "domain_randomization"
+_TOP_LEVEL = ("name", "description", "scenario", "methods", "seeds", DOMAIN_RANDOMIZATION)
 
 
 @dataclass(frozen=True)
@@ -221,6 +237,8 @@ class Experiment:
     stage2: Stage2Section = field(default_factory=Stage2Section)
     stage3: Stage3Section = field(default_factory=Stage3Section)
     evaluation: EvaluationSection = field(default_factory=EvaluationSection)
+    #: the training environment's domain randomisation; None: none
+    domain_randomization: DomainRandomizationSettings | None = None
     source: str = field(default="", compare=False)  # the file it was read from
 
     @property
@@ -229,13 +247,29 @@ class Experiment:
         names the same scenario)."""
         return (scenarios_dir() / self.scenario).resolve()
 
+    @property
+    def deployment_path(self) -> Path | None:
+        """The scenario file of ``domain_randomization.deployment`` (in ``scenarios/`` or absolute), None if none."""
+        randomization = self.domain_randomization
+        if randomization is None or not randomization.deployment:
+            return None
+        return (scenarios_dir() / randomization.deployment).resolve()
+
     def load_scenario(self) -> Scenario:
-        return load_scenario(self.scenario_path)
+        """The training scenario: the ``scenario`` file, with the deployment's chain and sensors if one is named
+        (:func:`hybrid_transport.scenario.with_deployment`)."""
+        scenario = load_scenario(self.scenario_path)
+        deployment = self.deployment_path
+        return scenario if deployment is None else with_deployment(scenario, load_scenario(deployment))
 
     def content(self) -> dict[str, Any]:
-        """The validated settings as plain data (what run.json records and the digest hashes)."""
+        """The validated settings as plain data (what run.json records and the digest hashes); no
+        ``domain_randomization`` entry without the section."""
         record = dataclasses.asdict(self)
         record.pop("source")
+        record.pop(DOMAIN_RANDOMIZATION)
+        if self.domain_randomization is not None:
+            record[DOMAIN_RANDOMIZATION] = self.domain_randomization.content()
         record["methods"], record["seeds"] = list(self.methods), list(self.seeds)
         return record
 
@@ -261,6 +295,30 @@ def _string_list(value: Any, key: str) -> tuple[str, ...]:
     if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
         raise ExperimentError(f"experiment key '{key}' must be a non-empty list of strings, got {value!r}")
     return tuple(value)
+
+
+def parse_domain_randomization(table: Any) -> DomainRandomizationSettings:
+    """The ``[domain_randomization]`` table: ``deployment`` and the range tables of
+    :data:`hybrid_transport.domain_randomization.TABLES`, each key a ``[low, high]`` list within the bounds of the
+    setting it randomises."""
+    path = DOMAIN_RANDOMIZATION
+    if not isinstance(table, dict):
+        raise ExperimentError(f"experiment key '{path}' must be a table, got {table!r}")
+    allowed = ("deployment", *TABLES)
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ExperimentError(f"unknown experiment key '{path}.{unknown[0]}'; allowed in [{path}]: "
+                              f"{', '.join(allowed)}")
+    deployment = table.get("deployment", "")
+    if not isinstance(deployment, str):
+        raise ExperimentError(f"experiment key '{path}.deployment' must be a string (a scenario file), "
+                              f"got {deployment!r}")
+    ranges = {name: parse_section(cls, table.get(name, {}), f"{path}.{name}") for name, cls in TABLES.items()}
+    settings = DomainRandomizationSettings(deployment=deployment, **ranges)
+    if not settings.deployment and not settings.ranges():
+        raise ExperimentError(f"experiment key '{path}' names neither a deployment nor a range: leave the section "
+                              "out to train without domain randomisation")
+    return settings
 
 
 def parse_experiment(document: dict[str, Any], source: str = "<memory>") -> Experiment:
@@ -290,9 +348,11 @@ def parse_experiment(document: dict[str, Any], source: str = "<memory>") -> Expe
         raise ExperimentError("experiment keys 'methods' and 'seeds' must not repeat an entry")
     sections = {name: parse_section(cls, document.get(name, {}), name, default)
                 for name, (cls, default) in _SECTIONS.items()}
+    randomization = (parse_domain_randomization(document[DOMAIN_RANDOMIZATION])
+                     if DOMAIN_RANDOMIZATION in document else None)
     experiment = Experiment(name=document["name"], scenario=document["scenario"], methods=methods,
                             seeds=tuple(seeds), description=document.get("description", ""), source=source,
-                            **sections)
+                            domain_randomization=randomization, **sections)
     _check_cross_fields(experiment)
     return experiment
 
@@ -344,4 +404,20 @@ def load_experiment(path: str | Path, overrides: list[str] | tuple[str, ...] = (
     if not experiment.scenario_path.is_file():
         raise ExperimentError(f"experiment key 'scenario' = {experiment.scenario!r}: no file "
                               f"{experiment.scenario_path}")
+    if experiment.domain_randomization is not None:
+        _check_domain_randomization(experiment)
     return experiment
+
+
+def _check_domain_randomization(experiment: Experiment) -> None:
+    """The deployment file exists and every range randomises something the training scenario has."""
+    deployment = experiment.deployment_path
+    if deployment is not None and not deployment.is_file():
+        raise ExperimentError(f"experiment key '{DOMAIN_RANDOMIZATION}.deployment' = "
+                              f"{experiment.domain_randomization.deployment!r}: no file {deployment}")
+    scenario = experiment.load_scenario()
+    try:
+        check_applies(experiment.domain_randomization, scenario, DOMAIN_RANDOMIZATION)
+    except InputError as error:
+        lent = f" (chain and sensors of {experiment.domain_randomization.deployment})" if deployment else ""
+        raise ExperimentError(f"experiment key {error}{lent}") from None

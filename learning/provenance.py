@@ -5,7 +5,11 @@
     {"git_commit": "8de45d2...", "git_dirty": false,
      "packages": {"torch": "2.13.0", "mujoco": "4.0.1", ...},
      "scenario": {"path": "scenarios/train.toml", "sha256": "..."},
-     "experiment": {"path": "scenarios/experiments/dereco.toml", "sha256": "...", "digest": "..."}}
+     "experiment": {"path": "scenarios/experiments/dereco.toml", "sha256": "...", "digest": "..."},
+     "deployment": {"path": "scenarios/real_robot.toml", "sha256": "..."}}
+
+``deployment`` is the scenario whose chain and sensors a domain-randomised training run took (the experiment's
+``domain_randomization.deployment``), only where there is one.
 
 Paths are relative to the repository (the folder holding ``models/`` and ``scenarios/``, see
 :func:`hybrid_transport.paths.data_root`) when they lie inside it, so that a shipped checkpoint or result cites
@@ -63,7 +67,7 @@ def file_record(path: str | Path) -> dict[str, str]:
 
 
 def provenance(*, scenario_file: str | Path | None = None, experiment_file: str | Path | None = None,
-               experiment_digest: str | None = None) -> dict[str, Any]:
+               experiment_digest: str | None = None, deployment_file: str | Path | None = None) -> dict[str, Any]:
     """The record of the module doc; files that do not exist (e.g. an in-memory scenario) are left out."""
     status = _git("status", "--porcelain", "--untracked-files=no")
     record: dict[str, Any] = {
@@ -75,4 +79,6 @@ def provenance(*, scenario_file: str | Path | None = None, experiment_file: str 
         record["scenario"] = file_record(scenario_file)
     if experiment_file and Path(experiment_file).is_file():
         record["experiment"] = {**file_record(experiment_file), "digest": experiment_digest}
+    if deployment_file and Path(deployment_file).is_file():
+        record["deployment"] = file_record(deployment_file)
     return record

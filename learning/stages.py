@@ -30,6 +30,12 @@ never meets at deployment (where every episode starts at home). Rather than teac
 such mismatched histories, their episodes all start at home (the expert starts apply to the feed-forward
 actors: MAPPO w PI, w/o PI, w/o AE and DeReCo's stage 1); stages 2 and 3 always start at home.
 
+Domain randomisation (the experiment's ``[domain_randomization]``, :mod:`hybrid_transport.domain_randomization`):
+the training environment, and so every stage's rollouts (stage 2's collection included), draws its link, low-pass and
+sensor parameters per episode and environment and uses the section's servo ranges; the held-out evaluations build
+their environments from the scenario as given, without it. The ranges are in run.json (``domain_randomization.*``)
+and run.log, the deployment scenario's file and hash in the provenance.
+
 Seeds: :mod:`learning.seeds`. Network initialisation uses ``torch.manual_seed(seed)``.
 """
 
@@ -47,7 +53,7 @@ import torch
 
 from hybrid_transport.env import TransportEnv
 from hybrid_transport.paths import data_root
-from hybrid_transport.scenario import Scenario
+from hybrid_transport.scenario import DEPLOYMENT_SECTIONS, Scenario, load_scenario
 from learning.checkpoints import (
     EXPERIMENT_COPY,
     POLICY,
@@ -140,6 +146,7 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     """Run (or resume) the training of ``method`` with run seed ``seed``; return the finished policy's path."""
     run_dir = Path(run_dir)
     spec = get_method(method)
+    _check_deployment(scenario, experiment)
     num_envs = experiment.budget.num_envs or scenario.sim.num_envs
     check_run_settings(run_dir, run_record(experiment, scenario, method, seed, num_envs), FREE_SETTINGS)
     if experiment.source and Path(experiment.source).is_file():
@@ -148,15 +155,33 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     if policy_path.is_file():
         return policy_path
     origin = provenance(scenario_file=scenario.source or None, experiment_file=experiment.source or None,
-                        experiment_digest=experiment.digest())
-    env = RolloutMonitor(TransportEnv(scenario, num_envs=num_envs))
+                        experiment_digest=experiment.digest(), deployment_file=experiment.deployment_path)
+    randomization = experiment.domain_randomization
+    env = RolloutMonitor(TransportEnv(scenario, num_envs=num_envs, domain_randomization=randomization))
     try:
         context = RunContext(run_dir, scenario, experiment, method, seed, env, progress, origin)
+        if randomization is not None:
+            context.log(f"domain randomisation of the training environment: {randomization.describe()}")
         final = _train_dereco(context) if spec.staged else _train_end_to_end(context, spec)
     finally:
         env.close()
     save_checkpoint(policy_path, without_trainer(final))
     return policy_path
+
+
+def _check_deployment(scenario: Scenario, experiment: Experiment) -> None:
+    """A run whose experiment names a deployment trains on a scenario carrying that deployment's chain and sensors
+    (as :meth:`Experiment.load_scenario` builds it): refuse one that does not, rather than train without them."""
+    deployment = experiment.deployment_path
+    if deployment is None:
+        return
+    lent = load_scenario(deployment)
+    differing = [name for name in DEPLOYMENT_SECTIONS if getattr(scenario, name) != getattr(lent, name)]
+    if differing:
+        raise ValueError(f"experiment key 'domain_randomization.deployment' = "
+                         f"{experiment.domain_randomization.deployment!r}: the training scenario '{scenario.name}' "
+                         f"has other [{differing[0]}]; build it with Experiment.load_scenario() (or "
+                         "hybrid_transport.scenario.with_deployment)")
 
 
 # ------------------------------------------------------------------------------------------- expert starts

@@ -1,10 +1,13 @@
 """Experiment files: the shipped ones load, malformed ones are refused naming the key, overrides are validated."""
 
+import re
+from pathlib import Path
 import tomllib
 
 import pytest
 
 from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.scenario import load_scenario
 from learning.experiment import TRAIN_MAPPO, apply_overrides, load_experiment, parse_experiment
 from learning.mappo import MAPPOConfig, PPOSettings
 from learning.validation import ExperimentError
@@ -57,11 +60,104 @@ def test_omitted_keys_take_the_training_defaults():
         ({"seeds": [0, 0]}, "seeds"),
         ({"seeds": [-1]}, "seeds"),
         ({"stage4": {}}, "stage4"),
+        ({"domain_randomization": 5}, "domain_randomization"),
+        ({"domain_randomization": {}}, "domain_randomization"),  # neither a deployment nor a range
+        ({"domain_randomization": {"chain": "real_robot.toml"}}, "domain_randomization.chain"),
+        ({"domain_randomization": {"deployment": 3}}, "domain_randomization.deployment"),
+        ({"domain_randomization": {"latency": {"delay": [0.1, 0.0]}}}, "domain_randomization.latency.delay"),
+        ({"domain_randomization": {"latency": {"dely": [0.0, 0.1]}}}, "domain_randomization.latency.dely"),
+        ({"domain_randomization": {"latency": {"delay": 0.05}}}, "domain_randomization.latency.delay"),
+        ({"domain_randomization": {"latency": {"delay": [0.0, 0.1, 0.2]}}}, "domain_randomization.latency.delay"),
+        ({"domain_randomization": {"latency": {"drop_probability": [0.0, 1.0]}}},
+         "domain_randomization.latency.drop_probability[1]"),
+        ({"domain_randomization": {"lowpass": {"time_constant": [0.0, 0.1]}}},
+         "domain_randomization.lowpass.time_constant[0]"),
+        ({"domain_randomization": {"force": {"noise": [0.0, 50.0]}}}, "domain_randomization.force.noise[1]"),
+        ({"domain_randomization": {"motion_capture": {"latency": [-0.01, 0.01]}}},
+         "domain_randomization.motion_capture.latency[0]"),
+        ({"domain_randomization": {"servo": {"kp": [0.1, 1.0]}}}, "domain_randomization.servo.kp[0]"),
+        ({"domain_randomization": {"sensors": {}}}, "domain_randomization.sensors"),
     ],
 )
 def test_malformed_experiments_are_refused_naming_the_key(change, named):
-    with pytest.raises(ExperimentError, match=f"experiment key.*'{named}'|'{named}'.*experiment"):
+    key = re.escape(named)
+    with pytest.raises(ExperimentError, match=f"experiment key.*'{key}'|'{key}'.*experiment"):
         parse_experiment({**MINIMAL, **change})
+
+
+def test_a_reversed_range_is_refused_for_its_order():
+    message = r"'domain_randomization.latency.delay' = \[0.1, 0.0\] must have low <= high"
+    with pytest.raises(ExperimentError, match=message):
+        parse_experiment({**MINIMAL, "domain_randomization": {"latency": {"delay": [0.1, 0.0]}}})
+
+
+def test_domain_randomization_is_recorded_only_where_the_section_is_given():
+    plain = parse_experiment(dict(MINIMAL))
+    assert plain.domain_randomization is None and "domain_randomization" not in plain.content()
+    table = {"deployment": "real_robot.toml", "latency": {"delay": [0.01, 0.05]}, "servo": {"kp": [0.8, 1.2]}}
+    randomized = parse_experiment({**MINIMAL, "domain_randomization": table})
+    assert randomized.content()["domain_randomization"] == {"deployment": "real_robot.toml",
+                                                           "latency.delay": [0.01, 0.05], "servo.kp": [0.8, 1.2]}
+    assert randomized.digest() != plain.digest()
+    assert randomized.deployment_path == scenarios_dir() / "real_robot.toml"
+
+
+def test_the_sim2real_experiments_train_through_the_real_robot_chain_and_sensors():
+    real_robot = load_scenario(scenarios_dir() / "real_robot.toml")
+    train = load_scenario(scenarios_dir() / "train.toml")
+    for name, method in (("dereco_sim2real.toml", "dereco"), ("mappo_wo_ae_sim2real.toml", "mappo_wo_ae")):
+        experiment = load_experiment(scenarios_dir() / "experiments" / name)
+        assert experiment.methods == (method,)
+        scenario = experiment.load_scenario()
+        assert scenario.command_filters == real_robot.command_filters and scenario.sensors == real_robot.sensors
+        assert (scenario.objects, scenario.randomization, scenario.rewards) == \
+            (train.objects, train.randomization, train.rewards)
+        ranges = experiment.domain_randomization.ranges()
+        # each range holds real_robot.toml's value
+        chain, sensors = real_robot.command_filters.chain, real_robot.sensor_settings()
+        nominal = {"latency.delay": chain["latency"]["delay"], "latency.jitter": chain["latency"]["jitter"],
+                   "latency.drop_probability": chain["latency"]["drop_probability"],
+                   "force.noise": sensors.force.noise, "force.bias": sensors.force.bias,
+                   "force.latency": sensors.force.latency,
+                   "motion_capture.position_noise": sensors.motion_capture.position_noise,
+                   "motion_capture.orientation_noise": sensors.motion_capture.orientation_noise,
+                   "motion_capture.latency": sensors.motion_capture.latency}
+        assert set(nominal) <= set(ranges)
+        for key, value in nominal.items():
+            assert ranges[key][0] <= value <= ranges[key][1], key
+        for key, setting in (("servo.kp", "servo_kp"), ("servo.kv", "servo_kv"), ("servo.damping", "joint_damping")):
+            low, high = getattr(real_robot.randomization, setting)
+            assert ranges[key][0] <= low and high <= ranges[key][1], key
+
+
+def _experiment_file(tmp_path, table: str) -> Path:
+    path = tmp_path / "e.toml"
+    path.write_text('name = "e"\nscenario = "train.toml"\nmethods = ["dereco"]\nseeds = [0]\n'
+                    f"[domain_randomization]\n{table}\n")
+    return path
+
+
+@pytest.mark.parametrize(
+    ("table", "named"),
+    [
+        ('deployment = "nowhere.toml"', "domain_randomization.deployment"),
+        ('deployment = "real_robot.toml"\nlowpass.time_constant = [0.05, 0.1]',
+         "domain_randomization.lowpass.time_constant"),  # real_robot.toml's chain has no low-pass
+        ("force.noise = [0.0, 0.1]", "domain_randomization.force.noise"),  # train.toml has no force sensors
+        ('deployment = "real_robot.toml"\nlatency.delay = [0.0, 0.99]', "domain_randomization.latency"),
+    ],
+)
+def test_ranges_the_training_scenario_cannot_take_are_refused_at_load(tmp_path, table, named):
+    with pytest.raises(ExperimentError, match=f"experiment key '{re.escape(named)}"):
+        load_experiment(_experiment_file(tmp_path, table))
+
+
+def test_domain_randomization_overrides_are_validated(tmp_path):
+    path = scenarios_dir() / "experiments" / "dereco_sim2real.toml"
+    experiment = load_experiment(path, ["domain_randomization.latency.delay=[0.0, 0.08]"])
+    assert experiment.domain_randomization.latency.delay == (0.0, 0.08)
+    with pytest.raises(ExperimentError, match="domain_randomization.latency.delay"):
+        load_experiment(path, ["domain_randomization.latency.delay=[0.08, 0.0]"])
 
 
 def test_overrides_are_validated_like_the_file(tmp_path):

@@ -121,3 +121,23 @@ def test_reward_weights_and_parameters_come_from_the_scenario():
     params = parse_scenario(document).reward_parameters()
     assert dict(params.weights) == {"reach": 3.0, "grasp": 4.0, "grasp_team": 7.5, "track": 10.0, "ori": 3.0}
     assert (params.tilt_scale, params.drop_steps, params.lift_height) == (0.3, 4, 0.07)
+
+
+def test_a_deployment_lends_its_chain_and_sensors_checked_at_the_training_rates():
+    import dataclasses
+
+    from hybrid_transport.scenario import with_deployment
+
+    train, real_robot = (load_scenario(scenarios_dir() / f"{name}.toml") for name in ("train", "real_robot"))
+    composed = with_deployment(train, real_robot)
+    assert (composed.command_filters, composed.sensors) == (real_robot.command_filters, real_robot.sensors)
+    assert composed.replace(command_filters=train.command_filters, sensors=train.sensors) == train
+    # at a 10 ms physics step the 120 Hz motion capture cannot sample: refused naming the key
+    coarse = train.replace(sim=dataclasses.replace(train.sim, timestep=0.01))
+    with pytest.raises(ScenarioError, match=r"deployment .*real_robot.toml.*'sensors.motion_capture.rate'"):
+        with_deployment(coarse, real_robot)
+    # a chain written for another control period
+    other = real_robot.replace(command_filters=dataclasses.replace(
+        real_robot.command_filters, chain={**real_robot.command_filters.chain, "dt": 0.1}))
+    with pytest.raises(ScenarioError, match="'command_filters.chain'.*dt"):
+        with_deployment(train, other)

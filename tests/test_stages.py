@@ -364,6 +364,46 @@ def test_a_stage1_can_start_from_another_teacher_with_the_privilege_delayed(dere
     assert "stage 1 starts from" in (tmp_path / "run.log").read_text()
 
 
+def test_a_run_with_domain_randomization_trains_through_it_and_evaluates_without_it(tiny_scenario, tmp_path,
+                                                                                      monkeypatch):
+    """DeReCo on a tiny budget with dereco_sim2real.toml's section: the training environment randomises, the held-out
+    evaluations build theirs without it, and run.json, run.log and the provenance record it."""
+    from hybrid_transport.env import TransportEnv
+    from hybrid_transport.scenario import with_deployment
+
+    randomization = load_experiment(scenarios_dir() / "experiments" / "dereco_sim2real.toml").domain_randomization
+    scenario = with_deployment(tiny_scenario, load_scenario(scenarios_dir() / "real_robot.toml"))
+    experiment = tiny_experiment(budget=BudgetSection(steps=40, stage3_fraction=0.5, num_envs=2),
+                                 evaluation_every=1).replace(domain_randomization=randomization)
+    built = []
+    original = TransportEnv.__init__
+
+    def init(self, *args, domain_randomization=None, **kwargs):
+        built.append(domain_randomization)
+        original(self, *args, domain_randomization=domain_randomization, **kwargs)
+
+    monkeypatch.setattr(TransportEnv, "__init__", init)
+    policy = load_checkpoint(train(scenario, experiment, tmp_path, method="dereco", seed=0, progress=False))
+    assert policy["stage"] == "stage3"
+    assert built[0] is randomization and len(built) > 1 and all(settings is None for settings in built[1:])
+    assert np.isfinite(column(read_log(tmp_path / "stage1_log.csv"), "mean_reward")).all()
+    record = json.loads((tmp_path / "run.json").read_text())
+    assert record["domain_randomization.deployment"] == "real_robot.toml"
+    assert record["domain_randomization.latency.delay"] == [0.015, 0.06]
+    assert record["domain_randomization.servo.damping"] == [0.6, 1.4]
+    assert policy["provenance"]["deployment"]["path"] == "scenarios/real_robot.toml"
+    assert ("domain randomisation of the training environment: latency.delay U[0.015, 0.06]"
+            in (tmp_path / "run.log").read_text())
+
+
+def test_a_deployment_the_training_scenario_does_not_carry_is_refused(tiny_scenario, tmp_path):
+    randomization = load_experiment(scenarios_dir() / "experiments" / "dereco_sim2real.toml").domain_randomization
+    experiment = tiny_experiment().replace(domain_randomization=randomization)
+    with pytest.raises(ValueError, match="domain_randomization.deployment"):
+        train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
+    assert not (tmp_path / "run.json").exists()
+
+
 def test_a_missing_init_from_checkpoint_is_refused_by_name(tiny_scenario, tmp_path):
     experiment = tiny_experiment(stage1=Stage1Section(init_from="checkpoints/nowhere/stage1.pt"))
     with pytest.raises(ValueError, match="stage1.init_from"):
