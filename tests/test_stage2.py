@@ -28,13 +28,19 @@ EPISODE_STEPS = 20
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def test_collected_episodes_start_fresh_pair_the_robots_and_are_normalized(tmp_path):
+def _short_env_and_teacher():
+    """Two environments of the train scenario with episodes of EPISODE_STEPS steps, and a fresh teacher."""
     scenario = load_scenario(scenarios_dir() / "train.toml")
     scenario = scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=EPISODE_STEPS * 0.05))
     env = TransportEnv(scenario, num_envs=2)
+    torch.manual_seed(0)
+    teacher, _, _ = build_networks(get_method("mappo_w_pi"), env, normalize_inputs=True)
+    return env, teacher
+
+
+def test_collected_episodes_start_fresh_pair_the_robots_and_are_normalized(tmp_path):
+    env, teacher = _short_env_and_teacher()
     try:
-        torch.manual_seed(0)
-        teacher, _, _ = build_networks(get_method("mappo_w_pi"), env, normalize_inputs=True)
         teacher.obs_norm.update(torch.randn(50, 27) * 3.0 + 1.0)  # statistics far from the identity
         data = collect_encoder_dataset(env, teacher, episodes=3, seed=5)
     finally:
@@ -91,12 +97,8 @@ def test_encoder_recovers_the_object_and_reports_both_errors(readout):
 def test_an_encoder_that_always_answers_the_mean_object_scores_as_the_trivial_predictor_on_student_rollouts():
     """Known answer: a privileged read-out fixed at p_mean (LSTM read-out weights zero, bias p_mean) *is* the
     trivial predictor g(o_t, p_mean), so on the student's own rollouts both errors agree and the ratio is 1."""
-    scenario = load_scenario(scenarios_dir() / "train.toml")
-    scenario = scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=EPISODE_STEPS * 0.05))
-    env = TransportEnv(scenario, num_envs=2)
+    env, teacher = _short_env_and_teacher()
     try:
-        torch.manual_seed(0)
-        teacher, _, _ = build_networks(get_method("mappo_w_pi"), env, normalize_inputs=True)
         encoder = PrivilegedLSTMEncoder.from_teacher(teacher.encoder, hidden_size=16)
         priv_mean = torch.linspace(-0.5, 0.5, teacher.encoder.priv_dim)
         with torch.no_grad():
