@@ -60,7 +60,7 @@ from learning.checkpoints import (
     without_trainer,
     write_json,
 )
-from learning.delayed_privilege import DelayedPrivilege
+from learning.delayed_privilege import DelayedPrivilege, prior_privileged_information
 from learning.experiment import Experiment
 from learning.held_out import evaluate_held_out
 from learning.mappo import MAPPOConfig, MAPPOTrainer
@@ -394,8 +394,9 @@ def _log_epoch(log: TrainingLog, scalars: ScalarLog, row: dict[str, float]) -> N
 
 def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor, encoder: Encoder,
                      stage2: dict[str, Any], priv_mean: Any) -> dict[str, Any]:
-    """Teacher (true p), teacher (mean p) and the actor with the new encoder before fine-tuning, on the final
-    held-out seeds (the same episodes for the three)."""
+    """Teacher (true p), teacher (mean p of the stage-2 data, and the prior E[p] of the scenario: two constant
+    guesses that differ by a few hundredths, and the teacher can act very differently on them) and the actor
+    with the new encoder before fine-tuning, on the final held-out seeds (the same episodes for all four)."""
     evaluation = context.experiment.evaluation
     seed = held_out_seed(context.seed, FINAL_EVAL_SEED_OFFSET)
     student = policy_state(method=context.method, stage="stage2_student", actor=stage3_actor(teacher, encoder),
@@ -404,10 +405,11 @@ def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor
                            scenario_name=context.scenario.name, seed=context.seed, env_steps=0, total_env_steps=0,
                            seed_ranges=[], wall_time_s=0.0)
     teacher_state = without_trainer(stage1)
+    prior = prior_privileged_information(context.env.env)
     runs = {"teacher": (teacher_state, None), "teacher_mean_priv": (teacher_state, priv_mean),
-            "encoder_before_finetuning": (student, None)}
+            "teacher_prior_priv": (teacher_state, prior), "encoder_before_finetuning": (student, None)}
     report: dict[str, Any] = {"seed": seed, "trials_per_object": evaluation.final_trials,
-                              "mean_priv": [float(v) for v in priv_mean]}
+                              "mean_priv": [float(v) for v in priv_mean], "prior_priv": [float(v) for v in prior]}
     for name, (state, fixed_priv) in runs.items():
         summary = evaluate_held_out(context.scenario, state, seed=seed, trials=evaluation.final_trials,
                                     fixed_priv=fixed_priv, label=name)

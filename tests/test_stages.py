@@ -133,7 +133,7 @@ def test_stage2_reports_the_encoder_against_the_trivial_predictor(dereco_run):
     assert report["losses"] == pytest.approx(losses)
     # the pipeline's report: teacher with true and mean p, and the new encoder before fine-tuning, same episodes
     pipeline = report["pipeline"]
-    for name in ("teacher", "teacher_mean_priv", "encoder_before_finetuning"):
+    for name in ("teacher", "teacher_mean_priv", "teacher_prior_priv", "encoder_before_finetuning"):
         assert pipeline[name]["episodes"] == 3 and 0.0 <= pipeline[name]["success"] <= 1.0
     assert "stage 2 (privileged read-out): validation MSE" in (run_dir / "run.log").read_text()
     # ... and on the student's own rollouts, whose actions the teacher did not choose
