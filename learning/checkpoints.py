@@ -102,18 +102,24 @@ def resolve_policy_path(path: str | Path) -> Path:
     return path
 
 
-def check_run_settings(run_dir: Path, settings: dict[str, Any], free_keys: tuple[str, ...] = ()) -> None:
+def check_run_settings(run_dir: Path, settings: dict[str, Any], free_keys: tuple[str, ...] = (),
+                       defaults: dict[str, Any] | None = None) -> None:
     """Record ``settings`` in ``run_dir/run.json``, or check that a resumed run uses the same ones.
 
     Every key must agree except the ``free_keys`` (budgets and the like: a finished stage is never re-opened, but
-    an unfinished one may be given a larger or smaller budget). A disagreement raises ValueError naming the key.
+    an unfinished one may be given a larger or smaller budget). A key the recorded file lacks (a setting added
+    after the run started) agrees when this command's value is the setting's entry in ``defaults``: the run ran
+    with the behaviour that default keeps. A disagreement raises ValueError naming the key.
     """
     run_dir.mkdir(parents=True, exist_ok=True)
     file = run_dir / RUN_SETTINGS
+    defaults = defaults or {}
     if file.is_file():
         recorded = json.loads(file.read_text())
         for key in sorted(set(recorded) | set(settings)):
             if key in free_keys:
+                continue
+            if key not in recorded and key in defaults and settings.get(key) == defaults[key]:
                 continue
             if recorded.get(key) != settings.get(key):
                 raise ValueError(

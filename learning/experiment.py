@@ -217,6 +217,12 @@ _SECTIONS: dict[str, tuple[type, Any]] = {
     "evaluation": (EvaluationSection, EvaluationSection()),
 }
 DOMAIN_RANDOMIZATION = "domain_randomization"
+
+
+def default_settings() -> dict[str, Any]:
+    """Every section setting at its default, keyed as run.json keys them (``stage1.delayed_priv_fraction``)."""
+    return {f"{name}.{key}": value for name, (_, default) in _SECTIONS.items()
+            for key, value in dataclasses.asdict(default).items()}
 _TOP_LEVEL = ("name", "description", "scenario", "methods", "seeds", DOMAIN_RANDOMIZATION)
 
 

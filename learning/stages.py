@@ -67,7 +67,7 @@ from learning.checkpoints import (
     write_json,
 )
 from learning.delayed_privilege import DelayedPrivilege, prior_privileged_information
-from learning.experiment import Experiment
+from learning.experiment import Experiment, default_settings
 from learning.held_out import evaluate_held_out
 from learning.mappo import MAPPOConfig, MAPPOTrainer
 from learning.mappo_stage import run_mappo_stage
@@ -148,7 +148,8 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     spec = get_method(method)
     _check_deployment(scenario, experiment)
     num_envs = experiment.budget.num_envs or scenario.sim.num_envs
-    check_run_settings(run_dir, run_record(experiment, scenario, method, seed, num_envs), FREE_SETTINGS)
+    check_run_settings(run_dir, run_record(experiment, scenario, method, seed, num_envs), FREE_SETTINGS,
+                       defaults=default_settings())
     if experiment.source and Path(experiment.source).is_file():
         shutil.copyfile(experiment.source, run_dir / EXPERIMENT_COPY)
     policy_path = run_dir / POLICY

@@ -66,3 +66,14 @@ def test_run_settings_must_agree_except_free_keys(tmp_path):
     assert json.loads((tmp_path / "run.json").read_text())["steps"] == 500
     with pytest.raises(ValueError, match="seed"):
         check_run_settings(tmp_path, {**settings, "seed": 1}, free_keys=("steps",))
+
+
+def test_a_setting_added_after_the_run_started_agrees_at_its_default_only(tmp_path):
+    check_run_settings(tmp_path, {"method": "dereco", "seed": 0})  # recorded before "delay" existed
+    defaults = {"delay": 0.0}
+    check_run_settings(tmp_path, {"method": "dereco", "seed": 0, "delay": 0.0}, defaults=defaults)
+    assert json.loads((tmp_path / "run.json").read_text())["delay"] == 0.0  # now recorded
+    other = tmp_path / "other"
+    check_run_settings(other, {"method": "dereco", "seed": 0})
+    with pytest.raises(ValueError, match="delay"):
+        check_run_settings(other, {"method": "dereco", "seed": 0, "delay": 0.5}, defaults=defaults)
