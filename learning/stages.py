@@ -9,11 +9,15 @@ DeReCo, one call of :func:`train` with ``method = "dereco"``:
 1. **Stage 1, teacher with privileged information.** MAPPO trains the actor pi(a | o_i, p) and the critic
    V(o_i, o_j, p) (the networks of MAPPO w PI) for ``(1 - budget.stage3_fraction) * budget.steps`` environment
    steps (:mod:`learning.mappo_stage`: held-out evaluation, best iterate kept); ``expert_starts.fraction`` of its
-   episodes start from expert states (:mod:`learning.expert_starts`).
+   episodes start from expert states (:mod:`learning.expert_starts`); ``stage1.delayed_priv_fraction`` of them
+   hide p from the actor at first (:mod:`learning.delayed_privilege`); ``stage1.init_from`` continues another
+   stage-1 checkpoint instead of a fresh initialisation.
 2. **Stage 2, adaptive encoder** (:mod:`learning.stage2`): data from the kept stage-1 policy, the encoder fitted
-   to its representations and judged against the trivial predictor. With evaluation on, the pipeline's report
-   follows on the final held-out seeds: the teacher with the true and with the mean privileged information, and
-   the stage-1 actor with the new encoder before any fine-tuning (``stage2_report.json``).
+   to its representations (``stage2.dagger_rounds`` rounds of relabelled student rollouts added) and judged
+   against the trivial predictor, on the fitted data and on fresh rollouts of its student. With evaluation on,
+   the pipeline's report follows on the final held-out seeds: the teacher with the true, the data's mean and the
+   prior privileged information, and the stage-1 actor with the new encoder before any fine-tuning
+   (``stage2_report.json``).
 3. **Stage 3, fine-tuning** (:mod:`learning.stage3`): the stage-1 actor with its encoder replaced by the frozen
    stage-2 encoder (or blended into it), the critic and its value normalizer from stage 1; MAPPO with the
    ``stage3`` learning rates and warm-up for ``budget.stage3_fraction * budget.steps`` steps; optimizers start
