@@ -247,15 +247,20 @@ def aggregate_markdown(aggregate: dict) -> str:
 
 
 def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: str | None = None) -> list[Path]:
-    """Aggregate, then write ``aggregate.json``, ``table.md`` and the learning-curve and failure plots."""
+    """Aggregate, then write ``aggregate.json``, ``table.md``, Table I's ``summary.json`` and ``table1.md``
+    (:mod:`learning.table1`) and the learning-curve and failure plots."""
     from learning.plots import plot_failure_bars, plot_learning_curves, run_curves
+    from learning.table1 import table1_markdown, table1_summary
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     aggregate = aggregate_sweep(summaries, reference)
-    written = [out / "aggregate.json", out / "table.md"]
+    summary = table1_summary(aggregate)
+    written = [out / "aggregate.json", out / "table.md", out / "summary.json", out / "table1.md"]
     _write_json_atomic(written[0], aggregate)
     written[1].write_text(aggregate_markdown(aggregate) + "\n")
+    _write_json_atomic(written[2], summary)
+    written[3].write_text(table1_markdown(summary) + "\n")
     run_dirs = [Path(s["run_dir"]) for s in summaries if "result" in s]
     for column, name in (("tracking_reward", "tracking_reward.png"), ("success", "training_success.png")):
         written.append(plot_learning_curves(run_curves(run_dirs, y=column), out / name,

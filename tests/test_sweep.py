@@ -9,6 +9,7 @@ import math
 import pytest
 
 from learning.sweep import LOCK_FILE, aggregate_markdown, aggregate_sweep, execute_run, mean_interval, sweep_runs
+from learning.table1 import table1_markdown, table1_summary
 
 
 def _document(split: str, rates: dict[str, float]) -> dict:
@@ -68,6 +69,13 @@ def test_aggregate_means_intervals_and_paired_differences():
     assert diff["ci95"] == pytest.approx(12.7062 * math.sqrt(0.02) / math.sqrt(2), rel=1e-4)  # diffs -0.3, -0.1
     table = aggregate_markdown(aggregate)
     assert "| a | 2 |" in table and "b - a" in table
+    # Table I's summary: the same statistics as intervals [lo, hi], per method, average and object
+    summary = table1_summary(aggregate)["methods"]
+    half = 12.7062 * math.sqrt(0.02) / math.sqrt(2)  # seeds 0.9 and 0.7: s = sqrt(0.02), t_0.975,1 = 12.7062
+    assert summary["a"]["seeds"] == 2 and summary["a"]["seen_avg"]["mean"] == pytest.approx(0.8)
+    assert summary["a"]["objects"]["bar"]["ci95"] == pytest.approx([0.8 - half, 0.8 + half], rel=1e-4)
+    assert summary["b"]["seen_avg"]["ci95"] == pytest.approx([0.6, 0.6]) and summary["a"]["unseen_avg"] is None
+    assert "| a | 2 | 0.80 [" in table1_markdown({"methods": summary})
     with pytest.raises(ValueError, match="reference"):
         aggregate_sweep(summaries, reference="c")
 
@@ -133,6 +141,11 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     aggregate = json.loads((tmp_path / "sweep" / "aggregate" / "aggregate.json").read_text())
     assert aggregate["success"]["mappo_wo_pi"]["bar"]["n"] == 2 and "mappo_w_pi" in aggregate["paired_difference_to_reference"]
     assert (tmp_path / "sweep" / "aggregate" / "table.md").read_text().startswith("| method | seeds |")
+    summary = json.loads((tmp_path / "sweep" / "aggregate" / "summary.json").read_text())["methods"]
+    assert summary["mappo_wo_pi"]["seeds"] == 2 and summary["mappo_wo_pi"]["paper"] == {"seen_avg": 0.70,
+                                                                                         "unseen_avg": 0.58}
+    assert len(summary["mappo_w_pi"]["unseen_avg"]["ci95"]) == 2
+    assert "| mappo_w_pi | 2 |" in (tmp_path / "sweep" / "aggregate" / "table1.md").read_text()
 
     started = time.monotonic()
     again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
