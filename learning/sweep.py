@@ -17,11 +17,17 @@ allows; ``address`` connects to an existing cluster instead (``ray start --head`
 start --address=...`` on the others, then ``hybrid-transport sweep ... --address auto``); the run folders
 must then lie on storage every node sees.
 
+Model-based controllers (``scripted``, ``mpc``, ``oracle``) have no training seed: each is one cell,
+:func:`model_based_runs`, in ``<root>/model_based/<name>`` with the same result file and lock, evaluated once
+on the same episodes as every policy.
+
 Aggregate (:func:`aggregate_sweep`): per method, per object and per split, the mean success over the seeds
 with a 95 % confidence interval, :math:`\bar x \pm t_{0.975,\,n-1}\, s / \sqrt{n}`; the paired difference of
 every method to a reference method over the seeds they share (the evaluation episodes are the same for every
 method, so a seed's difference compares the same episodes), with its interval; written as JSON and as a
-Table-I-style Markdown table.
+Table-I-style Markdown table. A model-based controller's interval is over its trials instead (one evaluation,
+``k`` successes in ``n`` episodes): the Wilson score interval
+:math:`\frac{\hat p + z^2/2n \pm z \sqrt{\hat p (1 - \hat p)/n + z^2/4n^2}}{1 + z^2/n}`, ``z = 1.96``.
 """
 
 from __future__ import annotations
@@ -41,7 +47,10 @@ from scipy import stats
 
 RESULT_FILE = "sweep_result.json"
 LOCK_FILE = ".sweep.lock"
+MODEL_BASED_DIR = "model_based"
 SPLITS = ("seen", "unseen")
+#: the methods of the paper's failure figure (Fig. 4), in its order
+PAPER_FAILURE_METHODS = ("mappo_wo_pi", "mappo_wo_ae", "mappo_w_pi", "dereco")
 
 RunFunction = Callable[[str, int, Path], dict]
 
@@ -72,6 +81,14 @@ def sweep_runs(methods: Sequence[str], seeds: Sequence[int], root: str | Path) -
             raise ValueError(f"sweep {name} repeat an entry: {list(values)}")
     root = Path(root)
     return [SweepRun(m, int(s), root / f"{m}_seed{int(s)}") for m in methods for s in seeds]
+
+
+def model_based_runs(names: Sequence[str], root: str | Path) -> list[SweepRun]:
+    """One cell per model-based controller, ``<root>/model_based/<name>``, seed 0 (they are not trained; the
+    evaluation episodes fix everything random they meet)."""
+    if len(set(names)) != len(names):
+        raise ValueError(f"sweep controllers repeat an entry: {list(names)}")
+    return [SweepRun(name, 0, Path(root) / MODEL_BASED_DIR / name) for name in names]
 
 
 def _write_json_atomic(path: Path, document: dict) -> None:
@@ -175,11 +192,14 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
     """Statistics over the finished runs' results (module docstring).
 
     Each summary's ``result`` maps a split name to an evaluation document. ``reference`` (default: the first
-    method) is the method every other is compared with, seed by seed.
+    method) is the method every other is compared with, seed by seed. Summaries with ``"kind": "model_based"``
+    go to ``model_based`` with intervals over their trials, not into the seed statistics.
     """
-    finished = [s for s in summaries if "result" in s]
+    finished = [s for s in summaries if "result" in s and s.get("kind") != "model_based"]
+    model_based = {s["method"]: _model_based_statistics(s["result"]) for s in summaries
+                   if "result" in s and s.get("kind") == "model_based"}
     if not finished:
-        raise ValueError("no finished run to aggregate")
+        raise ValueError("no finished training run to aggregate")
     methods = list(dict.fromkeys(s["method"] for s in finished))
     reference = reference if reference is not None else methods[0]
     if reference not in methods:
@@ -218,7 +238,38 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
     failure_means = {m: {name: {kind: float(np.mean(v)) for kind, v in kinds.items()}
                          for name, kinds in failures[m].items()} for m in methods}
     return {"reference": reference, "columns": keys, "splits": splits_of, "success": per_method,
-            "paired_difference_to_reference": paired, "failures": failure_means}
+            "paired_difference_to_reference": paired, "failures": failure_means, "model_based": model_based}
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """The Wilson score interval of a success rate ``successes / trials`` (module docstring)."""
+    if not 0 <= successes <= trials or trials < 1:
+        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes} of {trials}")
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _rate(successes: int, trials: int) -> dict:
+    lo, hi = wilson_interval(successes, trials)
+    return {"mean": successes / trials, "successes": successes, "trials": trials, "ci95": [lo, hi]}
+
+
+def _model_based_statistics(result: dict) -> dict:
+    """One model-based controller's success per object and per split average (pooled over the split's
+    objects), each with its Wilson interval over the trials; and its failure rates per object."""
+    objects, failures, pooled = {}, {}, {}
+    for split, document in result.items():
+        for name, entry in _controller_result(document)["objects"].items():
+            k, n = int(entry["successes"]), int(entry["trials"])
+            objects[name] = _rate(k, n) | {"split": entry.get("split", split)}
+            failures[name] = {kind: float(rate) for kind, rate in entry["failures"].items()}
+            counts = pooled.setdefault(objects[name]["split"], [0, 0])
+            counts[0] += k
+            counts[1] += n
+    return {"objects": objects, "failures": failures,
+            "splits": {f"{split} avg": _rate(k, n) for split, (k, n) in pooled.items()}}
 
 
 def _cell(stat: dict | None) -> str:
@@ -243,12 +294,23 @@ def aggregate_markdown(aggregate: dict) -> str:
         for method, table in aggregate["paired_difference_to_reference"].items():
             cells = [_cell(table.get(c)) for c in columns]
             lines.append(f"| {method} - {reference} | " + " | ".join(cells) + " |")
+    if aggregate.get("model_based"):
+        lines += ["", "Model-based controllers on the same episodes (one evaluation; Wilson 95 % interval over the "
+                  "trials):", "", "| controller | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
+        for name, stats_of in aggregate["model_based"].items():
+            table = stats_of["objects"] | stats_of["splits"]
+            cells = [f"{table[c]['mean']:.2f} [{table[c]['ci95'][0]:.2f}, {table[c]['ci95'][1]:.2f}]"
+                     if c in table else "-" for c in columns]
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: str | None = None) -> list[Path]:
     """Aggregate, then write ``aggregate.json``, ``table.md``, Table I's ``summary.json`` and ``table1.md``
-    (:mod:`learning.table1`) and the learning-curve and failure plots."""
+    (:mod:`learning.table1`), the learning curves of the trained runs (DeReCo as its stage 3, its teacher
+    beside), the failure types on the unseen objects of the paper's four methods (``failure_types.png``, its
+    Fig. 4) and of every method and controller (``failure_types_all.png``)."""
+    from learning.methods import METHODS
     from learning.plots import plot_failure_bars, plot_learning_curves, run_curves
     from learning.table1 import table1_markdown, table1_summary
 
@@ -261,13 +323,22 @@ def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: s
     written[1].write_text(aggregate_markdown(aggregate) + "\n")
     _write_json_atomic(written[2], summary)
     written[3].write_text(table1_markdown(summary) + "\n")
-    run_dirs = [Path(s["run_dir"]) for s in summaries if "result" in s]
+    run_dirs = [Path(s["run_dir"]) for s in summaries if "result" in s and s.get("kind") != "model_based"]
     for column, name in (("tracking_reward", "tracking_reward.png"), ("success", "training_success.png")):
         written.append(plot_learning_curves(run_curves(run_dirs, y=column), out / name,
                                             y_label=column.replace("_", " ")))
-    failure_results = {"controllers": {
-        m: {"objects": {name: {"failures": kinds, "split": aggregate["splits"][name]}
-                        for name, kinds in objects.items()}}
-        for m, objects in aggregate["failures"].items()}}
-    written.append(plot_failure_bars(failure_results, out / "failure_types.png"))
+    failures = {METHODS[m].label if m in METHODS else m: kinds for m, kinds in aggregate["failures"].items()}
+    failures |= {name: stats_of["failures"] for name, stats_of in aggregate["model_based"].items()}
+    splits = aggregate["splits"] | {name: entry["split"] for stats_of in aggregate["model_based"].values()
+                                    for name, entry in stats_of["objects"].items()}
+
+    def bars(labels: Sequence[str]) -> dict:
+        return {"controllers": {label: {"objects": {name: {"failures": kinds, "split": splits[name]}
+                                                    for name, kinds in failures[label].items()}}
+                                for label in labels}}
+
+    paper_four = [METHODS[m].label for m in PAPER_FAILURE_METHODS if METHODS[m].label in failures]
+    if paper_four:
+        written.append(plot_failure_bars(bars(paper_four), out / "failure_types.png"))
+    written.append(plot_failure_bars(bars(list(failures)), out / "failure_types_all.png"))
     return written

@@ -2,10 +2,13 @@
 
 Each run is :func:`learning.stages.run_experiment` (resumes from its checkpoints, skips when finished) followed by
 the paper's evaluation of its shipped policy on the seen and the unseen evaluation scenarios; :mod:`learning.sweep`
-runs the cells as Ray tasks and marks each finished run with its results. Then one aggregate over all finished
-runs goes to ``<out>/aggregate/``: ``aggregate.json``, ``table.md`` (success, mean and 95 % confidence
-interval over seeds per object and method; paired differences to ``--reference``), learning curves with their
-spread and failure bars. The run folders are ``<out>/<method>_seed<seed>``, the ones ``train`` uses, so a run
+runs the cells as Ray tasks and marks each finished run with its results. Before the grid, the model-based
+controllers of ``--controllers`` (default scripted, mpc, oracle) are evaluated once on the same scenarios and
+trials, so every policy and controller meets the same episodes (``<out>/model_based/<name>``). Then one
+aggregate over all finished runs goes to ``<out>/aggregate/``: ``aggregate.json``, ``table.md`` (success, mean
+and 95 % confidence interval over seeds per object and method; paired differences to ``--reference``; the
+controllers' rates), Table I's ``summary.json`` and ``table1.md``, learning curves with their spread and
+failure bars. The run folders are ``<out>/<method>_seed<seed>``, the ones ``train`` uses, so a run
 started by ``train`` is continued by the sweep and the other way round.
 
     hybrid-transport sweep scenarios/experiments/dereco.toml              # embedded Ray, this machine's cores
@@ -21,6 +24,9 @@ from pathlib import Path
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
 from hybrid_transport.scenario_schema import InputError
+
+#: the model-based controllers a sweep can evaluate beside its policies
+MODEL_BASED = ("scripted", "mpc", "oracle")
 
 
 def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluations: tuple[tuple[str, str], ...],
@@ -40,6 +46,41 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     return {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials) for split, path in evaluations}
 
 
+def evaluate_model_based(evaluations: tuple[tuple[str, str], ...], trials: int | None, name: str, seed: int,
+                         run_dir: Path) -> dict:
+    """The sweep's function for a model-based controller's cell: evaluate controller ``name`` (with each
+    scenario's options for it) per split; ``seed`` is unused, the episodes fix the randomness."""
+    import time
+
+    from controllers.registry import controller_factory
+    from hybrid_transport.evaluation import evaluate
+    from learning.provenance import provenance
+
+    documents = {}
+    for split, path in evaluations:
+        scenario = load_scenario(path)
+        make = controller_factory(name, scenario, scenario.controller.options_of(name))
+        started = time.perf_counter()
+        result = evaluate(scenario, make, trials=trials, description=f"{name} ({split})")
+        result.update(safety_filter=scenario.safety_filter.enabled, wall_s=time.perf_counter() - started,
+                      provenance=provenance(scenario_file=scenario.source or None))
+        documents[split] = {"scenario": scenario.name, "controllers": {name: result}}
+    return documents
+
+
+def parse_controllers(text: str) -> list[str]:
+    """``--controllers``: comma-separated model-based controller names ('' for none); InputError naming a
+    name that is not one (``policy`` and ``random`` are not model-based)."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    for name in names:
+        if name not in MODEL_BASED:
+            raise InputError(f"option '--controllers' names {name!r}: allowed {', '.join(MODEL_BASED)} "
+                             "(comma-separated, '' for none)")
+    if len(set(names)) != len(names):
+        raise InputError(f"option '--controllers' repeats a controller: {text!r}")
+    return names
+
+
 def add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("sweep", help="train and evaluate an experiment's methods x seeds on Ray",
                                    description=(__doc__ or "").strip(),
@@ -51,6 +92,9 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seen", default=str(scenarios_dir() / "eval_seen.toml"), help="seen-object evaluation")
     parser.add_argument("--unseen", default=str(scenarios_dir() / "eval_unseen.toml"), help="unseen-object evaluation")
     parser.add_argument("--trials", type=int, help="evaluation episodes per object (default: the scenarios')")
+    parser.add_argument("--controllers", default=",".join(MODEL_BASED),
+                        help="model-based controllers evaluated on the same episodes, comma-separated "
+                             "(default: %(default)s; '' for none)")
     parser.add_argument("--address", help="Ray cluster address (default: start Ray on this machine)")
     parser.add_argument("--num-cpus", type=int, help="CPUs of the embedded Ray (default: this machine's)")
     parser.add_argument("--cpus-per-run", type=float, help="CPUs a run takes (default: the scenario's sim.threads)")
@@ -62,8 +106,9 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from learning.experiment import load_experiment
-    from learning.sweep import run_sweep, sweep_runs, write_aggregate
+    from learning.sweep import model_based_runs, run_sweep, sweep_runs, write_aggregate
 
+    controllers = parse_controllers(args.controllers)
     experiment = load_experiment(args.experiment, args.overrides)
     scenario = experiment.load_scenario()
     if args.trials is not None and not 1 <= args.trials <= 10_000:
@@ -76,23 +121,37 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         load_scenario(path)  # a bad evaluation scenario stops the sweep before any training
     root = Path(args.out or Path("runs") / experiment.name)
     runs = sweep_runs(experiment.methods, experiment.seeds, root)
+    controller_runs = model_based_runs(controllers, root)
     if args.aggregate_only:
-        from learning.sweep import execute_run
-
-        summaries = [execute_run(_refuse, run) if run.finished else {"method": run.method, "seed": run.seed,
-                                                                       "run_dir": str(run.run_dir)} for run in runs]
+        controller_summaries = [_recorded(run) for run in controller_runs]
+        summaries = [_recorded(run) for run in runs]
     else:
-        run_fn = functools.partial(train_and_evaluate, str(Path(args.experiment).resolve()), tuple(args.overrides),
-                                   tuple((s, str(Path(p).resolve())) for s, p in evaluations), args.trials)
+        resolved = tuple((s, str(Path(p).resolve())) for s, p in evaluations)
         cpus = args.cpus_per_run if args.cpus_per_run is not None else float(scenario.sim.threads)
-        summaries = run_sweep(runs, run_fn, address=args.address, num_cpus=args.num_cpus, cpus_per_run=cpus,
-                              progress=not args.no_progress)
+        ray_options = dict(address=args.address, num_cpus=args.num_cpus, cpus_per_run=cpus,
+                           progress=not args.no_progress)
+        controller_summaries = run_sweep(controller_runs, functools.partial(evaluate_model_based, resolved,
+                                                                            args.trials), **ray_options)
+        run_fn = functools.partial(train_and_evaluate, str(Path(args.experiment).resolve()), tuple(args.overrides),
+                                   resolved, args.trials)
+        summaries = run_sweep(runs, run_fn, **ray_options)
+    summaries = [s | {"kind": "model_based"} for s in controller_summaries] + summaries
     for summary in summaries:
-        print(f"{summary['method']} seed {summary['seed']}: {summary.get('status', 'unfinished')} ({summary['run_dir']})")
-    if any("result" in s for s in summaries):
+        cell = "model-based" if summary.get("kind") == "model_based" else f"seed {summary['seed']}"
+        print(f"{summary['method']} {cell}: {summary.get('status', 'unfinished')} ({summary['run_dir']})")
+    if any("result" in s and s.get("kind") != "model_based" for s in summaries):
         for path in write_aggregate(summaries, root / "aggregate", args.reference):
             print(path)
     return 0
+
+
+def _recorded(run) -> dict:
+    """A cell's summary from its result file, without running anything (``--aggregate-only``)."""
+    from learning.sweep import execute_run
+
+    if run.finished:
+        return execute_run(_refuse, run)
+    return {"method": run.method, "seed": run.seed, "run_dir": str(run.run_dir)}
 
 
 def _refuse(method: str, seed: int, run_dir: Path) -> dict:

@@ -6,7 +6,9 @@
                           "seen_avg": {"mean": x, "ci95": [lo, hi]}, "unseen_avg": {...},
                           "objects": {OBJECT: {"mean": x, "ci95": [lo, hi]}}}}}
 
-METHOD is a ``train --method`` name. Each statistic is over the run seeds (one value per seed: that run's
+METHOD is a ``train --method`` name; the model-based controllers evaluated on the same episodes follow under
+``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their
+intervals the Wilson intervals over the trials (:func:`learning.sweep.wilson_interval`). Each statistic is over the run seeds (one value per seed: that run's
 success rate over its evaluation trials), with the 95 % t interval ``mean -/+ t_{0.975, n-1} s / sqrt(n)``
 of :func:`learning.sweep.mean_interval`; with a single seed there is no interval and ``ci95`` is null. Each
 method also carries the paper's figures (``paper``) for the side-by-side table.
@@ -50,7 +52,17 @@ def table1_summary(aggregate: dict[str, Any]) -> dict[str, Any]:
         if method in PAPER_TABLE1:
             entry["paper"] = dict(zip(("seen_avg", "unseen_avg"), PAPER_TABLE1[method]))
         methods[method] = entry
-    return {"methods": methods}
+    model_based: dict[str, Any] = {}
+    for name, stats_of in aggregate.get("model_based", {}).items():
+        rates = stats_of["objects"]
+        model_based[name] = {
+            "trials": min(entry["trials"] for entry in rates.values()),
+            "objects": {obj: {"mean": entry["mean"], "ci95": entry["ci95"]} for obj, entry in rates.items()},
+        }
+        for split in ("seen", "unseen"):
+            stat = stats_of["splits"].get(f"{split} avg")
+            model_based[name][f"{split}_avg"] = None if stat is None else {"mean": stat["mean"], "ci95": stat["ci95"]}
+    return {"methods": methods, "model_based": model_based}
 
 
 def _cell(stat: dict[str, Any] | None) -> str:
@@ -69,4 +81,10 @@ def table1_markdown(summary: dict[str, Any]) -> str:
         paper = entry.get("paper", {})
         lines.append(f"| {method} | {entry['seeds']} | {_cell(entry['seen_avg'])} | {paper.get('seen_avg', '-')} | "
                      f"{_cell(entry['unseen_avg'])} | {paper.get('unseen_avg', '-')} |")
+    for name, entry in summary.get("model_based", {}).items():
+        lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | {_cell(entry['seen_avg'])} | - | "
+                     f"{_cell(entry['unseen_avg'])} | - |")
+    if summary.get("model_based"):
+        lines += ["", "Learned methods: mean [95 % t interval] over the run seeds. Model-based controllers: one "
+                  "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]
     return "\n".join(lines)

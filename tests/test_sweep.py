@@ -8,12 +8,21 @@ import math
 
 import pytest
 
-from learning.sweep import LOCK_FILE, aggregate_markdown, aggregate_sweep, execute_run, mean_interval, sweep_runs
+from learning.sweep import (
+    LOCK_FILE,
+    aggregate_markdown,
+    aggregate_sweep,
+    execute_run,
+    mean_interval,
+    model_based_runs,
+    sweep_runs,
+    wilson_interval,
+)
 from learning.table1 import table1_markdown, table1_summary
 
 
-def _document(split: str, rates: dict[str, float]) -> dict:
-    objects = {name: {"split": split, "success_rate": rate,
+def _document(split: str, rates: dict[str, float], trials: int = 10) -> dict:
+    objects = {name: {"split": split, "success_rate": rate, "trials": trials, "successes": round(rate * trials),
                       "failures": {"grasp_lift": 1.0 - rate, "drop": 0.0, "transport": 0.0}}
                for name, rate in rates.items()}
     return {"controllers": {"policy": {"objects": objects, f"{split}_avg": sum(rates.values()) / len(rates)}}}
@@ -80,6 +89,42 @@ def test_aggregate_means_intervals_and_paired_differences():
         aggregate_sweep(summaries, reference="c")
 
 
+def test_wilson_interval_against_hand_computed_cases():
+    # 8 of 10, z^2 = 3.84146: centre (0.8 + 0.19207) / 1.38415 = 0.71674, half z sqrt(0.016 + 0.0096037) / 1.38415
+    # = 0.22658, so [0.49016, 0.94332]
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    lo, hi = wilson_interval(0, 20)  # no success: the interval still has width, 0 to z^2 / (n + z^2)
+    assert lo == 0.0 and hi == pytest.approx(1.959964**2 / (20 + 1.959964**2), rel=1e-6)
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(3, 2)
+
+
+def test_model_based_controllers_are_aggregated_over_trials_and_kept_out_of_the_seed_statistics(tmp_path):
+    runs = model_based_runs(["scripted", "oracle"], tmp_path)
+    assert [r.run_dir for r in runs] == [tmp_path / "model_based" / "scripted", tmp_path / "model_based" / "oracle"]
+    with pytest.raises(ValueError, match="repeat"):
+        model_based_runs(["mpc", "mpc"], tmp_path)
+    learned = [{"method": "a", "seed": s, "run_dir": f"a_{s}", "result": {"seen": _document("seen", {"bar": r})}}
+               for s, r in ((0, 0.9), (1, 0.7))]
+    controller = {"method": "scripted", "seed": 0, "run_dir": "model_based/scripted", "kind": "model_based",
+                  "result": {"seen": _document("seen", {"bar": 0.8, "board": 0.4}, trials=10),
+                             "unseen": _document("unseen", {"hexagon": 1.0}, trials=10)}}
+    aggregate = aggregate_sweep(learned + [controller])
+    assert list(aggregate["success"]) == ["a"] and "scripted" not in aggregate["paired_difference_to_reference"]
+    rates = aggregate["model_based"]["scripted"]
+    assert rates["objects"]["bar"]["ci95"] == pytest.approx(list(wilson_interval(8, 10)))
+    assert rates["splits"]["seen avg"]["mean"] == pytest.approx(0.6)  # 12 of the 20 seen trials
+    assert rates["splits"]["seen avg"]["ci95"] == pytest.approx(list(wilson_interval(12, 20)))
+    summary = table1_summary(aggregate)
+    assert summary["model_based"]["scripted"]["trials"] == 10
+    assert summary["model_based"]["scripted"]["unseen_avg"]["mean"] == 1.0
+    assert "| scripted (model-based, 10 trials per object) | - | 0.60 [" in table1_markdown(summary)
+    assert "| scripted | 0.80 [0.49, 0.94]" in aggregate_markdown(aggregate)
+    with pytest.raises(ValueError, match="no finished training run"):
+        aggregate_sweep([controller])
+
+
 ITERATIONS = 20  # of 2 environments x 10 steps per run
 
 
@@ -99,7 +144,23 @@ def _sweep_command(tmp_path, experiment) -> list[str]:
 
     return [sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out", str(tmp_path / "sweep"),
             "--seen", str(tmp_path / "seen.toml"), "--unseen", str(tmp_path / "unseen.toml"), "--trials", "2",
-            "--num-cpus", "2", "--cpus-per-run", "2", "--no-progress"]
+            "--num-cpus", "2", "--cpus-per-run", "2", "--controllers", "scripted", "--no-progress"]
+
+
+def summary_file_model_based(tmp_path) -> dict:
+    return json.loads((tmp_path / "sweep" / "aggregate" / "summary.json").read_text())["model_based"]
+
+
+def test_sweep_refuses_a_controller_that_is_not_model_based(tmp_path, tiny_experiment):
+    import subprocess
+    import sys
+
+    experiment = tiny_experiment("tiny", ["mappo_wo_pi"], [0], ITERATIONS)
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out",
+                           str(tmp_path / "sweep"), "--controllers", "scripted,policy"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "'--controllers' names 'policy'" in done.stderr
+    assert not (tmp_path / "sweep").exists()
 
 
 def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggregates(tmp_path, tiny_experiment):
@@ -146,8 +207,16 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
                                                                                          "unseen_avg": 0.58}
     assert len(summary["mappo_w_pi"]["unseen_avg"]["ci95"]) == 2
     assert "| mappo_w_pi | 2 |" in (tmp_path / "sweep" / "aggregate" / "table1.md").read_text()
+    # the model-based controller met the same episodes: its episode seeds are the policies'
+    scripted = json.loads((tmp_path / "sweep" / "model_based" / "scripted" / "sweep_result.json").read_text())
+    policy = json.loads(run.result_path.read_text())
+    seeds = [[e["seed"] for e in next(iter(doc["controllers"].values()))["objects"]["bar"]["episodes"]]
+             for doc in (scripted["seen"], policy["seen"])]
+    assert seeds[0] == seeds[1] and len(seeds[0]) == 2
+    assert summary_file_model_based(tmp_path)["scripted"]["trials"] == 2
+    assert (tmp_path / "sweep" / "aggregate" / "failure_types.png").is_file()
 
     started = time.monotonic()
     again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    assert again.returncode == 0 and again.stdout.count(": skipped") == 4, again.stdout
+    assert again.returncode == 0 and again.stdout.count(": skipped") == 5, again.stdout
     assert time.monotonic() - started < 60  # no Ray, no training: every run was finished
