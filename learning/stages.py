@@ -276,12 +276,14 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
         initialize = None
         if settings.init_from:
             initial = load_checkpoint(resolve_init_from(settings.init_from))
-            stage1_context = dataclasses.replace(stage1_context, steps_before=int(initial["stage_env_steps"]),
+            # every step of the checkpoint's lineage: its own stage and whatever it was continued from
+            lineage_steps = int(initial["stage_env_steps"]) + int(initial.get("init_env_steps", 0))
+            stage1_context = dataclasses.replace(stage1_context, steps_before=lineage_steps,
                                                  seed_ranges_before=(*stage1_context.seed_ranges_before,
                                                                      *map(tuple, initial["training_seed_ranges"])))
             initialize = partial(_start_from, initial)
             context.log(f"stage 1 starts from {repo_relative(resolve_init_from(settings.init_from))} "
-                        f"({int(initial['stage_env_steps'])} environment steps)")
+                        f"({lineage_steps} environment steps)")
         config = MAPPOConfig.from_settings(experiment.mappo, seed=context.seed_base + STAGE1_SEED_OFFSET)
         state = run_mappo_stage(stage1_context, stage=STAGE1_NAME, actor=actor, critic=critic, spec=spec,
                                 config=config, target_steps=stage1_steps, seed_offset=STAGE1_SEED_OFFSET,

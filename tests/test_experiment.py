@@ -22,7 +22,9 @@ def test_shipped_experiment_files_load_and_name_existing_scenarios():
     for path in EXPERIMENTS:
         experiment = load_experiment(path)
         assert experiment.scenario_path.is_file()
-        assert experiment.load_scenario().name == "train"
+        assert experiment.load_scenario().name == ("train_sim2real" if path.stem.endswith("sim2real") else "train")
+        if experiment.stage1.init_from:  # a continued teacher names a shipped checkpoint
+            assert (scenarios_dir().parent / experiment.stage1.init_from).is_file(), path.name
     shipped = load_experiment(scenarios_dir() / "experiments" / "shipped_dereco_seed0.toml")
     # the settings recorded in checkpoints/dereco_seed0/run.json
     assert (shipped.budget.steps, shipped.budget.stage3_fraction, shipped.mappo.rollout_length,
@@ -104,7 +106,8 @@ def test_domain_randomization_is_recorded_only_where_the_section_is_given():
 
 def test_the_sim2real_experiments_train_through_the_real_robot_chain_and_sensors():
     real_robot = load_scenario(scenarios_dir() / "real_robot.toml")
-    train = load_scenario(scenarios_dir() / "train.toml")
+    train = load_scenario(scenarios_dir() / "train_sim2real.toml")
+    assert train.objects.names[-1] == "real_board" and "frame" not in train.objects.names  # the frame is unseen
     for name, method in (("dereco_sim2real.toml", "dereco"), ("mappo_wo_ae_sim2real.toml", "mappo_wo_ae")):
         experiment = load_experiment(scenarios_dir() / "experiments" / name)
         assert experiment.methods == (method,)

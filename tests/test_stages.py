@@ -362,6 +362,11 @@ def test_a_stage1_can_start_from_another_teacher_with_the_privilege_delayed(dere
     assert policy["total_env_steps"] == (initial["stage_env_steps"] + stage1["stage_env_steps"]
                                          + load_checkpoint(tmp_path / "stage2.pt")["env_steps"] + policy["env_steps"])
     assert "stage 1 starts from" in (tmp_path / "run.log").read_text()
+    # a continuation of the continuation counts the whole lineage
+    again = experiment.replace(stage1=dataclasses.replace(experiment.stage1, init_from=str(tmp_path / "stage1.pt")))
+    train(tiny_scenario, again, tmp_path / "again", method="dereco", seed=0, progress=False)
+    assert load_checkpoint(tmp_path / "again" / "stage1.pt")["init_env_steps"] == (
+        initial["stage_env_steps"] + stage1["stage_env_steps"])
 
 
 def test_a_run_with_domain_randomization_trains_through_it_and_evaluates_without_it(tiny_scenario, tmp_path,
