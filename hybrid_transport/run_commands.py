@@ -25,7 +25,7 @@ from hybrid_transport.evaluation import evaluate, format_table
 from hybrid_transport.machine_limits import MAX_TRIALS
 from hybrid_transport.output_dir import prepare_output_dir
 from hybrid_transport.plots import plot_results
-from hybrid_transport.scenario import OutputSection, Scenario, load_scenario
+from hybrid_transport.scenario import OutputSection, Scenario, load_scenario, without_command_filters
 from hybrid_transport.scenario_schema import InputError
 
 FILTER_OFF_SUFFIX = " (filter off)"
@@ -56,6 +56,8 @@ def _common_options(parser: argparse.ArgumentParser) -> None:
         help="record the first N episodes, one MP4 each (implies --video; default: the scenario's output.video_episodes)",
     )
     parser.add_argument("--no-safety-filter", action="store_true", help="run with the safety filter off")
+    parser.add_argument("--no-command-filters", action="store_true",
+                        help="run with the scenario's command pipeline off (chain, zones, emergency stop)")
     parser.add_argument("--checkpoint", help="trained policy for the 'policy' controller")
 
 
@@ -64,7 +66,7 @@ def _load(args: argparse.Namespace) -> Scenario:
     scenario = load_scenario(args.scenario)
     check_trials(args.trials)
     check_video_episodes(args.video_episodes)
-    return scenario
+    return without_command_filters(scenario) if args.no_command_filters else scenario
 
 
 def check_trials(trials: int | None) -> None:
@@ -135,6 +137,7 @@ def _evaluate_named(
         video_episodes=_video_episodes(scenario, args), description=name,
     )
     result["safety_filter"] = scenario.safety_filter.enabled if safety_filter is None else safety_filter
+    result["command_filters"] = scenario.command_filters.enabled
     result["wall_s"] = time.perf_counter() - started
     return result
 

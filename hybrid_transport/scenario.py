@@ -526,6 +526,12 @@ def load_scenario(path: str | Path) -> Scenario:
 DEPLOYMENT_SECTIONS = ("command_filters", "sensors")
 
 
+def without_command_filters(scenario: Scenario) -> Scenario:
+    """``scenario`` with its command pipeline switched off (``--no-command-filters``): no chain, no zones, no
+    emergency stop; the sensors and the safety filter stay as the file sets them."""
+    return scenario.replace(command_filters=CommandFiltersSection())
+
+
 def with_deployment(scenario: Scenario, deployment: Scenario) -> Scenario:
     """``scenario`` with ``deployment``'s command pipeline and sensors: its ``[command_filters]`` and ``[sensors]``
     sections replace ``scenario``'s, everything else (name, objects, rates, rewards, evaluation) stays. They are

@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
 from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
-from hybrid_transport.scenario import Scenario, load_scenario
+from hybrid_transport.scenario import Scenario, load_scenario, without_command_filters
 from hybrid_transport.scenario_schema import InputError
 from learning.methods import METHODS
 
@@ -55,6 +55,8 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the random one-hot for unseen shapes")
     evaluate.add_argument("--out", help="also write results.json and results.png into this folder")
     evaluate.add_argument("--no-safety-filter", action="store_true")
+    evaluate.add_argument("--no-command-filters", action="store_true",
+                          help="the scenario's command pipeline off (chain, zones, emergency stop)")
     evaluate.set_defaults(func=_cmd_evaluate)
 
     plot = subparsers.add_parser("plot-training", help="learning curves, success table and failure bars")
@@ -161,6 +163,7 @@ def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int |
     result.update(checkpoint=repo_relative(policy.path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
                   safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter,
+                  command_filters=scenario.command_filters.enabled,
                   checkpoint_provenance=state.get("provenance"),
                   provenance=provenance(scenario_file=scenario.source or None))
     return {"scenario": scenario.name, "controllers": {policy.label: result}}
@@ -177,6 +180,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from hybrid_transport.run_commands import check_trials, report_results
 
     scenario = _scenario(args.scenario)
+    if args.no_command_filters:
+        scenario = without_command_filters(scenario)
     check_trials(args.trials)
     if not 0 <= args.seed < 2**32:
         raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")

@@ -84,3 +84,27 @@ def test_compare_on_the_real_robot_scenario_reports_success_and_final_error_mean
             assert printed[0] == f"{entry['successes']}/2"
             assert printed[5:8] == [f"{entry['final_error_m']:.3f}", "+-", f"{entry['final_error_std_m']:.3f}"]
         assert rows[(name, "real")][1] == f"{block['real_avg']:.2f}"
+
+
+def test_no_command_filters_switches_the_chain_and_zones_off_and_keeps_the_sensors(tmp_path, monkeypatch, capsys):
+    """``--no-command-filters``: the environment has no chain and no zone monitor, the sensors and the safety
+    filter stay, and the results say so; the file's own run keeps its chain."""
+    from conftest import shortened_scenario_text
+
+    from hybrid_transport.env import TransportEnv
+    from hybrid_transport.scenario import load_scenario, without_command_filters
+
+    scenario_file = tmp_path / "real_robot.toml"
+    scenario_file.write_text(shortened_scenario_text("real_robot.toml"))
+    scenario = load_scenario(scenario_file)
+    off = without_command_filters(scenario)
+    assert (off.sensors, off.safety_filter) == (scenario.sensors, scenario.safety_filter)
+    env_on, env_off = TransportEnv(scenario, num_envs=1), TransportEnv(off, num_envs=1)
+    assert env_on.command_filters is not None and env_on.zone_monitor is not None
+    assert env_off.command_filters is None and env_off.zone_monitor is None
+    monkeypatch.chdir(tmp_path)
+    for flag, expected in (([], True), (["--no-command-filters"], False)):
+        args = ["run", str(scenario_file), "--controller", "oracle", "--trials", "1", "--json", *flag]
+        assert main(args) == 0
+        block = json.loads(capsys.readouterr().out)["controllers"]["oracle"]
+        assert block["command_filters"] is expected and block["safety_filter"] is True
