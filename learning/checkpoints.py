@@ -171,6 +171,40 @@ def without_trainer(state: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in state.items() if key not in ("trainer", "format")}
 
 
+#: the trainer's optimiser states: what a resume needs and a finished run does not
+OPTIMIZER_STATES = ("actor_optimizer", "critic_optimizer")
+
+
+def without_optimizer_states(state: dict[str, Any]) -> dict[str, Any]:
+    """``state`` with its trainer's optimiser states dropped; the critic and the value normaliser stay, so a
+    finished teacher can still start another stage 1 (``stage1.init_from``)."""
+    if "trainer" not in state:
+        return state
+    trainer = {key: value for key, value in state["trainer"].items() if key not in OPTIMIZER_STATES}
+    return {**state, "trainer": trainer}
+
+
+def compact_finished_run(run_dir: str | Path) -> list[str]:
+    """Shrink a finished run folder to what is shipped (committed): drop ``latest.pt`` and the
+    ``<stage>_best.pt`` files (the kept iterates are ``stage1.pt`` and ``policy.pt``, their choice recorded in
+    the selections) and the optimiser states inside the remaining checkpoints. Returns what it did, one line
+    per file; ValueError if the run has no ``policy.pt`` (an unfinished run keeps what its resume needs)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / POLICY).is_file():
+        raise ValueError(f"{run_dir} holds no {POLICY}: only a finished run is compacted")
+    done = []
+    for path in sorted([run_dir / LATEST, *run_dir.glob("*_best.pt")]):
+        if path.is_file():
+            path.unlink()
+            done.append(f"removed {path.name}")
+    for path in sorted(run_dir.glob("*.pt")):
+        state = load_checkpoint(path)
+        if any(key in state.get("trainer", {}) for key in OPTIMIZER_STATES):
+            save_checkpoint(path, without_optimizer_states(state))
+            done.append(f"dropped the optimiser states of {path.name}")
+    return done
+
+
 def write_json(path: Path, record: dict[str, Any]) -> None:
     """Write ``record`` as indented JSON atomically."""
     temporary = path.with_suffix(path.suffix + ".tmp")

@@ -1,7 +1,8 @@
 """``hybrid-transport sweep EXPERIMENT``: train and evaluate the experiment's (method x seed) grid on Ray.
 
-Each run is :func:`learning.stages.run_experiment` (resumes from its checkpoints, skips when finished) followed by
-the paper's evaluation of its shipped policy on the seen and the unseen evaluation scenarios; :mod:`learning.sweep`
+Each run is :func:`learning.stages.run_experiment` (resumes from its checkpoints, skips when finished), then
+:func:`learning.checkpoints.compact_finished_run` (no latest or best-iterate files, no optimiser states: the
+folder is what the repository ships), then the paper's evaluation of its shipped policy on the seen and the unseen evaluation scenarios; :mod:`learning.sweep`
 runs the cells as Ray tasks and marks each finished run with its results. Before the grid, the model-based
 controllers of ``--controllers`` (default scripted, mpc, oracle) are evaluated once on the same scenarios and
 trials, so every policy and controller meets the same episodes (``<out>/model_based/<name>``). Then one
@@ -34,6 +35,7 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     """The sweep's run function: train (or resume) run (method, seed), then evaluate its policy per split."""
     import torch
 
+    from learning.checkpoints import compact_finished_run
     from learning.cli_commands import TRAIN_TORCH_THREADS, evaluate_policy
     from learning.experiment import load_experiment
     from learning.stages import run_experiment
@@ -43,6 +45,7 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     outcome = run_experiment(experiment, method, seed, Path(run_dir).parent)
     if outcome.run_dir != Path(run_dir):
         raise RuntimeError(f"run folder {outcome.run_dir} is not the sweep's {run_dir}")
+    compact_finished_run(run_dir)  # what the repository keeps of a finished run
     return {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials) for split, path in evaluations}
 
 

@@ -413,3 +413,33 @@ def test_a_missing_init_from_checkpoint_is_refused_by_name(tiny_scenario, tmp_pa
     experiment = tiny_experiment(stage1=Stage1Section(init_from="checkpoints/nowhere/stage1.pt"))
     with pytest.raises(ValueError, match="stage1.init_from"):
         train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
+
+
+def test_a_finished_run_compacts_to_what_is_shipped_and_its_teacher_still_starts_another(dereco_run, tiny_scenario,
+                                                                                          tmp_path):
+    import shutil
+
+    from learning.checkpoints import OPTIMIZER_STATES, compact_finished_run
+
+    first_dir, _ = dereco_run
+    run_dir = tmp_path / "run"
+    shutil.copytree(first_dir, run_dir)
+    assert (run_dir / "latest.pt").is_file() and list(run_dir.glob("*_best.pt"))
+    before = {name: load_checkpoint(run_dir / name) for name in ("stage1.pt", "policy.pt")}
+    assert all(key in before["stage1.pt"]["trainer"] for key in OPTIMIZER_STATES)
+    done = compact_finished_run(run_dir)
+    assert "removed latest.pt" in done and "dropped the optimiser states of stage1.pt" in done
+    assert not (run_dir / "latest.pt").exists() and not list(run_dir.glob("*_best.pt"))
+    stage1 = load_checkpoint(run_dir / "stage1.pt")
+    assert not any(key in stage1["trainer"] for key in OPTIMIZER_STATES) and "critic" in stage1["trainer"]
+    for key, value in before["stage1.pt"]["actor"].items():  # the weights are untouched
+        assert torch.equal(stage1["actor"][key], value)
+    assert compact_finished_run(run_dir) == []  # nothing left to do
+    # the compacted teacher still starts another stage 1
+    experiment = tiny_experiment(budget=BudgetSection(steps=40, stage3_fraction=0.5, num_envs=2),
+                                 stage1=Stage1Section(init_from=str(run_dir / "stage1.pt")))
+    train(tiny_scenario, experiment, tmp_path / "next", method="dereco", seed=0, progress=False)
+    assert (tmp_path / "next" / "policy.pt").is_file()
+    (run_dir / "policy.pt").unlink()
+    with pytest.raises(ValueError, match="only a finished run"):
+        compact_finished_run(run_dir)
