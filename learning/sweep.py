@@ -282,6 +282,8 @@ def _cell(stat: dict | None) -> str:
 
 def aggregate_markdown(aggregate: dict) -> str:
     """Table I: success (mean ± 95 % CI over seeds) per method and object, then the paired differences."""
+    from learning.table1 import interval_cell
+
     columns = aggregate["columns"]
     lines = ["| method | seeds | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 2)]
     for method, table in aggregate["success"].items():
@@ -299,8 +301,7 @@ def aggregate_markdown(aggregate: dict) -> str:
                   "trials):", "", "| controller | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
         for name, stats_of in aggregate["model_based"].items():
             table = stats_of["objects"] | stats_of["splits"]
-            cells = [f"{table[c]['mean']:.2f} [{table[c]['ci95'][0]:.2f}, {table[c]['ci95'][1]:.2f}]"
-                     if c in table else "-" for c in columns]
+            cells = [interval_cell(table.get(c)) for c in columns]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

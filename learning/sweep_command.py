@@ -2,8 +2,8 @@
 
 Each run is :func:`learning.stages.run_experiment` (resumes from its checkpoints, skips when finished), then
 :func:`learning.checkpoints.compact_finished_run` (no latest or best-iterate files, no optimiser states: the
-folder is what the repository ships), then the paper's evaluation of its shipped policy on the seen and the unseen evaluation scenarios; :mod:`learning.sweep`
-runs the cells as Ray tasks and marks each finished run with its results. Before the grid, the model-based
+folder is what the repository ships), then the paper's evaluation of its shipped policy on the seen and the
+unseen evaluation scenarios; :mod:`learning.sweep` runs the cells as Ray tasks and marks each finished run with its results. Before the grid, the model-based
 controllers of ``--controllers`` (default scripted, mpc, oracle) are evaluated once on the same scenarios and
 trials, so every policy and controller meets the same episodes (``<out>/model_based/<name>``). Then one
 aggregate over all finished runs goes to ``<out>/aggregate/``: ``aggregate.json``, ``table.md`` (success, mean

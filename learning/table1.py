@@ -6,12 +6,13 @@
                           "seen_avg": {"mean": x, "ci95": [lo, hi]}, "unseen_avg": {...},
                           "objects": {OBJECT: {"mean": x, "ci95": [lo, hi]}}}}}
 
-METHOD is a ``train --method`` name; the model-based controllers evaluated on the same episodes follow under
-``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their
-intervals the Wilson intervals over the trials (:func:`learning.sweep.wilson_interval`). Each statistic is over the run seeds (one value per seed: that run's
+METHOD is a ``train --method`` name. Each statistic is over the run seeds (one value per seed: that run's
 success rate over its evaluation trials), with the 95 % t interval ``mean -/+ t_{0.975, n-1} s / sqrt(n)``
 of :func:`learning.sweep.mean_interval`; with a single seed there is no interval and ``ci95`` is null. Each
-method also carries the paper's figures (``paper``) for the side-by-side table.
+method also carries the paper's figures (``paper``) for the side-by-side table. The model-based controllers
+evaluated on the same episodes follow under
+``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their intervals
+the Wilson intervals over the trials (:func:`learning.sweep.wilson_interval`).
 
 The paper's Table I (success rate, five seeds, 1,000 trials per policy): DeReCo 0.91 seen / 0.80 unseen; MAPPO
 w/o PI 0.70 / 0.58; w/o PI + LSTM 0.42 / 0.36; w/o AE 0.82 / 0.68; w/o AE + LSTM 0.55 / 0.40; w PI 0.91 / 0.45.
@@ -65,7 +66,8 @@ def table1_summary(aggregate: dict[str, Any]) -> dict[str, Any]:
     return {"methods": methods, "model_based": model_based}
 
 
-def _cell(stat: dict[str, Any] | None) -> str:
+def interval_cell(stat: dict[str, Any] | None) -> str:
+    """``mean [lo, hi]`` (or ``mean`` without an interval, ``-`` without a statistic), two decimals."""
     if stat is None:
         return "-"
     if stat["ci95"] is None:
@@ -79,11 +81,11 @@ def table1_markdown(summary: dict[str, Any]) -> str:
              "| --- | --- | --- | --- | --- | --- |"]
     for method, entry in summary["methods"].items():
         paper = entry.get("paper", {})
-        lines.append(f"| {method} | {entry['seeds']} | {_cell(entry['seen_avg'])} | {paper.get('seen_avg', '-')} | "
-                     f"{_cell(entry['unseen_avg'])} | {paper.get('unseen_avg', '-')} |")
+        lines.append(f"| {method} | {entry['seeds']} | {interval_cell(entry['seen_avg'])} | {paper.get('seen_avg', '-')} | "
+                     f"{interval_cell(entry['unseen_avg'])} | {paper.get('unseen_avg', '-')} |")
     for name, entry in summary.get("model_based", {}).items():
-        lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | {_cell(entry['seen_avg'])} | - | "
-                     f"{_cell(entry['unseen_avg'])} | - |")
+        lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | {interval_cell(entry['seen_avg'])} | - | "
+                     f"{interval_cell(entry['unseen_avg'])} | - |")
     if summary.get("model_based"):
         lines += ["", "Learned methods: mean [95 % t interval] over the run seeds. Model-based controllers: one "
                   "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]
