@@ -284,8 +284,8 @@ class Experiment:
         return hashlib.sha256(json.dumps(self.content(), sort_keys=True).encode()).hexdigest()
 
     def runs(self) -> list[tuple[str, int]]:
-        """The (method, seed) grid of a sweep over this experiment, method-major."""
-        return [(method, seed) for method in self.methods for seed in self.seeds]
+        """The (method, seed) grid of a sweep over this experiment, seed-major (:func:`learning.sweep.sweep_runs`)."""
+        return [(method, seed) for seed in self.seeds for method in self.methods]
 
     def stage_steps(self) -> tuple[int, int]:
         """(stage-1 steps, stage-3 steps) of a DeReCo run; they add up to ``budget.steps``."""

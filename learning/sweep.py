@@ -73,14 +73,15 @@ class SweepRun:
 
 
 def sweep_runs(methods: Sequence[str], seeds: Sequence[int], root: str | Path) -> list[SweepRun]:
-    """The grid ``methods x seeds`` under ``root`` (every method gets the same seeds)."""
+    """The grid ``methods x seeds`` under ``root`` (every method gets the same seeds), seed-major: every method's
+    first seed comes before any method's second, so a sweep stopped part-way has compared all methods once."""
     if not methods or not seeds:
         raise ValueError(f"a sweep needs at least one method and one seed, got {list(methods)} and {list(seeds)}")
     for name, values in (("methods", methods), ("seeds", seeds)):
         if len(set(values)) != len(values):
             raise ValueError(f"sweep {name} repeat an entry: {list(values)}")
     root = Path(root)
-    return [SweepRun(m, int(s), root / f"{m}_seed{int(s)}") for m in methods for s in seeds]
+    return [SweepRun(m, int(s), root / f"{m}_seed{int(s)}") for s in seeds for m in methods]
 
 
 def model_based_runs(names: Sequence[str], root: str | Path) -> list[SweepRun]:

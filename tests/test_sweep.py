@@ -38,8 +38,8 @@ def test_mean_interval_against_a_hand_computed_t_interval():
 
 def test_grid_and_bad_grids(tmp_path):
     runs = sweep_runs(["dereco", "mappo_wo_pi"], [0, 1], tmp_path)
-    assert [(r.method, r.seed) for r in runs] == [("dereco", 0), ("dereco", 1), ("mappo_wo_pi", 0), ("mappo_wo_pi", 1)]
-    assert runs[1].run_dir == tmp_path / "dereco_seed1"
+    assert [(r.method, r.seed) for r in runs] == [("dereco", 0), ("mappo_wo_pi", 0), ("dereco", 1), ("mappo_wo_pi", 1)]
+    assert runs[2].run_dir == tmp_path / "dereco_seed1"
     with pytest.raises(ValueError, match="repeat"):
         sweep_runs(["dereco"], [0, 0], tmp_path)
     with pytest.raises(ValueError, match="at least one"):
