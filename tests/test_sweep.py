@@ -218,6 +218,19 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     assert seeds[0] == seeds[1] and len(seeds[0]) == 2
     assert summary_file_model_based(tmp_path)["scripted"]["trials"] == 2
     assert (tmp_path / "sweep" / "aggregate" / "failure_types.png").is_file()
+    # what the sweep recorded for a shipped policy, `hybrid-transport evaluate` reproduces episode by episode
+    import sys
+
+    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate", str(run.run_dir / "policy.pt"),
+                                "--scenario", str(tmp_path / "seen.toml"), "--trials", "2", "--json"],
+                               capture_output=True, text=True, timeout=120)
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]
+
+    def episodes(document: dict) -> list[tuple]:
+        (result,) = document["controllers"].values()
+        return [(e["seed"], e["outcome"], round(e["final_error_m"], 9)) for e in result["objects"]["bar"]["episodes"]]
+
+    assert episodes(json.loads(evaluated.stdout)) == episodes(policy["seen"])
 
     started = time.monotonic()
     again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
