@@ -314,18 +314,19 @@ def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: s
     Fig. 4) and of every method and controller (``failure_types_all.png``)."""
     from learning.methods import METHODS
     from learning.plots import plot_failure_bars, plot_learning_curves, run_curves
-    from learning.table1 import table1_markdown, table1_summary
+    from learning.table1 import method_diagnostics, table1_markdown, table1_summary
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     aggregate = aggregate_sweep(summaries, reference)
-    summary = table1_summary(aggregate)
+    trained = [s for s in summaries if "result" in s and s.get("kind") != "model_based"]
+    summary = table1_summary(aggregate, method_diagnostics([(s["method"], s["run_dir"]) for s in trained]))
     written = [out / "aggregate.json", out / "table.md", out / "summary.json", out / "table1.md"]
     _write_json_atomic(written[0], aggregate)
     written[1].write_text(aggregate_markdown(aggregate) + "\n")
     _write_json_atomic(written[2], summary)
     written[3].write_text(table1_markdown(summary) + "\n")
-    run_dirs = [Path(s["run_dir"]) for s in summaries if "result" in s and s.get("kind") != "model_based"]
+    run_dirs = [Path(s["run_dir"]) for s in trained]
     for column, name in (("tracking_reward", "tracking_reward.png"), ("success", "training_success.png")):
         written.append(plot_learning_curves(run_curves(run_dirs, y=column), out / name,
                                             y_label=column.replace("_", " ")))

@@ -14,13 +14,24 @@ evaluated on the same episodes follow under
 ``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their intervals
 the Wilson intervals over the trials (:func:`learning.sweep.wilson_interval`).
 
+Each method with finished runs also carries ``diagnostics``: what its training recorded on the held-out
+episodes (150 here, 50 per seen object, fixed seeds), mean [95 % t interval] over seeds, read from the run
+folders by :func:`run_diagnostics`. For every method, ``held_out_success`` of the iterate it kept. For DeReCo
+also the pipeline (``stage2_report.json``): ``teacher_true_p`` and ``teacher_mean_p`` (the stage-1 teacher given
+the true privileged information p and the stage-2 data's mean p; their difference ``privileged_worth`` is what
+knowing the object is worth to it), the encoder's MSE on its student's rollouts as a fraction of the trivial
+predictor g(o_t, mean p) over whole episodes (``encoder_loss_ratio``) and over their first 40 control steps
+(``encoder_early_loss_ratio``), and the student's success before stage 3 (``student_before_stage3``).
+
 The paper's Table I (success rate, five seeds, 1,000 trials per policy): DeReCo 0.91 seen / 0.80 unseen; MAPPO
 w/o PI 0.70 / 0.58; w/o PI + LSTM 0.42 / 0.36; w/o AE 0.82 / 0.68; w/o AE + LSTM 0.55 / 0.40; w PI 0.91 / 0.45.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import json
+from pathlib import Path
+from typing import Any, Sequence
 
 #: (seen, unseen) success of the paper's Table I, by ``train --method`` name
 PAPER_TABLE1: dict[str, tuple[float, float]] = {
@@ -39,8 +50,62 @@ def _statistic(stat: dict[str, Any]) -> dict[str, Any]:
     return {"mean": stat["mean"], "ci95": interval, "seeds": len(stat["seeds"])}
 
 
-def table1_summary(aggregate: dict[str, Any]) -> dict[str, Any]:
-    """``summary.json`` (module doc) from :func:`learning.sweep.aggregate_sweep`'s result."""
+#: (diagnostic, file, path of keys inside it) read by :func:`run_diagnostics` from a DeReCo run folder
+DERECO_DIAGNOSTICS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("teacher_true_p", "stage2_report.json", ("pipeline", "teacher", "success")),
+    ("teacher_mean_p", "stage2_report.json", ("pipeline", "teacher_mean_priv", "success")),
+    ("encoder_loss_ratio", "stage2_report.json", ("student_rollouts", "loss_ratio_to_trivial")),
+    ("encoder_early_loss_ratio", "stage2_report.json", ("student_rollouts", "early_loss_ratio_to_trivial")),
+    ("student_before_stage3", "stage2_report.json", ("pipeline", "encoder_before_finetuning", "success")),
+)
+
+
+def _kept_success(run_dir: Path) -> float | None:
+    """Held-out success of the iterate the last trained stage kept (its ``*_selection.json``)."""
+    for name in ("stage3_selection.json", "mappo_selection.json"):
+        path = run_dir / name
+        if path.is_file():
+            record = json.loads(path.read_text())
+            return float(record[record["kept"]]["final"]["success"])
+    return None
+
+
+def run_diagnostics(run_dir: str | Path) -> dict[str, float]:
+    """One run's training diagnostics (module doc) that its folder holds; absent files give absent keys."""
+    run_dir = Path(run_dir)
+    found: dict[str, float] = {}
+    kept = _kept_success(run_dir)
+    if kept is not None:
+        found["held_out_success"] = kept
+    documents: dict[str, Any] = {}
+    for key, file, path in DERECO_DIAGNOSTICS:
+        if file not in documents:
+            documents[file] = json.loads((run_dir / file).read_text()) if (run_dir / file).is_file() else None
+        value = documents[file]
+        for part in path:
+            value = value.get(part) if isinstance(value, dict) else None
+        if value is not None:
+            found[key] = float(value)
+    if "teacher_true_p" in found and "teacher_mean_p" in found:
+        found["privileged_worth"] = found["teacher_true_p"] - found["teacher_mean_p"]
+    return found
+
+
+def method_diagnostics(runs: Sequence[tuple[str, str | Path]]) -> dict[str, dict[str, Any]]:
+    """``{method: {diagnostic: {"mean", "ci95": [lo, hi] | None, "seeds"}}}`` over ``(method, run_dir)`` pairs."""
+    from learning.sweep import mean_interval
+
+    values: dict[str, dict[str, list[float]]] = {}
+    for method, run_dir in runs:
+        for key, value in run_diagnostics(run_dir).items():
+            values.setdefault(method, {}).setdefault(key, []).append(value)
+    return {method: {key: _statistic(mean_interval(v) | {"seeds": v}) for key, v in table.items()}
+            for method, table in values.items()}
+
+
+def table1_summary(aggregate: dict[str, Any], diagnostics: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """``summary.json`` (module doc) from :func:`learning.sweep.aggregate_sweep`'s result and, if given,
+    :func:`method_diagnostics`."""
     methods: dict[str, Any] = {}
     for method, table in aggregate["success"].items():
         entry: dict[str, Any] = {
@@ -52,6 +117,8 @@ def table1_summary(aggregate: dict[str, Any]) -> dict[str, Any]:
             entry[f"{split}_avg"] = _statistic(table[key]) if key in table else None
         if method in PAPER_TABLE1:
             entry["paper"] = dict(zip(("seen_avg", "unseen_avg"), PAPER_TABLE1[method]))
+        if diagnostics and method in diagnostics:
+            entry["diagnostics"] = diagnostics[method]
         methods[method] = entry
     model_based: dict[str, Any] = {}
     for name, stats_of in aggregate.get("model_based", {}).items():
@@ -89,4 +156,12 @@ def table1_markdown(summary: dict[str, Any]) -> str:
     if summary.get("model_based"):
         lines += ["", "Learned methods: mean [95 % t interval] over the run seeds. Model-based controllers: one "
                   "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]
+    diagnosed = {m: e["diagnostics"] for m, e in summary["methods"].items() if e.get("diagnostics")}
+    if diagnosed:
+        columns = list(dict.fromkeys(key for table in diagnosed.values() for key in table))
+        lines += ["", "What training recorded on its held-out episodes (mean [95 % t interval] over seeds; "
+                  "`learning.table1` defines each column):", "",
+                  "| method | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
+        for method, table in diagnosed.items():
+            lines.append(f"| {method} | " + " | ".join(interval_cell(table.get(c)) for c in columns) + " |")
     return "\n".join(lines)

@@ -18,7 +18,7 @@ from learning.sweep import (
     sweep_runs,
     wilson_interval,
 )
-from learning.table1 import table1_markdown, table1_summary
+from learning.table1 import method_diagnostics, run_diagnostics, table1_markdown, table1_summary
 
 
 def _document(split: str, rates: dict[str, float], trials: int = 10) -> dict:
@@ -87,6 +87,36 @@ def test_aggregate_means_intervals_and_paired_differences():
     assert "| a | 2 | 0.80 [" in table1_markdown({"methods": summary})
     with pytest.raises(ValueError, match="reference"):
         aggregate_sweep(summaries, reference="c")
+
+
+def _write_run_records(run_dir, teacher: float, mean_p: float, ratio: float, kept_final: float) -> None:
+    run_dir.mkdir(parents=True)
+    (run_dir / "stage2_report.json").write_text(json.dumps({
+        "pipeline": {"teacher": {"success": teacher}, "teacher_mean_priv": {"success": mean_p},
+                     "encoder_before_finetuning": {"success": 0.5}},
+        "student_rollouts": {"loss_ratio_to_trivial": ratio, "early_loss_ratio_to_trivial": 0.9}}))
+    (run_dir / "stage3_selection.json").write_text(json.dumps({
+        "kept": "last", "last": {"final": {"success": kept_final}}, "best": {"final": {"success": 0.0}}}))
+
+
+def test_run_diagnostics_read_the_pipeline_records_and_average_over_seeds(tmp_path):
+    _write_run_records(tmp_path / "d0", teacher=0.9, mean_p=0.5, ratio=0.3, kept_final=0.6)
+    _write_run_records(tmp_path / "d1", teacher=0.8, mean_p=0.6, ratio=0.5, kept_final=0.7)
+    (tmp_path / "m0").mkdir()
+    (tmp_path / "m0" / "mappo_selection.json").write_text(json.dumps({
+        "kept": "best", "last": {"final": {"success": 0.1}}, "best": {"final": {"success": 0.4}}}))
+    one = run_diagnostics(tmp_path / "d0")
+    assert one["teacher_true_p"] == 0.9 and one["held_out_success"] == 0.6  # the kept iterate: the last
+    assert one["privileged_worth"] == pytest.approx(0.4) and one["encoder_early_loss_ratio"] == 0.9
+    assert run_diagnostics(tmp_path / "m0") == {"held_out_success": 0.4}  # a MAPPO run: the kept best
+    table = method_diagnostics([("dereco", tmp_path / "d0"), ("dereco", tmp_path / "d1"), ("w", tmp_path / "m0")])
+    worth = table["dereco"]["privileged_worth"]
+    half = 12.706205 * 0.1414214 / math.sqrt(2)  # t_{0.975, 1} * s / sqrt(n), s of (0.4, 0.2)
+    assert worth["mean"] == pytest.approx(0.3) and worth["ci95"] == pytest.approx([0.3 - half, 0.3 + half], rel=1e-5)
+    assert table["w"]["held_out_success"]["ci95"] is None and "teacher_true_p" not in table["w"]
+    aggregate = aggregate_sweep([{"method": "dereco", "seed": 0, "result": {"seen": _document("seen", {"bar": 0.5})}}])
+    markdown = table1_markdown(table1_summary(aggregate, table))
+    assert "| dereco | 0.65 [" in markdown and "privileged_worth" in markdown
 
 
 def test_wilson_interval_against_hand_computed_cases():
