@@ -68,10 +68,12 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     plot.set_defaults(func=_cmd_plot)
 
     from learning.encoder_probe import add_probe_command
+    from learning.object_probe import add_object_probe_command
     from learning.sweep_command import add_sweep_command
 
     add_sweep_command(subparsers)
     add_probe_command(subparsers)
+    add_object_probe_command(subparsers)
 
 
 def _scenario(path: str) -> Scenario:

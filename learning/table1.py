@@ -21,7 +21,11 @@ also the pipeline (``stage2_report.json``): ``teacher_true_p`` and ``teacher_mea
 the true privileged information p and the stage-2 data's mean p; their difference ``privileged_worth`` is what
 knowing the object is worth to it), the encoder's MSE on its student's rollouts as a fraction of the trivial
 predictor g(o_t, mean p) over whole episodes (``encoder_loss_ratio``) and over their first 40 control steps
-(``encoder_early_loss_ratio``), and the student's success before stage 3 (``student_before_stage3``).
+(``encoder_early_loss_ratio``), and the student's success before stage 3 (``student_before_stage3``). Where
+``hybrid-transport probe-object RUN --scenario scenarios/eval_seen.toml`` has written ``object_probe.json`` into
+a run folder, any method also gets what a linear probe reads of the object from its actor's features
+(:mod:`learning.object_probe`, probe MSE over trivial MSE, 1 = nothing): ``probe_identity_early`` (first 40
+control steps), ``probe_identity_late``, ``probe_mass_late``, ``probe_friction_late``.
 
 The paper's Table I (success rate, five seeds, 1,000 trials per policy): DeReCo 0.91 seen / 0.80 unseen; MAPPO
 w/o PI 0.70 / 0.58; w/o PI + LSTM 0.42 / 0.36; w/o AE 0.82 / 0.68; w/o AE + LSTM 0.55 / 0.40; w PI 0.91 / 0.45.
@@ -60,6 +64,15 @@ DERECO_DIAGNOSTICS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 )
 
 
+#: diagnostic -> (window, target group) of an ``object_probe.json``
+PROBE_DIAGNOSTICS: dict[str, tuple[str, str]] = {
+    "probe_identity_early": ("early", "identity"),
+    "probe_identity_late": ("late", "identity"),
+    "probe_mass_late": ("late", "mass"),
+    "probe_friction_late": ("late", "friction"),
+}
+
+
 def _kept_success(run_dir: Path) -> float | None:
     """Held-out success of the iterate the last trained stage kept (its ``*_selection.json``)."""
     for name in ("stage3_selection.json", "mappo_selection.json"):
@@ -88,6 +101,14 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, float]:
             found[key] = float(value)
     if "teacher_true_p" in found and "teacher_mean_p" in found:
         found["privileged_worth"] = found["teacher_true_p"] - found["teacher_mean_p"]
+    from learning.object_probe import PROBE_FILE
+
+    probe_file = run_dir / PROBE_FILE
+    if probe_file.is_file():
+        ratios = json.loads(probe_file.read_text())["loss_ratio_to_trivial"]
+        for key, (window, group) in PROBE_DIAGNOSTICS.items():
+            if ratios[window].get(group) is not None:
+                found[key] = float(ratios[window][group])
     return found
 
 

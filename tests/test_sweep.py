@@ -105,7 +105,11 @@ def test_run_diagnostics_read_the_pipeline_records_and_average_over_seeds(tmp_pa
     (tmp_path / "m0").mkdir()
     (tmp_path / "m0" / "mappo_selection.json").write_text(json.dumps({
         "kept": "best", "last": {"final": {"success": 0.1}}, "best": {"final": {"success": 0.4}}}))
+    (tmp_path / "d0" / "object_probe.json").write_text(json.dumps({"loss_ratio_to_trivial": {
+        "early": {"identity": 0.9, "mass": 1.0, "friction": 1.0}, "late": {"identity": 0.1, "mass": 0.8,
+                                                                          "friction": None}}}))
     one = run_diagnostics(tmp_path / "d0")
+    assert one["probe_identity_early"] == 0.9 and one["probe_mass_late"] == 0.8 and "probe_friction_late" not in one
     assert one["teacher_true_p"] == 0.9 and one["held_out_success"] == 0.6  # the kept iterate: the last
     assert one["privileged_worth"] == pytest.approx(0.4) and one["encoder_early_loss_ratio"] == 0.9
     assert run_diagnostics(tmp_path / "m0") == {"held_out_success": 0.4}  # a MAPPO run: the kept best
