@@ -52,6 +52,8 @@ GROUPS = ("identity", "mass", "friction")
 #: ridge strengths the cross-validation chooses from (relative to the number of rows)
 ALPHAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
 FOLDS = 4
+DEFAULT_EPISODES = 32
+DEFAULT_SEED = 20261215
 
 
 @dataclass(frozen=True)
@@ -258,19 +260,39 @@ def add_object_probe_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("checkpoint", help="policy checkpoint (.pt) or run folder")
     parser.add_argument("--scenario", required=True, help="scenario whose objects are probed, e.g. "
                                                           "scenarios/eval_seen.toml")
-    parser.add_argument("--episodes", type=int, default=32, help="episodes per object (default 32)")
+    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
+                        help="episodes per object (default %(default)s)")
     parser.add_argument("--early-steps", type=int, default=40, help="first steps reported apart (default 40)")
-    parser.add_argument("--seed", type=int, default=20261215, help="seed of the probe's episodes")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the probe's episodes")
     parser.add_argument("--out", help=f"folder for {PROBE_FILE} and {PLOT_FILE} (default: the checkpoint's folder)")
     parser.add_argument("--no-progress", action="store_true")
     parser.set_defaults(func=_cmd_probe_object)
+
+
+def probe_policy(policy_path: str | Path, scenario: Scenario, out: str | Path, *, episodes: int = DEFAULT_EPISODES,
+                 seed: int = DEFAULT_SEED, early_steps: int = 40, progress: bool = True) -> dict[str, Any]:
+    """Probe the policy at ``policy_path`` on ``scenario``; write ``object_probe.json`` and ``object_probe.png``
+    into ``out``; return the report."""
+    from learning.policy_controller import PolicyController
+
+    controller = PolicyController.from_checkpoint(checkpoint=policy_path, scenario=scenario)
+    with torch.no_grad():
+        data = collect_probe_data(scenario, controller, episodes, seed, progress=progress)
+    report = {"policy": str(policy_path), "policy_label": controller.name, "method": controller.method,
+              "stage": controller.stage, "scenario": scenario.name, "objects": list(scenario.objects.names),
+              "episodes_per_object": episodes, "seed": seed}
+    report |= probe_scores(data, len(scenario.objects.names), early_steps=early_steps)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / PROBE_FILE).write_text(json.dumps(report, indent=1))
+    plot_probe(report, out / PLOT_FILE)
+    return report
 
 
 def _cmd_probe_object(args: argparse.Namespace) -> int:
     from hybrid_transport.scenario import load_scenario
     from learning.checkpoints import resolve_policy_path
     from learning.cli_commands import TRAIN_TORCH_THREADS
-    from learning.policy_controller import PolicyController
 
     if args.episodes < 2 or args.early_steps < 1:
         raise InputError(f"options '--episodes' = {args.episodes} (at least 2) and '--early-steps' = "
@@ -278,16 +300,7 @@ def _cmd_probe_object(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     policy_path = resolve_policy_path(args.checkpoint)
     torch.set_num_threads(TRAIN_TORCH_THREADS)
-    controller = PolicyController.from_checkpoint(checkpoint=policy_path, scenario=scenario)
-    with torch.no_grad():
-        data = collect_probe_data(scenario, controller, args.episodes, args.seed, progress=not args.no_progress)
-    report = {"policy": str(policy_path), "policy_label": controller.name, "method": controller.method,
-              "stage": controller.stage, "scenario": scenario.name, "objects": list(scenario.objects.names),
-              "episodes_per_object": args.episodes, "seed": args.seed}
-    report |= probe_scores(data, len(scenario.objects.names), early_steps=args.early_steps)
-    out = Path(args.out) if args.out else policy_path.parent
-    out.mkdir(parents=True, exist_ok=True)
-    (out / PROBE_FILE).write_text(json.dumps(report, indent=1))
-    plot_probe(report, out / PLOT_FILE)
+    report = probe_policy(policy_path, scenario, args.out or policy_path.parent, episodes=args.episodes,
+                          seed=args.seed, early_steps=args.early_steps, progress=not args.no_progress)
     print(json.dumps({key: report[key] for key in ("policy", "scenario", "loss_ratio_to_trivial")}, indent=1))
     return 0

@@ -32,12 +32,14 @@ MODEL_BASED = ("scripted", "mpc", "oracle")
 
 def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluations: tuple[tuple[str, str], ...],
                        trials: int | None, method: str, seed: int, run_dir: Path) -> dict:
-    """The sweep's run function: train (or resume) run (method, seed), then evaluate its policy per split."""
+    """The sweep's run function: train (or resume) run (method, seed), evaluate its policy per split, and probe
+    what its actor's features hold of the seen objects (``object_probe.json``, :mod:`learning.object_probe`)."""
     import torch
 
     from learning.checkpoints import compact_finished_run
     from learning.cli_commands import TRAIN_TORCH_THREADS, evaluate_policy
     from learning.experiment import load_experiment
+    from learning.object_probe import probe_policy
     from learning.stages import run_experiment
 
     torch.set_num_threads(TRAIN_TORCH_THREADS)
@@ -46,7 +48,11 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     if outcome.run_dir != Path(run_dir):
         raise RuntimeError(f"run folder {outcome.run_dir} is not the sweep's {run_dir}")
     compact_finished_run(run_dir)  # what the repository keeps of a finished run
-    return {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials) for split, path in evaluations}
+    results = {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials) for split, path in evaluations}
+    seen = dict(evaluations).get("seen")
+    if seen is not None:  # what the actor's features hold of the seen objects, for Table I's diagnostics
+        probe_policy(outcome.policy, load_scenario(seen), run_dir, progress=False)
+    return results
 
 
 def evaluate_model_based(evaluations: tuple[tuple[str, str], ...], trials: int | None, name: str, seed: int,

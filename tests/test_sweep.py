@@ -236,6 +236,7 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
         # a finished run keeps what is shipped: no latest or best iterates
         assert (run.run_dir / "policy.pt").is_file() and not (run.run_dir / "latest.pt").exists()
         assert not list(run.run_dir.glob("*_best.pt"))
+        assert json.loads((run.run_dir / "object_probe.json").read_text())["scenario"] == "eval_seen"
     aggregate = json.loads((tmp_path / "sweep" / "aggregate" / "aggregate.json").read_text())
     assert aggregate["success"]["mappo_wo_pi"]["bar"]["n"] == 2 and "mappo_w_pi" in aggregate["paired_difference_to_reference"]
     assert (tmp_path / "sweep" / "aggregate" / "table.md").read_text().startswith("| method | seeds |")
