@@ -115,7 +115,8 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
                         episode[k], step[k] = next_episode, 0
                         pending[next_episode] = []
                         next_episode += 1
-                    controller.reset(num_envs, out.done)
+                    if out.done.any():
+                        controller.reset(num_envs, out.done)
             finally:
                 env.close()
     finally:
