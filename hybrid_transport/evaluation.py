@@ -53,7 +53,7 @@ class ControllerLike(Protocol):
     def act(self, obs: np.ndarray) -> np.ndarray: ...
 
 
-def _act(controller: ControllerLike, out: EnvOutput) -> np.ndarray:
+def controller_commands(controller: ControllerLike, out: EnvOutput) -> np.ndarray:
     """The controller's commands for ``out``. A controller that declares ``uses_priv = True`` (a trained policy
     whose actor reads privileged information, e.g. MAPPO w PI) is called as ``act(obs, priv=priv)`` with the
     environment's privileged information (N, P); every other controller as ``act(obs)``. A controller that
@@ -71,7 +71,8 @@ def tell_object_knowledge(controller: ControllerLike, env: TransportEnv, mask: n
         controller.inform(env.object_knowledge(), mask)
 
 
-def _object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Scenario:
+def object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Scenario:
+    """``scenario`` with ``object_name`` as its only object and ``num_envs`` environments."""
     objects = dataclasses.replace(scenario.objects, names=(object_name,))
     sim = dataclasses.replace(scenario.sim, num_envs=num_envs)
     return scenario.replace(objects=objects, sim=sim)
@@ -94,7 +95,7 @@ def run_episodes(
     the first ``video_episodes`` episodes, annotated with ``video_label`` (the controller), see
     :mod:`hybrid_transport.episode_video`."""
     num_envs = max(1, min(scenario.sim.num_envs, trials))
-    env = TransportEnv(_object_scenario(scenario, object_name, num_envs), safety_filter=safety_filter)
+    env = TransportEnv(object_scenario(scenario, object_name, num_envs), safety_filter=safety_filter)
     controller = make_controller()
     records: list[EpisodeRecord] = []
     video = None
@@ -111,7 +112,7 @@ def run_episodes(
         if video is not None:
             video.start()
         while len(records) < trials:
-            out = env.step(_act(controller, out))
+            out = env.step(controller_commands(controller, out))
             if video is not None:
                 video.capture(out)
             if out.done.any():

@@ -31,7 +31,6 @@ object never lifted lies elsewhere than one carried); the early window is the te
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -43,6 +42,7 @@ import torch
 from tqdm import tqdm
 
 from hybrid_transport.env import TransportEnv
+from hybrid_transport.evaluation import controller_commands, object_scenario
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scenario_schema import InputError
 
@@ -79,9 +79,7 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
     try:
         for j, name in enumerate(names):
             num_envs = max(1, min(scenario.sim.num_envs, episodes_per_object))
-            objects = dataclasses.replace(scenario.objects, names=(name,))
-            sim = dataclasses.replace(scenario.sim, num_envs=num_envs)
-            env = TransportEnv(scenario.replace(objects=objects, sim=sim))
+            env = TransportEnv(object_scenario(scenario, name, num_envs))
             shapes = len(env.one_hot_shapes)
             try:
                 out = env.reset(seed=seed + 1000 * j)
@@ -93,10 +91,7 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
                 completed = 0
                 while completed < episodes_per_object:
                     captured.clear()
-                    if controller.uses_priv:
-                        actions = controller.act(out.obs, priv=out.priv)
-                    else:
-                        actions = controller.act(out.obs)
+                    actions = controller_commands(controller, out)
                     z = captured[-1][0].reshape(num_envs, 2, -1).numpy()
                     target = np.zeros((num_envs, len(names) + 2), dtype=np.float32)
                     target[:, j] = 1.0

@@ -22,8 +22,8 @@ the true privileged information p and the stage-2 data's mean p; their differenc
 knowing the object is worth to it), the encoder's MSE on its student's rollouts as a fraction of the trivial
 predictor g(o_t, mean p) over whole episodes (``encoder_loss_ratio``) and over their first 40 control steps
 (``encoder_early_loss_ratio``), and the student's success before stage 3 (``student_before_stage3``). Where
-``hybrid-transport probe-object RUN --scenario scenarios/eval_seen.toml`` has written ``object_probe.json`` into
-a run folder, any method also gets what a linear probe reads of the object from its actor's features
+a run folder holds ``object_probe.json`` (the sweep writes it; by hand ``hybrid-transport probe-object RUN
+--scenario scenarios/eval_seen.toml``), any method also gets what a linear probe reads of the object from its actor's features
 (:mod:`learning.object_probe`, probe MSE over trivial MSE, 1 = nothing): ``probe_identity_early`` (first 40
 control steps), ``probe_identity_late``, ``probe_mass_late``, ``probe_friction_late``.
 
@@ -54,15 +54,14 @@ def _statistic(stat: dict[str, Any]) -> dict[str, Any]:
     return {"mean": stat["mean"], "ci95": interval, "seeds": len(stat["seeds"])}
 
 
-#: (diagnostic, file, path of keys inside it) read by :func:`run_diagnostics` from a DeReCo run folder
-DERECO_DIAGNOSTICS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
-    ("teacher_true_p", "stage2_report.json", ("pipeline", "teacher", "success")),
-    ("teacher_mean_p", "stage2_report.json", ("pipeline", "teacher_mean_priv", "success")),
-    ("encoder_loss_ratio", "stage2_report.json", ("student_rollouts", "loss_ratio_to_trivial")),
-    ("encoder_early_loss_ratio", "stage2_report.json", ("student_rollouts", "early_loss_ratio_to_trivial")),
-    ("student_before_stage3", "stage2_report.json", ("pipeline", "encoder_before_finetuning", "success")),
-)
-
+#: diagnostic -> path of keys inside a DeReCo run's ``stage2_report.json``
+STAGE2_DIAGNOSTICS: dict[str, tuple[str, ...]] = {
+    "teacher_true_p": ("pipeline", "teacher", "success"),
+    "teacher_mean_p": ("pipeline", "teacher_mean_priv", "success"),
+    "encoder_loss_ratio": ("student_rollouts", "loss_ratio_to_trivial"),
+    "encoder_early_loss_ratio": ("student_rollouts", "early_loss_ratio_to_trivial"),
+    "student_before_stage3": ("pipeline", "encoder_before_finetuning", "success"),
+}
 
 #: diagnostic -> (window, target group) of an ``object_probe.json``
 PROBE_DIAGNOSTICS: dict[str, tuple[str, str]] = {
@@ -73,39 +72,35 @@ PROBE_DIAGNOSTICS: dict[str, tuple[str, str]] = {
 }
 
 
-def _kept_success(run_dir: Path) -> float | None:
-    """Held-out success of the iterate the last trained stage kept (its ``*_selection.json``)."""
-    for name in ("stage3_selection.json", "mappo_selection.json"):
-        path = run_dir / name
-        if path.is_file():
-            record = json.loads(path.read_text())
-            return float(record[record["kept"]]["final"]["success"])
-    return None
+def _read_json(path: Path) -> Any:
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def run_diagnostics(run_dir: str | Path) -> dict[str, float]:
     """One run's training diagnostics (module doc) that its folder holds; absent files give absent keys."""
+    from learning.checkpoints import selection_name
+    from learning.object_probe import PROBE_FILE
+    from learning.stages import STAGE2_REPORT
+
     run_dir = Path(run_dir)
     found: dict[str, float] = {}
-    kept = _kept_success(run_dir)
-    if kept is not None:
-        found["held_out_success"] = kept
-    documents: dict[str, Any] = {}
-    for key, file, path in DERECO_DIAGNOSTICS:
-        if file not in documents:
-            documents[file] = json.loads((run_dir / file).read_text()) if (run_dir / file).is_file() else None
-        value = documents[file]
+    for stage in ("stage3", "mappo"):  # the last trained stage's selection: the iterate the run kept
+        selection = _read_json(run_dir / selection_name(stage))
+        if selection is not None:
+            found["held_out_success"] = float(selection[selection["kept"]]["final"]["success"])
+            break
+    report = _read_json(run_dir / STAGE2_REPORT)
+    for key, path in STAGE2_DIAGNOSTICS.items():
+        value = report
         for part in path:
             value = value.get(part) if isinstance(value, dict) else None
         if value is not None:
             found[key] = float(value)
     if "teacher_true_p" in found and "teacher_mean_p" in found:
         found["privileged_worth"] = found["teacher_true_p"] - found["teacher_mean_p"]
-    from learning.object_probe import PROBE_FILE
-
-    probe_file = run_dir / PROBE_FILE
-    if probe_file.is_file():
-        ratios = json.loads(probe_file.read_text())["loss_ratio_to_trivial"]
+    probe = _read_json(run_dir / PROBE_FILE)
+    if probe is not None:
+        ratios = probe["loss_ratio_to_trivial"]
         for key, (window, group) in PROBE_DIAGNOSTICS.items():
             if ratios[window].get(group) is not None:
                 found[key] = float(ratios[window][group])

@@ -19,7 +19,7 @@ import argparse
 import numpy as np
 
 from hybrid_transport.env import NUM_AGENTS, VELOCITY_SCALE, TransportEnv
-from hybrid_transport.evaluation import _act, _object_scenario, tell_object_knowledge
+from hybrid_transport.evaluation import controller_commands, object_scenario, tell_object_knowledge
 from hybrid_transport.kinematics.safety_filter import TOLERANCE, FilterStatus
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> dict:
     for index, (name, trials) in enumerate(zip(objects, per_object)):
         if trials == 0:
             continue
-        env = TransportEnv(_object_scenario(scenario, name, trials))
+        env = TransportEnv(object_scenario(scenario, name, trials))
         limit = env.safety.max_acceleration
         controller = make()
         out = env.reset(seed=seed + index)
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> dict:
         tell_object_knowledge(controller, env, None)  # the oracle's objects (episodes here never reset mid-run)
         previous = np.zeros((trials, NUM_AGENTS, 5))
         for _ in range(env.episode_steps):
-            out = env.step(_act(controller, out))
+            out = env.step(controller_commands(controller, out))
             status_counts += np.bincount(out.info["filter_status"].ravel(), minlength=len(FilterStatus))
             applied = out.info["applied_command"]
             max_accel = np.maximum(max_accel, np.abs(applied - previous).max(axis=(0, 1)) / env.control_period)
