@@ -29,7 +29,9 @@
 4. the sensor models, where the scenario enables them, sample the substeps' readings
    (:mod:`hybrid_transport.sensor_models`);
 5. observations, privileged information, rewards (:mod:`hybrid_transport.observations`,
-   :mod:`hybrid_transport.rewards`), episode bookkeeping and automatic reset.
+   :mod:`hybrid_transport.rewards`), episode bookkeeping and automatic reset; ``info["hand_probes_object"]``
+   (N, 2) marks a robot whose hand closes or touches where the training objects differ
+   (:mod:`hybrid_transport.informative_contact`).
 
 Observations are read at the *measured state*: the state at the start of the last physics
 substep, which is the state MuJoCo evaluated the step's sensors at (fingertip forces, the
@@ -84,6 +86,7 @@ from hybrid_transport.sensor_models import MotionCaptureModel, build_sensor_mode
 from hybrid_transport.servo_variation import ServoVariation
 from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
+from hybrid_transport.informative_contact import hand_probes_object, information_box
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.observations import (
     OBS_DIM,
@@ -235,6 +238,7 @@ class TransportEnv:
         self._arm_target_adr = act_offset + model.actuator_actadr[self._velocity_actuators[:, 3:6]]  # (2, 3)
         self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
         self._obj_adr = self.scene.object_qpos_adr
+        self._information_box = information_box(self.scene.shapes[name].spec for name in scenario.objects.names)
 
         n = self.num_envs
         self._rngs: list[np.random.Generator] = []
@@ -399,6 +403,7 @@ class TransportEnv:
             "diverged": diverged,
             "goal_distance": kin["goal_distance"],
             "team_grasp": kin["grasp"].all(axis=1),
+            "hand_probes_object": kin["probing"],
             "success": done & (outcome == OUTCOME_CODE["success"]),
             "outcome": np.where(done, outcome, -1),
             "episode_return": np.where(done[:, None], self._episode_return, 0.0),
@@ -659,6 +664,11 @@ class TransportEnv:
         squeeze = squeezing(force.reshape(n, 2, 2, 3), self.reward_params)
         grasp = squeeze & (reach < self.reward_params.grasp_radius)
         goal_distance = np.linalg.norm(obj_pos - self.goal, axis=1)
+        probing = hand_probes_object(
+            ee_pos, obj_pos, obj_rot, self._information_box,
+            q[..., 6:8] < self.scenario.observation.finger_closed_below,
+            force.reshape(n, 2, 2, 3), self.reward_params.contact_force,
+        )
         return {
             "q": q,
             "ee_pos": ee_pos,
@@ -670,6 +680,7 @@ class TransportEnv:
             "reach": reach,
             "grasp": grasp,
             "squeeze": squeeze,
+            "probing": probing,
             "goal_distance": goal_distance,
             "height_above_rest": obj_pos[:, 2] - self._rest_height,
         }

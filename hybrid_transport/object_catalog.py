@@ -117,10 +117,15 @@ class ObjectSpec:
         """Lowest z over all pieces in the object frame: the object rests at ``table - lowest``."""
         return min(piece.lowest_point() for piece in self.pieces)
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounding box in the object frame: its lowest and highest corner (x, y, z)."""
+        points = np.vstack([piece.surface_points() for piece in self.pieces])
+        return points.min(axis=0), points.max(axis=0)
+
     def extents(self) -> np.ndarray:
         """Axis-aligned bounding-box size (x, y, z) in the object frame."""
-        points = np.vstack([piece.surface_points() for piece in self.pieces])
-        return points.max(axis=0) - points.min(axis=0)
+        lowest, highest = self.bounds()
+        return highest - lowest
 
 
 @dataclass(frozen=True)

@@ -8,13 +8,24 @@ the teacher succeeds in 0.967 with the true p, in 0.333 with the mean p (the bar
 exactly like the mean-p teacher, before and after fine-tuning.
 
 What this wrapper does: in a share ``fraction`` of the episodes, drawn when the episode starts, the actor's
-privileged input is the prior mean p_bar for the first ``k`` steps, then the episode's true p:
+privileged input is the prior mean p_bar until a reveal step ``k``, then the episode's true p:
 
-    p_seen_t = p_bar    for t < k,        p_seen_t = p    for t >= k,        k ~ U{1, ..., max_steps}
+    p_seen_t = p_bar    for t < k,        p_seen_t = p    for t >= k,
 
 so the teacher learns to act under the prior (where to try a grasp when the object is unknown) and to change its
 mind when the information arrives, possibly after a failed grasp: the behaviour a student whose encoder learns
-the object from contact needs. The critic's input (``critic_obs``, built by the environment) keeps the true p:
+the object from contact needs. Two rules draw ``k`` (``reveal``):
+
+* ``"random"``: ``k ~ U{1, ..., max_steps}``. Measured on the Table I teacher (``checkpoints/table1/dereco_seed0``):
+  it learns that p always comes within ``max_steps`` whatever it does, so waiting costs little, and given the
+  prior for its first 30 steps it did not recover a wrong grasp;
+* ``"contact"``: ``k`` is the first step at which either robot's hand probes the object
+  (``info["hand_probes_object"]``, :mod:`hybrid_transport.informative_contact`): the step from which the
+  student's own observations can tell the objects apart. Waiting never brings p; a grasp tried under the prior
+  does, as it brings the student its evidence. ``max_steps`` is not used. (Per environment: both robots' actors
+  get p when either hand probes; in the scripted and oracle episodes both hands probe at the same step.)
+
+The critic's input (``critic_obs``, built by the environment) keeps the true p:
 the value is a function of the true state. Rewards, observations and episode ends are untouched.
 
 The prior p_bar is the expectation of p over the training scenario's sampling: shapes uniform over the
@@ -36,6 +47,10 @@ from hybrid_transport.env import TransportEnv
 from hybrid_transport.env_api import EnvOutput
 
 
+#: how the reveal step is drawn (module doc)
+REVEAL_RULES = ("random", "contact")
+
+
 def prior_privileged_information(env: TransportEnv) -> np.ndarray:
     """E[p] under the scenario's sampling, laid out like the environment's p (module doc)."""
     names = env.scenario.objects.names
@@ -49,18 +64,22 @@ class DelayedPrivilege:
     """Wraps a batched environment (a :class:`~learning.training_log.RolloutMonitor` of a TransportEnv) and
     withholds p from the actor at the start of some episodes (module doc). Everything else passes through."""
 
-    def __init__(self, env: Any, transport_env: TransportEnv, *, fraction: float, max_steps: int) -> None:
+    def __init__(self, env: Any, transport_env: TransportEnv, *, fraction: float, max_steps: int,
+                 reveal: str = "random") -> None:
+        if reveal not in REVEAL_RULES:
+            raise ValueError(f"delayed privilege reveal must be one of {', '.join(REVEAL_RULES)}, got {reveal!r}")
         if not 0.0 <= fraction <= 1.0:
             raise ValueError(f"delayed privilege fraction must be in [0, 1], got {fraction}")
         if max_steps < 1:
             raise ValueError(f"delayed privilege max_steps must be at least 1, got {max_steps}")
         self.env = env
-        self.fraction, self.max_steps = fraction, max_steps
+        self.fraction, self.max_steps, self.reveal = fraction, max_steps, reveal
         self.prior = prior_privileged_information(transport_env)
         if self.prior.shape != (env.priv_dim,):
             raise ValueError(f"prior p has shape {self.prior.shape}, the environment's p {env.priv_dim} entries")
         self.num_envs = env.num_envs
-        self._reveal_step = np.zeros(self.num_envs, dtype=np.int64)  # first step at which p is seen
+        self._reveal_step = np.zeros(self.num_envs, dtype=np.int64)  # first step at which p is seen ("random")
+        self._revealed = np.ones(self.num_envs, dtype=bool)  # a hand has probed the object ("contact")
         self._step = np.zeros(self.num_envs, dtype=np.int64)
         self._rng = np.random.default_rng(0)
 
@@ -72,10 +91,14 @@ class DelayedPrivilege:
         delayed = self._rng.random(count) < self.fraction
         steps = self._rng.integers(1, self.max_steps + 1, size=count)
         self._reveal_step[mask] = np.where(delayed, steps, 0)
+        self._revealed[mask] = ~delayed
         self._step[mask] = 0
 
     def _shown(self, output: EnvOutput) -> EnvOutput:
-        hidden = self._step < self._reveal_step
+        if self.reveal == "contact":
+            hidden = ~self._revealed
+        else:
+            hidden = self._step < self._reveal_step
         priv = np.where(hidden[:, None], self.prior[None, :], output.priv).astype(np.float32)
         return dataclasses.replace(output, priv=priv)
 
@@ -89,6 +112,8 @@ class DelayedPrivilege:
         output = self.env.step(actions)
         self._step += 1
         assert output.done is not None
+        if self.reveal == "contact":  # the step's probe belongs to the episode that made it, not to the next one
+            self._revealed |= output.info["hand_probes_object"].any(axis=1) & ~output.done
         if output.done.any():  # the output's obs and p of a done environment are its next episode's first
             self._draw(output.done)
         return self._shown(output)

@@ -66,6 +66,7 @@ from hybrid_transport.domain_randomization import TABLES, DomainRandomizationSet
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import Scenario, load_scenario, with_deployment
 from hybrid_transport.scenario_schema import InputError, bounded, one_of, read_toml
+from learning.delayed_privilege import REVEAL_RULES
 from learning.mappo import PPOSettings
 from learning.methods import METHODS, get_method
 from learning.seeds import MAX_RUN_SEED
@@ -142,7 +143,10 @@ class Stage1Section:
     #: (learning/delayed_privilege.py): a teacher that has acted without the object's identity, as its student
     #: must before contact; 0: the actor always sees p
     delayed_priv_fraction: float = field(default=0.0, metadata=bounded(0.0, 1.0))
-    #: the withheld stretch k is uniform in {1, ..., delayed_priv_max_steps} control steps
+    #: when the actor gets p: "random", after a stretch k uniform in {1, ..., delayed_priv_max_steps} control
+    #: steps; "contact", from the first step a hand probes the object (hybrid_transport/informative_contact.py)
+    delayed_priv_reveal: str = field(default="random", metadata=one_of(*REVEAL_RULES))
+    #: the withheld stretch's longest draw under reveal = "random" (control steps)
     delayed_priv_max_steps: int = field(default=120, metadata=bounded(1, 100_000))
     #: a stage-1 checkpoint (stage1.pt or stage1_best.pt; repository-relative or absolute) whose actor, critic and
     #: value normalizer start this stage 1 instead of a fresh initialisation (optimizers start afresh); "": none

@@ -272,7 +272,7 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
         if settings.delayed_priv_fraction > 0.0:
             stage1_context = dataclasses.replace(stage1_context, env=DelayedPrivilege(
                 context.env, context.env.env, fraction=settings.delayed_priv_fraction,
-                max_steps=settings.delayed_priv_max_steps))
+                max_steps=settings.delayed_priv_max_steps, reveal=settings.delayed_priv_reveal))
         initialize = None
         if settings.init_from:
             initial = load_checkpoint(resolve_init_from(settings.init_from))
@@ -427,8 +427,10 @@ def _log_epoch(log: TrainingLog, scalars: ScalarLog, row: dict[str, float]) -> N
 def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor, encoder: Encoder,
                      stage2: dict[str, Any], priv_mean: Any) -> dict[str, Any]:
     """Teacher (true p), teacher (mean p of the stage-2 data, and the prior E[p] of the scenario: two constant
-    guesses that differ by a few hundredths, and the teacher can act very differently on them) and the actor
-    with the new encoder before fine-tuning, on the final held-out seeds (the same episodes for all four)."""
+    guesses that differ by a few hundredths, and the teacher can act very differently on them), teacher given the
+    prior until a hand probes the object and the true p after (what a student with a perfect encoder could know:
+    :class:`~learning.held_out.ContactRevealController`) and the actor with the new encoder before fine-tuning, on
+    the final held-out seeds (the same episodes for all five)."""
     evaluation = context.experiment.evaluation
     seed = held_out_seed(context.seed, FINAL_EVAL_SEED_OFFSET)
     student = policy_state(method=context.method, stage="stage2_student", actor=stage3_actor(teacher, encoder),
@@ -438,13 +440,14 @@ def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor
                            seed_ranges=[], wall_time_s=0.0)
     teacher_state = without_trainer(stage1)
     prior = prior_privileged_information(context.env.env)
-    runs = {"teacher": (teacher_state, None), "teacher_mean_priv": (teacher_state, priv_mean),
-            "teacher_prior_priv": (teacher_state, prior), "encoder_before_finetuning": (student, None)}
+    runs = {"teacher": (teacher_state, None, False), "teacher_mean_priv": (teacher_state, priv_mean, False),
+            "teacher_prior_priv": (teacher_state, prior, False), "teacher_contact_priv": (teacher_state, prior, True),
+            "encoder_before_finetuning": (student, None, False)}
     report: dict[str, Any] = {"seed": seed, "trials_per_object": evaluation.final_trials,
                               "mean_priv": [float(v) for v in priv_mean], "prior_priv": [float(v) for v in prior]}
-    for name, (state, fixed_priv) in runs.items():
+    for name, (state, fixed_priv, reveal_on_contact) in runs.items():
         summary = evaluate_held_out(context.scenario, state, seed=seed, trials=evaluation.final_trials,
-                                    fixed_priv=fixed_priv, label=name)
+                                    fixed_priv=fixed_priv, reveal_on_contact=reveal_on_contact, label=name)
         summary.pop("result")
         report[name] = summary
     context.log("stage 2 report, held-out success: " + ", ".join(

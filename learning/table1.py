@@ -19,7 +19,8 @@ episodes (150 here, 50 per seen object, fixed seeds), mean [95 % t interval] ove
 folders by :func:`run_diagnostics`. For every method, ``held_out_success`` of the iterate it kept. For DeReCo
 also the pipeline (``stage2_report.json``): ``teacher_true_p`` and ``teacher_mean_p`` (the stage-1 teacher given
 the true privileged information p and the stage-2 data's mean p; their difference ``privileged_worth`` is what
-knowing the object is worth to it), the encoder's MSE on its student's rollouts as a fraction of the trivial
+knowing the object is worth to it; ``teacher_contact_p``, given the prior until a hand probes the object and
+the true p after, is the most its student could know, recorded by runs since that evaluation exists), the encoder's MSE on its student's rollouts as a fraction of the trivial
 predictor g(o_t, mean p) over whole episodes (``encoder_loss_ratio``) and over their first 40 control steps
 (``encoder_early_loss_ratio``), and the student's success before stage 3 (``student_before_stage3``). Where
 a run folder holds ``object_probe.json`` (the sweep writes it; by hand ``hybrid-transport probe-object RUN
@@ -58,6 +59,7 @@ def _statistic(stat: dict[str, Any]) -> dict[str, Any]:
 STAGE2_DIAGNOSTICS: dict[str, tuple[str, ...]] = {
     "teacher_true_p": ("pipeline", "teacher", "success"),
     "teacher_mean_p": ("pipeline", "teacher_mean_priv", "success"),
+    "teacher_contact_p": ("pipeline", "teacher_contact_priv", "success"),
     "encoder_loss_ratio": ("student_rollouts", "loss_ratio_to_trivial"),
     "encoder_early_loss_ratio": ("student_rollouts", "early_loss_ratio_to_trivial"),
     "student_before_stage3": ("pipeline", "encoder_before_finetuning", "success"),

@@ -68,3 +68,46 @@ def test_without_delay_the_actor_sees_the_true_p_and_draws_are_seeded(env):
     np.testing.assert_array_equal(draws[0], draws[1])
     with pytest.raises(ValueError, match="fraction"):
         DelayedPrivilege(RolloutMonitor(env), env, fraction=1.5, max_steps=5)
+
+
+class _ProbesAt:
+    """The environment with ``info["hand_probes_object"]`` set by the test: robot 1 of env ``e`` probes at the
+    steps ``schedule[e]`` (counted from the reset, 1 = the first step's output)."""
+
+    def __init__(self, env, schedule):
+        self.env, self.schedule, self.t = env, schedule, 0
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def reset(self, seed=None):
+        self.t = 0
+        return self.env.reset(seed=seed)
+
+    def step(self, actions):
+        output = self.env.step(actions)
+        self.t += 1
+        probes = np.zeros((self.env.num_envs, 2), dtype=bool)
+        for e, steps in self.schedule.items():
+            probes[e, 1] = self.t in steps
+        output.info["hand_probes_object"] = probes
+        return output
+
+
+def test_contact_reveal_shows_p_from_the_first_probe_on_and_never_by_waiting(env):
+    schedule = {0: {3}, 1: {5, 7}, 2: {EPISODE_STEPS}}  # env 2 probes only at its episode's last step; env 3 never
+    wrapped = DelayedPrivilege(_ProbesAt(RolloutMonitor(env), schedule), env, fraction=1.0, max_steps=1,
+                               reveal="contact")
+    zero = np.zeros((env.num_envs, env.num_agents, env.act_dim))
+    outputs = [wrapped.reset(seed=3)] + [wrapped.step(zero) for _ in range(EPISODE_STEPS + 2)]
+    shown = np.array([np.all(o.priv == o.critic_obs[:, 0, 2 * env.obs_dim :], axis=1) for o in outputs])
+    hidden = np.array([np.all(o.priv == wrapped.prior, axis=1) for o in outputs])
+    assert np.all(shown | hidden)
+    first_shown = [int(np.argmax(shown[:EPISODE_STEPS, e])) if shown[:EPISODE_STEPS, e].any() else None
+                   for e in range(env.num_envs)]
+    assert first_shown == [3, 5, None, None]  # max_steps = 1 would have shown p at step 1: not used here
+    assert np.all(shown[3:EPISODE_STEPS, 0]) and np.all(shown[5:EPISODE_STEPS, 1])  # once shown, it stays
+    # env 2's probe at its last step is its finished episode's: the next episode starts hidden again
+    assert np.all(hidden[EPISODE_STEPS:, :])
+    with pytest.raises(ValueError, match="reveal must be one of random, contact"):
+        DelayedPrivilege(RolloutMonitor(env), env, fraction=0.5, max_steps=5, reveal="later")

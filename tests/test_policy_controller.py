@@ -137,3 +137,25 @@ def test_evaluation_refuses_training_seeds(tmp_path):
     assert seed_overlap(scenario, [[10**9, 10**9 + 100]]) == []
     with pytest.raises(ValueError, match="used in training"):
         evaluate_policy(path, clash, trials=1)
+
+
+def test_the_contact_reveal_teacher_sees_the_prior_until_its_episode_probes_the_object():
+    from hybrid_transport.env_api import EnvOutput
+    from hybrid_transport.evaluation import controller_commands
+    from learning.held_out import ContactRevealController
+
+    prior = np.full(PRIV_DIM, 0.25, dtype=np.float32)
+    teacher = ContactRevealController(policy_checkpoint(uses_priv=True, recurrent=False), prior)
+    teacher.reset(3)
+    truth = seen_priv(3)
+    np.testing.assert_array_equal(teacher.policy_priv(truth), np.tile(prior, (3, 1)))
+    # env 0's robot 1 probes; env 1 probes in the output that ended its episode: that belongs to the old episode
+    probes = np.array([[False, True], [True, True], [False, False]])
+    out = EnvOutput(obs=observations(3, 0), priv=truth, critic_obs=np.zeros((3, 2, 1)),
+                    done=np.array([False, True, False]), info={"hand_probes_object": probes})
+    controller_commands(teacher, out)
+    seen = teacher.policy_priv(truth)
+    np.testing.assert_array_equal(seen[0], truth[0])
+    np.testing.assert_array_equal(seen[1:], np.tile(prior, (2, 1)))
+    teacher.reset(3, np.array([True, False, False]))  # env 0's next episode: hidden again
+    np.testing.assert_array_equal(teacher.policy_priv(truth)[0], prior)

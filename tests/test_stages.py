@@ -133,7 +133,8 @@ def test_stage2_reports_the_encoder_against_the_trivial_predictor(dereco_run):
     assert report["losses"] == pytest.approx(losses)
     # the pipeline's report: teacher with true and mean p, and the new encoder before fine-tuning, same episodes
     pipeline = report["pipeline"]
-    for name in ("teacher", "teacher_mean_priv", "teacher_prior_priv", "encoder_before_finetuning"):
+    for name in ("teacher", "teacher_mean_priv", "teacher_prior_priv", "teacher_contact_priv",
+                 "encoder_before_finetuning"):
         assert pipeline[name]["episodes"] == 3 and 0.0 <= pipeline[name]["success"] <= 1.0
     assert "stage 2 (privileged read-out): validation MSE" in (run_dir / "run.log").read_text()
     # ... and on the student's own rollouts, whose actions the teacher did not choose
@@ -362,11 +363,13 @@ def test_a_stage1_can_start_from_another_teacher_with_the_privilege_delayed(dere
     assert policy["total_env_steps"] == (initial["stage_env_steps"] + stage1["stage_env_steps"]
                                          + load_checkpoint(tmp_path / "stage2.pt")["env_steps"] + policy["env_steps"])
     assert "stage 1 starts from" in (tmp_path / "run.log").read_text()
-    # a continuation of the continuation counts the whole lineage
-    again = experiment.replace(stage1=dataclasses.replace(experiment.stage1, init_from=str(tmp_path / "stage1.pt")))
+    # a continuation of the continuation counts the whole lineage; this one reveals p at contact
+    again = experiment.replace(stage1=dataclasses.replace(experiment.stage1, init_from=str(tmp_path / "stage1.pt"),
+                                                          delayed_priv_reveal="contact"))
     train(tiny_scenario, again, tmp_path / "again", method="dereco", seed=0, progress=False)
     assert load_checkpoint(tmp_path / "again" / "stage1.pt")["init_env_steps"] == (
         initial["stage_env_steps"] + stage1["stage_env_steps"])
+    assert json.loads((tmp_path / "again" / "run.json").read_text())["stage1.delayed_priv_reveal"] == "contact"
 
 
 def test_a_run_with_domain_randomization_trains_through_it_and_evaluates_without_it(tiny_scenario, tmp_path,
