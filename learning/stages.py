@@ -105,6 +105,18 @@ STAGE2_REPORT = "stage2_report.json"
 FREE_SETTINGS = ("budget.steps", "budget.stage3_fraction", "budget.checkpoint_every", "scenario_file",
                  "experiment_file", "experiment.name", "experiment.description", "experiment.methods",
                  "experiment.seeds", "experiment.scenario")
+#: the sections only DeReCo's stages read: a resumed end-to-end MAPPO run may change them
+STAGED_SECTIONS = ("stage1", "stage2", "stage3")
+
+
+def free_settings(spec: MethodSpec, record: dict[str, Any]) -> tuple[str, ...]:
+    """The run.json keys of ``record`` a resumed run of ``spec`` may change: :data:`FREE_SETTINGS`, and for an
+    end-to-end method the settings of the stages it never runs (:data:`STAGED_SECTIONS`)."""
+    if spec.staged:
+        return FREE_SETTINGS
+    unread = {key for key in record if key.split(".", 1)[0] in STAGED_SECTIONS}
+    unread |= {key for key in default_settings() if key.split(".", 1)[0] in STAGED_SECTIONS}
+    return (*FREE_SETTINGS, *sorted(unread))
 
 
 def run_record(experiment: Experiment, scenario: Scenario, method: str, seed: int, num_envs: int) -> dict[str, Any]:
@@ -152,8 +164,8 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     spec = get_method(method)
     _check_deployment(scenario, experiment)
     num_envs = experiment.budget.num_envs or scenario.sim.num_envs
-    check_run_settings(run_dir, run_record(experiment, scenario, method, seed, num_envs), FREE_SETTINGS,
-                       defaults=default_settings())
+    record = run_record(experiment, scenario, method, seed, num_envs)
+    check_run_settings(run_dir, record, free_settings(spec, record), defaults=default_settings())
     if experiment.source and Path(experiment.source).is_file():
         shutil.copyfile(experiment.source, run_dir / EXPERIMENT_COPY)
     policy_path = run_dir / POLICY

@@ -281,6 +281,16 @@ def test_a_resumed_run_must_use_the_same_settings(tiny_scenario, tmp_path):
     changed = experiment.replace(mappo=dataclasses.replace(experiment.mappo, kl_target=0.02))
     with pytest.raises(ValueError, match="mappo.kl_target"):
         train(tiny_scenario, changed, tmp_path, method="mappo_w_pi", seed=0, progress=False)
+    # the stages' settings are DeReCo's: an end-to-end run may change them, a DeReCo run may not
+    restaged = experiment.replace(stage1=dataclasses.replace(experiment.stage1, delayed_priv_reveal="contact"))
+    train(tiny_scenario, restaged, tmp_path, method="mappo_w_pi", seed=0, progress=False)
+    from learning.methods import get_method
+    from learning.stages import FREE_SETTINGS, free_settings
+
+    record = json.loads((tmp_path / "run.json").read_text())
+    assert free_settings(get_method("dereco"), record) == FREE_SETTINGS
+    assert "stage1.delayed_priv_reveal" in free_settings(get_method("mappo_wo_pi"), record)
+    assert "mappo.kl_target" not in free_settings(get_method("mappo_wo_pi"), record)
 
 
 def test_blend_moves_from_the_teacher_to_the_encoder(tiny_scenario, tmp_path):
