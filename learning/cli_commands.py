@@ -6,7 +6,8 @@ run of an experiment file (:mod:`learning.experiment`) in a run folder (default
 Rerunning the same command after a kill continues from the last checkpoint; for DeReCo, from the last finished
 stage. A bad experiment file or override is refused before anything runs, naming the key. ``evaluate CHECKPOINT --scenario S`` evaluates a trained policy with the paper's protocol: per-object
 success over the scenario's trials, failure types, on evaluation seeds that the command checks are disjoint
-from the checkpoint's training seeds. ``plot-training RUN...`` draws learning curves (and, given evaluation
+from the checkpoint's training seeds; ``--privilege prior|contact`` gives a policy that reads privileged information
+the prior E[p] instead of the true p, throughout or until a hand probes the object. ``plot-training RUN...`` draws learning curves (and, given evaluation
 JSON files, the success table and the failure-type bars). The evaluation results name the checkpoint relative
 to the repository and carry its provenance and the evaluation's own (:mod:`learning.provenance`).
 """
@@ -18,6 +19,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
+
+import numpy as np
 
 from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
 from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
@@ -32,6 +35,8 @@ from learning.methods import METHODS
 #: jobs on the 2 cores, a second thread turns into a loss: fitting a stage-2 encoder took 2.6 s with 2 threads
 #: against 1.1 s with 1, the tiny three-stage run of tests/test_stages.py 14 s against 2 s. One thread it is.
 TRAIN_TORCH_THREADS = 1
+#: what ``evaluate --privilege`` gives a policy that reads p (:func:`evaluate_checked`)
+PRIVILEGE_MODES = ("true", "prior", "contact")
 
 
 def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
@@ -57,6 +62,11 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--no-safety-filter", action="store_true")
     evaluate.add_argument("--no-command-filters", action="store_true",
                           help="the scenario's command pipeline off (chain, zones, emergency stop)")
+    evaluate.add_argument("--privilege", default="true",
+                          help="true, prior or contact: for a policy that reads privileged information p, the "
+                               "episode's true p (default), "
+                               "the prior E[p] over the scenario's objects throughout, or the prior until a hand "
+                               "probes the object and the true p after (contact)")
     evaluate.set_defaults(func=_cmd_evaluate)
 
     plot = subparsers.add_parser("plot-training", help="learning curves, success table and failure bars")
@@ -149,13 +159,37 @@ def check_policy(checkpoint: str | Path, scenario: Scenario, *, name: str | None
     return CheckedPolicy(path, state, probe.name, seed)
 
 
+def scenario_prior(scenario: Scenario) -> np.ndarray:
+    """E[p] over ``scenario``'s objects and ranges (:func:`learning.delayed_privilege.prior_privileged_information`)."""
+    from hybrid_transport.env import TransportEnv
+    from learning.delayed_privilege import prior_privileged_information
+
+    with TransportEnv(scenario, num_envs=1) as env:
+        return prior_privileged_information(env)
+
+
 def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int | None = None,
-                     safety_filter: bool | None = None) -> dict:
-    """Evaluate a checked policy on ``scenario``: ``{"scenario", "controllers": {label: results}}``."""
+                     safety_filter: bool | None = None, privilege: str = "true") -> dict:
+    """Evaluate a checked policy on ``scenario``: ``{"scenario", "controllers": {label: results}}``. ``privilege``
+    (:data:`PRIVILEGE_MODES`) is what a policy reading p is given: the true p, the scenario's prior E[p]
+    (:class:`~learning.held_out.FixedPrivController`) or the prior until a hand probes the object
+    (:class:`~learning.held_out.ContactRevealController`)."""
     from hybrid_transport.evaluation import evaluate
+    from learning.held_out import ContactRevealController, FixedPrivController
     from learning.policy_controller import PolicyController
 
+    if privilege not in PRIVILEGE_MODES:
+        raise ValueError(f"privilege must be one of {', '.join(PRIVILEGE_MODES)}, got {privilege!r}")
+    if privilege != "true" and not policy.state["actor_spec"]["uses_priv"]:
+        raise ValueError(f"privilege = {privilege!r} needs a policy that reads privileged information; "
+                         f"{policy.label} reads none")
+    prior = scenario_prior(scenario) if privilege != "true" else None
+
     def make() -> PolicyController:
+        if privilege == "contact":
+            return ContactRevealController(policy.state, prior, name=policy.label)
+        if privilege == "prior":
+            return FixedPrivController(policy.state, prior, name=policy.label)
         return PolicyController(policy.state, seed=policy.seed, name=policy.label)
 
     from learning.provenance import provenance, repo_relative
@@ -165,17 +199,18 @@ def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int |
     result.update(checkpoint=repo_relative(policy.path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
                   safety_filter=scenario.safety_filter.enabled if safety_filter is None else safety_filter,
-                  command_filters=scenario.command_filters.enabled,
+                  command_filters=scenario.command_filters.enabled, privilege=privilege,
                   checkpoint_provenance=state.get("provenance"),
                   provenance=provenance(scenario_file=scenario.source or None))
     return {"scenario": scenario.name, "controllers": {policy.label: result}}
 
 
 def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
-                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None) -> dict:
+                    name: str | None = None, seed: int = 0, safety_filter: bool | None = None,
+                    privilege: str = "true") -> dict:
     """Evaluate a policy checkpoint on ``scenario``: :func:`check_policy`, then :func:`evaluate_checked`."""
     policy = check_policy(checkpoint, scenario, name=name, seed=seed)
-    return evaluate_checked(policy, scenario, trials=trials, safety_filter=safety_filter)
+    return evaluate_checked(policy, scenario, trials=trials, safety_filter=safety_filter, privilege=privilege)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -187,6 +222,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     check_trials(args.trials)
     if not 0 <= args.seed < 2**32:
         raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")
+    if args.privilege not in PRIVILEGE_MODES:
+        raise InputError(f"option '--privilege' = {args.privilege}: allowed {', '.join(PRIVILEGE_MODES)}")
     if args.out:
         resolve_output_dir(args.out, "option '--out'")
     try:
@@ -196,8 +233,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     out = prepare_output_dir(args.out, "option '--out'") if args.out else None
     if out is not None:
         print(f"writing results to {out}", file=sys.stderr)
+    if args.privilege != "true" and not policy.state["actor_spec"]["uses_priv"]:
+        raise InputError(f"option '--privilege' = {args.privilege}: {policy.label} reads no privileged information")
     results = evaluate_checked(policy, scenario, trials=args.trials,
-                               safety_filter=False if args.no_safety_filter else None)
+                               safety_filter=False if args.no_safety_filter else None, privilege=args.privilege)
     return report_results(results, out, args.json)
 
 

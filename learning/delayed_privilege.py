@@ -16,14 +16,18 @@ so the teacher learns to act under the prior (where to try a grasp when the obje
 mind when the information arrives, possibly after a failed grasp: the behaviour a student whose encoder learns
 the object from contact needs. Two rules draw ``k`` (``reveal``):
 
-* ``"random"``: ``k ~ U{1, ..., max_steps}``. Measured on the Table I teacher (``checkpoints/table1/dereco_seed0``):
-  it learns that p always comes within ``max_steps`` whatever it does, so waiting costs little, and given the
-  prior for its first 30 steps it did not recover a wrong grasp;
+* ``"random"``: ``k ~ U{1, ..., max_steps}``. The teacher learns that p comes within ``max_steps`` whatever it
+  does. Measured on seed 0 (``checkpoints/ablations/dereco_seed0_random_reveal``, 150 held-out episodes): given
+  the prior until its hands probe the object and the true p after, it succeeds in 0.547 (cylinder 0.00), no better
+  than with the mean p (0.553): it never learned to act on information that arrives at contact;
 * ``"contact"``: ``k`` is the first step at which either robot's hand probes the object
   (``info["hand_probes_object"]``, :mod:`hybrid_transport.informative_contact`): the step from which the
   student's own observations can tell the objects apart. Waiting never brings p; a grasp tried under the prior
   does, as it brings the student its evidence. ``max_steps`` is not used. (Per environment: both robots' actors
   get p when either hand probes; in the scripted and oracle episodes both hands probe at the same step.)
+  Measured by continuing that random-reveal teacher 1.5 M steps this way
+  (``checkpoints/ablations/dereco_seed0_contact_teacher``): the same evaluation rose to 0.713 and the final
+  student from 0.640 to 0.753.
 
 The critic's input (``critic_obs``, built by the environment) keeps the true p:
 the value is a function of the true state. Rewards, observations and episode ends are untouched.

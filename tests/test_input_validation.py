@@ -290,6 +290,8 @@ def test_train_and_evaluate_check_their_command_line(workdir, capsys):
              "'--seed' = -1", None)
     _refused(workdir, capsys, ["evaluate", "missing.pt", "--scenario", str(scenario), "--out", "results/eval"],
              "argument 'checkpoint': checkpoint missing.pt does not exist", None)
+    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--privilege", "half"],
+             "'--privilege' = half: allowed true, prior, contact", None)
     _refused(workdir, capsys, ["train", str(experiment), "--out", "../runs"],
              "'--out' = '../runs' leaves the working directory", None)
 

@@ -127,6 +127,12 @@ def test_evaluation_runs_a_pi_policy_on_unseen_shapes_and_the_registry_builds_it
     results = evaluate_policy(path, scenario, trials=2, name="w PI")
     assert list(results) == ["scenario", "controllers"] and list(results["controllers"]) == ["w PI"]
     assert results["controllers"]["w PI"]["objects"]["hexagon"]["trials"] == 2
+    assert results["controllers"]["w PI"]["privilege"] == "true"
+    contact = evaluate_policy(path, scenario, trials=2, name="w PI", privilege="contact")
+    assert contact["controllers"]["w PI"]["privilege"] == "contact"
+    blind = save_checkpoint(tmp_path / "blind.pt", policy_checkpoint(uses_priv=False, recurrent=False))
+    with pytest.raises(ValueError, match="reads none"):
+        evaluate_policy(blind, scenario, trials=1, privilege="prior")
 
 
 def test_evaluation_refuses_training_seeds(tmp_path):
