@@ -4,7 +4,8 @@
   default) against environment steps, with a band of +- one standard deviation over seeds. Each seed's curve is
   first smoothed by a trailing moving average of ``smooth`` iterations, then interpolated onto a common grid
   spanning the steps that every seed reached. For DeReCo the stage-3 curve is the method's curve (as in the
-  paper's figure, its stage 1 being MAPPO w PI); the stage-1 curve is drawn beside it when present.
+  paper's figure, its stage 1 having MAPPO w PI's networks); the stage-1 (teacher) curve is drawn beside it when
+  present; with delayed privilege its episodes are not all MAPPO w PI's, so it is labelled as the teacher.
 - :func:`plot_success_table` / :func:`success_table_markdown`: per-object success rates and split averages per
   controller (the paper's Table), from ``evaluate --json`` outputs, seen and unseen files merged.
 - :func:`plot_failure_bars`: per controller, the rate of each failure type (grasp-and-lift, post-lift drop,
@@ -41,7 +42,7 @@ def _logs_of_run(run_dir: Path) -> list[tuple[str, Path]]:
         raise ValueError(f"{run_dir}: unknown method {method!r}")
     label = METHODS[method].label
     if METHODS[method].staged:
-        return [(label, run_dir / "stage3_log.csv"), (f"{label} stage 1 (MAPPO w PI)", run_dir / "stage1_log.csv")]
+        return [(label, run_dir / "stage3_log.csv"), (f"{label} stage 1 (teacher)", run_dir / "stage1_log.csv")]
     return [(label, run_dir / "mappo_log.csv")]
 
 
