@@ -31,7 +31,10 @@
 5. observations, privileged information, rewards (:mod:`hybrid_transport.observations`,
    :mod:`hybrid_transport.rewards`), episode bookkeeping and automatic reset; ``info["hand_probes_object"]``
    (N, 2) marks a robot whose hand closes or touches where the training objects differ
-   (:mod:`hybrid_transport.informative_contact`).
+   (:mod:`hybrid_transport.informative_contact`), ``info["hand_in_object_frame"]`` (N, 2, 3) is each
+   end-effector in the object's frame and ``info["hand_squeezes"]`` (N, 2) a robot whose pads squeeze
+   something, wherever it holds it (:func:`hybrid_transport.rewards.squeezing`; the reward's grasp also asks
+   for the catalog's grasp point), for :mod:`hybrid_transport.grasp_sites`.
 
 Observations are read at the *measured state*: the state at the start of the last physics
 substep, which is the state MuJoCo evaluated the step's sensors at (fingertip forces, the
@@ -86,7 +89,7 @@ from hybrid_transport.sensor_models import MotionCaptureModel, build_sensor_mode
 from hybrid_transport.servo_variation import ServoVariation
 from hybrid_transport.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
-from hybrid_transport.informative_contact import hand_probes_object, information_box
+from hybrid_transport.informative_contact import hand_probes_object, in_object_frame, information_box
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.observations import (
     OBS_DIM,
@@ -404,6 +407,8 @@ class TransportEnv:
             "goal_distance": kin["goal_distance"],
             "team_grasp": kin["grasp"].all(axis=1),
             "hand_probes_object": kin["probing"],
+            "hand_in_object_frame": kin["ee_local"],
+            "hand_squeezes": kin["squeeze"],
             "success": done & (outcome == OUTCOME_CODE["success"]),
             "outcome": np.where(done, outcome, -1),
             "episode_return": np.where(done[:, None], self._episode_return, 0.0),
@@ -664,8 +669,9 @@ class TransportEnv:
         squeeze = squeezing(force.reshape(n, 2, 2, 3), self.reward_params)
         grasp = squeeze & (reach < self.reward_params.grasp_radius)
         goal_distance = np.linalg.norm(obj_pos - self.goal, axis=1)
+        ee_local = in_object_frame(ee_pos, obj_pos, obj_rot)
         probing = hand_probes_object(
-            ee_pos, obj_pos, obj_rot, self._information_box,
+            ee_local, self._information_box,
             q[..., 6:8] < self.scenario.observation.finger_closed_below,
             force.reshape(n, 2, 2, 3), self.reward_params.contact_force,
         )
@@ -681,6 +687,7 @@ class TransportEnv:
             "grasp": grasp,
             "squeeze": squeeze,
             "probing": probing,
+            "ee_local": ee_local,
             "goal_distance": goal_distance,
             "height_above_rest": obj_pos[:, 2] - self._rest_height,
         }

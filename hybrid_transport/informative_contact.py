@@ -43,10 +43,14 @@ def information_box(specs: Iterable[ObjectSpec], margin: float = INFORMATION_BOX
     return np.stack([lowest, highest])
 
 
+def in_object_frame(points: np.ndarray, obj_pos: np.ndarray, obj_rot: np.ndarray) -> np.ndarray:
+    """``R^T (p - p_obj)``: world points (N, A, 3) in the frame of the object at ``obj_pos`` (N, 3), ``obj_rot``
+    (N, 3, 3)."""
+    return np.einsum("nji,nkj->nki", obj_rot, points - obj_pos[:, None, :])
+
+
 def hand_probes_object(
-    ee_pos: np.ndarray,
-    obj_pos: np.ndarray,
-    obj_rot: np.ndarray,
+    ee_local: np.ndarray,
     box: np.ndarray,
     finger_closed: np.ndarray,
     pad_force: np.ndarray,
@@ -54,11 +58,10 @@ def hand_probes_object(
 ) -> np.ndarray:
     """(N, 2) bool: robot's hand probes the object (module doc).
 
-    ``ee_pos`` (N, 2, 3) world; ``obj_pos`` (N, 3) and ``obj_rot`` (N, 3, 3) the object's pose; ``box`` from
+    ``ee_local`` (N, 2, 3) the end-effectors in the object's frame (:func:`in_object_frame`); ``box`` from
     :func:`information_box`; ``finger_closed`` (N, 2, 2) the finger bits; ``pad_force`` (N, 2, 2, 3) each pad's
     force (N).
     """
-    local = np.einsum("nji,nkj->nki", obj_rot, ee_pos - obj_pos[:, None, :])  # R^T (p_ee - p_obj)
-    inside = np.all((local >= box[0]) & (local <= box[1]), axis=-1)
+    inside = np.all((ee_local >= box[0]) & (ee_local <= box[1]), axis=-1)
     touching = np.linalg.norm(pad_force, axis=-1).max(axis=-1) > contact_force
     return inside & (finger_closed.any(axis=-1) | touching)

@@ -5,7 +5,7 @@ import pytest
 
 from hybrid_transport.env import TransportEnv
 from hybrid_transport.evaluation import controller_commands, tell_object_knowledge
-from hybrid_transport.informative_contact import hand_probes_object, information_box
+from hybrid_transport.informative_contact import hand_probes_object, in_object_frame, information_box
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
 
@@ -30,15 +30,17 @@ def test_a_hand_probes_only_where_objects_can_be_and_only_when_it_closes_or_touc
     obj_pos = np.array([[1.0, 2.0, 0.5]])
     # robot 0: 0.35 m along the object's long axis (world y after the turn); robot 1: 0.35 m along world x
     ee = obj_pos[:, None, :] + np.array([[[0.0, 0.35, 0.0], [0.35, 0.0, 0.0]]])
+    local = in_object_frame(ee, obj_pos, turn[None])
+    assert np.allclose(local, [[[0.35, 0.0, 0.0], [0.0, -0.35, 0.0]]])
     closed = np.array([[[True, True], [True, True]]])
     no_force = np.zeros((1, 2, 2, 3))
-    probes = hand_probes_object(ee, obj_pos, turn[None], box, closed, no_force, contact_force=1.0)
+    probes = hand_probes_object(local, box, closed, no_force, contact_force=1.0)
     assert probes.tolist() == [[True, False]]  # robot 1 is 0.35 m across the object: outside the box
     open_hands = np.zeros((1, 2, 2), dtype=bool)
-    assert not hand_probes_object(ee, obj_pos, turn[None], box, open_hands, no_force, 1.0).any()
+    assert not hand_probes_object(local, box, open_hands, no_force, 1.0).any()
     touch = no_force.copy()
     touch[0, 0, 1] = [0.0, 0.0, 2.0]  # robot 0's right pad pressed on a surface
-    assert hand_probes_object(ee, obj_pos, turn[None], box, open_hands, touch, 1.0).tolist() == [[True, False]]
+    assert hand_probes_object(local, box, open_hands, touch, 1.0).tolist() == [[True, False]]
 
 
 def test_closing_the_hands_at_home_is_no_probe_and_the_blind_grasp_is():

@@ -1,0 +1,269 @@
+r"""``hybrid-transport probe-grasp SCENARIO``: where each controller's hands close on the object, and how often.
+
+Why: on the object-adaptive task an object is held only at some places along it (the cylinder within 0.20 m of
+its centre, the board by its handles at 0.35 m, the thick bar across 0.07 m), so success and failure types are
+largely decided by where a hand first closes and whether it tries again. This probe measures exactly that for any
+controller, learned or model-based, on the evaluation's own episodes, so that a success table can be read
+against the mechanism behind it.
+
+Robot ``a``'s hand, written in the object's frame, is ``x = R^T (p_ee - p_obj)`` (``info["hand_in_object_frame"]``
+of :class:`~hybrid_transport.env.TransportEnv`, the grasp centre between the pads). Per episode and robot the
+probe records
+
+* the *closes*: the control steps at which the hand goes from no finger closed to some finger closed (the
+  observation's finger bits, :mod:`hybrid_transport.observations`), and ``x`` at each; the first close is where the controller
+  chose to grasp before anything told it the object, a second close is a regrasp;
+* the *hold*: ``x`` at the episode's last step at which both robots' pads squeeze something
+  (``info["hand_squeezes"]``, :func:`hybrid_transport.rewards.squeezing`, wherever the hands are: the reward's
+  grasp, which also asks for the catalog's grasp point, would miss a hold elsewhere), the grip that carried the
+  object or the last one before it fell; none if the two never squeezed together;
+* the episode's outcome (success or failure type).
+
+Per object it reports the median and quartiles of ``|x_1|`` (the first close's distance along the object's long
+axis from its centre) and of the hold's, the share of robot-episodes that never close and that close more than
+once, the steps of the first and the last close, and the success rate, beside the catalog's grasp points; the plot puts each controller's first closes and
+holds on one axis per object, with the object's ends and its grasp points marked.
+
+Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds of
+:func:`hybrid_transport.evaluation.evaluate`), so a probe's outcomes are those of the same episodes in a
+``compare`` or ``evaluate`` run with the same scenario.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_transport.env import TransportEnv
+from hybrid_transport.evaluation import controller_commands, object_scenario, tell_object_knowledge
+from hybrid_transport.rewards import OUTCOMES
+from hybrid_transport.scenario import Scenario
+from hybrid_transport.scenario_schema import InputError
+
+REPORT_FILE = "grasp_sites.json"
+PLOT_FILE = "grasp_sites.png"
+DEFAULT_EPISODES = 16
+#: the observation's finger bits (one per finger) in the 27-D local observation
+FINGER_BITS = slice(9, 11)
+
+
+@dataclass(frozen=True)
+class HandRecord:
+    """One robot's hand over one episode, in the object's frame (metres)."""
+
+    object_name: str
+    episode: int
+    robot: int
+    closes: tuple[tuple[float, float, float], ...]  #: the hand at each close, in order
+    close_steps: tuple[int, ...]  #: the control step of each close, from 0
+    hold: tuple[float, float, float] | None  #: the hand at the last team-grasp step, or None
+    outcome: str
+
+
+def record_hands(scenario: Scenario, make_controller: Callable[[], Any], object_name: str, episodes: int,
+                 seed: int, progress: tqdm | None = None) -> list[HandRecord]:
+    """Run ``episodes`` episodes of ``object_name`` with a fresh ``make_controller()`` and record both hands
+    (module doc). The environments and seeds are those :func:`hybrid_transport.evaluation.run_episodes` uses."""
+    num_envs = max(1, min(scenario.sim.num_envs, episodes))
+    env = TransportEnv(object_scenario(scenario, object_name, num_envs))
+    controller = make_controller()
+    records: list[HandRecord] = []
+    try:
+        out = env.reset(seed=seed)
+        controller.reset(num_envs)
+        tell_object_knowledge(controller, env, None)
+        closed = out.obs[..., FINGER_BITS].any(axis=-1)  # (N, 2)
+        closes: list[list[list[tuple]]] = [[[], []] for _ in range(num_envs)]
+        close_steps: list[list[list[int]]] = [[[], []] for _ in range(num_envs)]
+        step = np.zeros(num_envs, dtype=np.int64)
+        holds: list[np.ndarray | None] = [None] * num_envs
+        episode = np.arange(num_envs)
+        next_episode = num_envs
+        while len(records) < 2 * episodes:
+            out = env.step(controller_commands(controller, out))
+            assert out.done is not None
+            hand = out.info["hand_in_object_frame"]  # (N, 2, 3): this step's, also where the step ended an episode
+            for k in np.flatnonzero(out.info["hand_squeezes"].all(axis=1)):
+                holds[k] = hand[k].copy()
+            # where the step ended an episode, the observation is the next one's first: no close is read there
+            now_closed = out.obs[..., FINGER_BITS].any(axis=-1)
+            for k, a in zip(*np.nonzero(now_closed & ~closed & ~out.done[:, None])):
+                closes[k][a].append(_point(hand[k, a]))
+                close_steps[k][a].append(int(step[k]))
+            for k in np.flatnonzero(out.done):
+                if len(records) < 2 * episodes:
+                    outcome = OUTCOMES[int(out.info["outcome"][k])]
+                    hold = holds[k]
+                    records += [HandRecord(object_name, int(episode[k]), a, tuple(closes[k][a]),
+                                           tuple(close_steps[k][a]), None if hold is None else _point(hold[a]),
+                                           outcome) for a in range(2)]
+                    if progress is not None:
+                        progress.update(1)
+                closes[k], close_steps[k], holds[k] = [[], []], [[], []], None
+                episode[k], next_episode = next_episode, next_episode + 1
+            closed = now_closed
+            step = np.where(out.done, 0, step + 1)
+            if out.done.any():
+                controller.reset(num_envs, out.done)
+                tell_object_knowledge(controller, env, out.done)
+    finally:
+        env.close()
+    return records
+
+
+def _point(x: np.ndarray) -> tuple[float, float, float]:
+    return float(x[0]), float(x[1]), float(x[2])
+
+
+def _quartiles(values: list[float]) -> dict[str, float] | None:
+    if not values:
+        return None
+    q1, median, q3 = np.percentile(values, [25, 50, 75])
+    return {"q1": float(q1), "median": float(median), "q3": float(q3)}
+
+
+def summarize_hands(records: list[HandRecord], grasp_points: np.ndarray) -> dict[str, Any]:
+    """Per-object figures of one controller's records (module doc); ``grasp_points`` (2, 3) the catalog's."""
+    first = [abs(r.closes[0][0]) for r in records if r.closes]
+    held = [abs(r.hold[0]) for r in records if r.hold is not None]
+    episodes = {r.episode: r.outcome for r in records}
+    return {
+        "episodes": len(episodes),
+        "success_rate": sum(o == "success" for o in episodes.values()) / len(episodes),
+        "first_close_abs_x": _quartiles(first),
+        "hold_abs_x": _quartiles(held),
+        "never_closed": sum(not r.closes for r in records) / len(records),
+        "regrasped": sum(len(r.closes) > 1 for r in records) / len(records),
+        "closes_per_hand": float(np.mean([len(r.closes) for r in records])),
+        "first_close_step": _quartiles([r.close_steps[0] for r in records if r.close_steps]),
+        "last_close_step": _quartiles([r.close_steps[-1] for r in records if r.close_steps]),
+        "catalog_grasp_abs_x": [float(abs(x)) for x in grasp_points[:, 0]],
+    }
+
+
+def probe_grasp_sites(scenario: Scenario, factories: dict[str, Callable[[], Any]], episodes: int,
+                      progress: bool = True) -> dict[str, Any]:
+    """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
+    each of ``scenario``'s objects: the report (module doc), its raw records under ``records``."""
+    names = scenario.objects.names
+    report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes,
+                              "episode_steps": scenario.episode_steps, "objects": {}, "controllers": {}, "records": {}}
+    for name in names:
+        spec = scenario.catalog[name]
+        lowest, highest = spec.bounds()
+        report["objects"][name] = {"split": spec.split, "half_length": float(max(-lowest[0], highest[0])),
+                                   "grasp_abs_x": [float(abs(x)) for x in spec.grasp_points[:, 0]]}
+    total = episodes * len(names) * len(factories)
+    with tqdm(total=total, desc="grasp-site probe", unit="episode", disable=not progress) as bar:
+        for label, make in factories.items():
+            per_object, raw = {}, []
+            for index, name in enumerate(names):
+                records = record_hands(scenario, make, name, episodes, scenario.evaluation.seed + 1009 * index, bar)
+                per_object[name] = summarize_hands(records, scenario.catalog[name].grasp_points)
+                raw += [asdict(r) for r in records]
+            report["controllers"][label] = per_object
+            report["records"][label] = raw
+    return report
+
+
+def plot_grasp_sites(report: dict[str, Any], path: str | Path) -> Path:
+    """One panel per object: each controller's first closes (circles) and holds (crosses) as |x| from the
+    object's centre, its ends (solid) and the catalog's grasp points (dashed), its success rate on the right."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    objects = list(report["objects"])
+    labels = list(report["controllers"])
+    fig, axes = plt.subplots(len(objects), 1, figsize=(8, 1.1 + 0.35 * len(labels) * len(objects)), squeeze=False,
+                             sharex=True)
+    for ax, name in zip(axes[:, 0], objects):
+        geometry = report["objects"][name]
+        ax.axvline(geometry["half_length"], color="0.3", lw=1.5)
+        for x in set(geometry["grasp_abs_x"]):
+            ax.axvline(x, color="tab:green", ls="--", lw=1)
+        for row, label in enumerate(labels):
+            records = [r for r in report["records"][label] if r["object_name"] == name]
+            first = [abs(r["closes"][0][0]) for r in records if r["closes"]]
+            held = [abs(r["hold"][0]) for r in records if r["hold"] is not None]
+            jitter = np.linspace(-0.15, 0.15, max(len(first), 1))[: len(first)]
+            ax.scatter(first, row + jitter, s=12, facecolors="none", edgecolors="tab:blue")
+            ax.scatter(held, row + 0.3 + np.zeros(len(held)), s=14, marker="x", color="tab:red")
+            rate = report["controllers"][label][name]["success_rate"]
+            ax.text(1.01, row, f"{rate:.2f}", transform=ax.get_yaxis_transform(), va="center", fontsize=7)
+        ax.set_yticks(range(len(labels)), labels, fontsize=7)
+        ax.set_ylim(-0.5, len(labels) - 0.2)
+        ax.set_ylabel(name, rotation=0, ha="right", va="center", fontsize=8, labelpad=40)
+    axes[0, 0].set_title("o first close, x hold; solid: the object's end, dashed: catalog grasp point; "
+                         "right: success", fontsize=8)
+    axes[-1, 0].set_xlabel("|x|: the hand's distance from the object's centre along it (m)")
+    axes[-1, 0].set_xlim(0.0, max(g["half_length"] for g in report["objects"].values()) + 0.12)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def add_probe_grasp_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("probe-grasp", help="where each controller's hands close on the object, and how "
+                                                       "often (any controller or trained policy)",
+                                   description=(__doc__ or "").strip(),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("scenario", help="scenario whose objects and evaluation episodes are probed")
+    parser.add_argument("--controllers", default="", help="comma-separated controller names, e.g. scripted,oracle")
+    parser.add_argument("--policy", action="append", default=[], metavar="CHECKPOINT",
+                        help="a trained policy (.pt), labelled by its folder; repeatable")
+    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
+                        help="episodes per object and controller (default %(default)s)")
+    parser.add_argument("--out", required=True, help=f"folder for {REPORT_FILE} and {PLOT_FILE}")
+    parser.add_argument("--no-progress", action="store_true")
+    parser.set_defaults(func=_cmd_probe_grasp)
+
+
+def _cmd_probe_grasp(args: argparse.Namespace) -> int:
+    from controllers.registry import CONTROLLERS, controller_factory
+    from hybrid_transport.machine_limits import MAX_TRIALS
+    from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
+    from hybrid_transport.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if not 1 <= args.episodes <= MAX_TRIALS:
+        raise InputError(f"option '--episodes' = {args.episodes}: allowed [1, {MAX_TRIALS}]")
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    for name in names:
+        if name not in CONTROLLERS or name == "policy":
+            allowed = ", ".join(n for n in CONTROLLERS if n != "policy")
+            raise InputError(f"option '--controllers' names {name!r}: allowed {allowed} (a policy: --policy PATH)")
+    if not names and not args.policy:
+        raise InputError("nothing to probe: give '--controllers' and/or '--policy'")
+    resolve_output_dir(args.out, "option '--out'")
+    factories = {name: controller_factory(name, scenario) for name in names}
+    for checkpoint in args.policy:
+        label = Path(checkpoint).parent.name or checkpoint
+        if label in factories:
+            raise InputError(f"option '--policy' = {checkpoint!r}: label {label!r} is taken; policies are labelled "
+                             "by their folder")
+        try:
+            factories[label] = controller_factory("policy", scenario, {"checkpoint": checkpoint})
+        except InputError as error:
+            raise InputError(f"option '--policy' = {checkpoint!r}: {error}") from error
+    out = prepare_output_dir(args.out, "option '--out'")
+    report = probe_grasp_sites(scenario, factories, args.episodes, progress=not args.no_progress)
+    (out / REPORT_FILE).write_text(json.dumps(report, indent=1))
+    plot_grasp_sites(report, out / PLOT_FILE)
+    summary = {label: {name: {"success": s["success_rate"], "first_close_median": (s["first_close_abs_x"] or {})
+                              .get("median"), "regrasped": s["regrasped"]} for name, s in per_object.items()}
+               for label, per_object in report["controllers"].items()}
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {out / REPORT_FILE} and {out / PLOT_FILE}", file=sys.stderr)
+    return 0
