@@ -177,10 +177,9 @@ def probe_grasp_sites(scenario: Scenario, factories: dict[str, Callable[[], Any]
 def plot_grasp_sites(report: dict[str, Any], path: str | Path) -> Path:
     """One panel per object: each controller's first closes (circles) and holds (crosses) as |x| from the
     object's centre, its ends (solid) and the catalog's grasp points (dashed), its success rate on the right."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from hybrid_transport.plots import save_figure  # selects the Agg backend
 
     objects = list(report["objects"])
     labels = list(report["controllers"])
@@ -207,11 +206,7 @@ def plot_grasp_sites(report: dict[str, Any], path: str | Path) -> Path:
                          "right: success", fontsize=8)
     axes[-1, 0].set_xlabel("|x|: the hand's distance from the object's centre along it (m)")
     axes[-1, 0].set_xlim(0.0, max(g["half_length"] for g in report["objects"].values()) + 0.12)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def add_probe_grasp_command(subparsers: argparse._SubParsersAction) -> None:

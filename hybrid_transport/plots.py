@@ -43,9 +43,14 @@ def plot_results(results: dict, path: str | Path, title: str | None = None) -> P
         axis.grid(axis="y", alpha=0.3)
     trials = next(iter(next(iter(results["controllers"].values()))["objects"].values()))["trials"]
     fig.suptitle(title or f"{results.get('scenario', '')}: {trials} trials per object")
-    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
+    """Lay ``fig`` out, write it to ``path`` (its folder created) and close it; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path

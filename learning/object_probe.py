@@ -220,10 +220,9 @@ def probe_scores(data: ProbeData, num_objects: int, *, early_steps: int = 40, bi
 
 def plot_probe(report: dict[str, Any], path: str | Path) -> Path:
     """The probe's score per bin of control steps, one line per target group."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from hybrid_transport.plots import save_figure  # selects the Agg backend
 
     by_step = report["by_step"]
     centres = np.array(by_step["step_start"]) + report["bin_steps"] / 2
@@ -241,11 +240,7 @@ def plot_probe(report: dict[str, Any], path: str | Path) -> Path:
                    fontsize=9)
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
-    figure.tight_layout()
-    path = Path(path)
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-    return path
+    return save_figure(figure, path, dpi=120)
 
 
 def add_object_probe_command(subparsers: argparse._SubParsersAction) -> None:

@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from hybrid_transport.plots import save_figure  # noqa: E402
 from hybrid_transport.rewards import OUTCOMES  # noqa: E402
 from learning.checkpoints import RUN_SETTINGS  # noqa: E402
 from learning.methods import METHODS  # noqa: E402
@@ -103,7 +104,7 @@ def plot_learning_curves(curves: dict[str, list[Curve]], path: str | Path, *, x_
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
     axis.set_title(f"{y_label}: mean and std over seeds, {smooth}-iteration moving average")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def load_results(paths: list[Path]) -> dict:
@@ -157,7 +158,7 @@ def plot_success_table(results: dict, path: str | Path) -> Path:
     table.set_fontsize(8)
     table.scale(1.0, 1.3)
     axis.set_title("success rate per object")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_failure_bars(results: dict, path: str | Path, split: str = "unseen") -> Path:
@@ -180,13 +181,5 @@ def plot_failure_bars(results: dict, path: str | Path, split: str = "unseen") ->
         axis.set_ylim(0, 1.0)
     axes[0][0].set_ylabel("failure rate")
     axes[0][0].legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
-
-def _save(fig: plt.Figure, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
