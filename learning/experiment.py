@@ -125,11 +125,11 @@ class ModelSection:
 
 @dataclass(frozen=True)
 class ExpertStartsSection:
-    # Share of the episodes of a feed-forward MAPPO stage (end-to-end runs, DeReCo stage 1) that start from
-    # states along successful oracle episodes (learning/expert_starts.py). With 0.5, the init log-std above and the
-    # squeeze-based grasp reward, the stage-1 policy of checkpoints/dereco_seed0 succeeded in 0.90 of 30
-    # deterministic seen-object episodes after 1.7 M steps; without them, none in 6.4 M. Recurrent actors never
-    # start from them (their LSTM would begin mid-episode with a zero state): see learning/stages.py.
+    # Share of the episodes of a MAPPO stage trained from scratch (the end-to-end baselines, recurrent ones included,
+    # and DeReCo stage 1) that start from states along successful oracle episodes (learning/expert_starts.py). With
+    # 0.5, the init log-std above and the squeeze-based grasp reward, the stage-1 policy of checkpoints/dereco_seed0
+    # succeeded in 0.90 of 30 deterministic seen-object episodes after 1.7 M steps; without them, none in 6.4 M
+    # (and MAPPO w/o PI + LSTM none in 3.1 M: see learning/stages.py).
     fraction: float = field(default=0.5, metadata=bounded(0.0, 1.0))
     #: oracle episodes recorded for the start states
     episodes: int = field(default=64, metadata=bounded(1, 100_000))

@@ -28,11 +28,12 @@ the MAPPO stages write ``latest.pt`` while they run. Rerunning skips the finishe
 unfinished one from ``latest.pt`` (stage 2 is redone from its start). The five baselines (:mod:`learning.methods`)
 are one MAPPO stage each.
 
-Expert starts and recurrent actors: a start state restored from an expert episode puts the robots in the middle
-of an episode, and an LSTM actor would begin it with a zero hidden state, as if it had seen nothing, which it
-never meets at deployment (where every episode starts at home). Rather than teach the recurrent baselines on
-such mismatched histories, their episodes all start at home (the expert starts apply to the feed-forward
-actors: MAPPO w PI, w/o PI, w/o AE and DeReCo's stage 1); stages 2 and 3 always start at home.
+Expert starts apply to every MAPPO stage trained from scratch: the five baselines, recurrent ones included, and
+DeReCo's stage 1; stages 2 and 3 always start at home. A recurrent actor begins an episode restored from an
+expert state with a zero hidden state, as it begins one at home: it has seen nothing of that episode, which is
+what a zero state says. Table I's budget needs them: MAPPO w/o PI + LSTM seed 0 trained with every episode at home
+(``checkpoints/ablations/mappo_wo_pi_lstm_seed0_home_starts``) never succeeded on a held-out check in 3.1 M steps,
+its tracking reward flat at 0.06, where MAPPO w/o PI, with them, first succeeded at 1.8 M.
 
 Domain randomisation (the experiment's ``[domain_randomization]``, :mod:`hybrid_transport.domain_randomization`):
 the training environment, and so every stage's rollouts (stage 2's collection included), draws its link, low-pass and
@@ -250,7 +251,7 @@ def _build_networks(context: RunContext, method: MethodSpec):
 
 def _train_end_to_end(context: RunContext, method: MethodSpec) -> dict[str, Any]:
     actor, critic, spec = _build_networks(context, method)
-    context = dataclasses.replace(context, seed_ranges_before=use_expert_starts(context, not method.actor_recurrent))
+    context = dataclasses.replace(context, seed_ranges_before=use_expert_starts(context, True))
     config = MAPPOConfig.from_settings(context.experiment.mappo, seed=context.seed_base + STAGE1_SEED_OFFSET)
     return run_mappo_stage(context, stage=END_TO_END_NAME, actor=actor, critic=critic, spec=spec, config=config,
                            target_steps=context.experiment.budget.steps, seed_offset=STAGE1_SEED_OFFSET)

@@ -306,17 +306,18 @@ def test_blend_moves_from_the_teacher_to_the_encoder(tiny_scenario, tmp_path):
     assert not isinstance(PolicyController(policy).actor.encoder, BlendedEncoder)
 
 
-def test_recurrent_baselines_start_every_episode_at_home(tiny_scenario, tmp_path, monkeypatch):
-    from learning import stages
+def test_recurrent_baselines_train_from_expert_starts_too(tmp_path):
+    """An LSTM baseline's episodes start from expert states as the feed-forward ones do (its zero hidden state at
+    such a start is a recorded start like any other); the run records their seeds."""
+    from learning.stages import expert_start_seed_range
 
-    asked: list[bool] = []
-    original = stages.use_expert_starts
-    monkeypatch.setattr(stages, "use_expert_starts", lambda context, enabled: asked.append(enabled) or
-                        original(context, enabled))
-    experiment = tiny_experiment(STEPS_PER_ITERATION, expert_starts=ExpertStartsSection(fraction=0.5))
-    for method in ("mappo_wo_pi_lstm", "mappo_wo_ae_lstm"):
-        train(tiny_scenario, experiment, tmp_path / method, method=method, seed=0, progress=False)
-    assert asked == [False, False]
+    scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the oracle must succeed
+    experiment = tiny_experiment(budget=BudgetSection(steps=STEPS_PER_ITERATION, num_envs=2),
+                                 expert_starts=ExpertStartsSection(fraction=1.0, episodes=2))
+    policy = load_checkpoint(train(scenario, experiment, tmp_path, method="mappo_wo_pi_lstm", seed=0,
+                                   progress=False))
+    assert policy["actor_spec"]["recurrent"]
+    assert list(expert_start_seed_range(seed_base(0))) in policy["training_seed_ranges"]
 
 
 def test_expert_starts_train_stage1_only(tmp_path):
