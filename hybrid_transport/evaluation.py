@@ -96,10 +96,12 @@ def run_episodes(
     video_episodes: int = 1,
     video_label: str = "",
     progress: tqdm | None = None,
+    observe: Callable[[EnvOutput], None] | None = None,
 ) -> tuple[list[EpisodeRecord], list[Path]]:
     """Run ``trials`` episodes of one object; returns their records and the videos written: with ``video_path``,
     the first ``video_episodes`` episodes, annotated with ``video_label`` (the controller), see
-    :mod:`hybrid_transport.episode_video`."""
+    :mod:`hybrid_transport.episode_video`. ``observe``, when given, is called with the reset's output and then
+    with every step's (e.g. :mod:`hybrid_transport.grasp_sites`)."""
     num_envs = max(1, min(scenario.sim.num_envs, trials))
     env = TransportEnv(object_scenario(scenario, object_name, num_envs), safety_filter=safety_filter)
     controller = make_controller()
@@ -113,12 +115,16 @@ def run_episodes(
         out = env.reset(seed=seed)
         controller.reset(num_envs)
         tell_object_knowledge(controller, env, None)
+        if observe is not None:
+            observe(out)
         params = list(env.episode_params)
         episode_index = np.zeros(num_envs, dtype=np.int64)
         if video is not None:
             video.start()
         while len(records) < trials:
             out = env.step(controller_commands(controller, out))
+            if observe is not None:
+                observe(out)
             if video is not None:
                 video.capture(out)
             if out.done.any():

@@ -11,8 +11,8 @@ of :class:`~hybrid_transport.env.TransportEnv`, the grasp centre between the pad
 probe records
 
 * the *closes*: the control steps at which the hand goes from no finger closed to some finger closed (the
-  observation's finger bits, :mod:`hybrid_transport.observations`), and ``x`` at each; the first close is where the controller
-  chose to grasp before anything told it the object, a second close is a regrasp;
+  observation's finger bits, :mod:`hybrid_transport.observations`), and ``x`` at each; the first close is where
+  the controller chose to grasp before anything told it the object, a second close is a regrasp;
 * the *hold*: ``x`` at the episode's last step at which both robots' pads squeeze something
   (``info["hand_squeezes"]``, :func:`hybrid_transport.rewards.squeezing`, wherever the hands are: the reward's
   grasp, which also asks for the catalog's grasp point, would miss a hold elsewhere), the grip that carried the
@@ -21,8 +21,9 @@ probe records
 
 Per object it reports the median and quartiles of ``|x_1|`` (the first close's distance along the object's long
 axis from its centre) and of the hold's, the share of robot-episodes that never close and that close more than
-once, the steps of the first and the last close, and the success rate, beside the catalog's grasp points; the plot puts each controller's first closes and
-holds on one axis per object, with the object's ends and its grasp points marked.
+once, the steps of the first and the last close, and the success rate, beside the catalog's grasp points; the
+plot puts each controller's first closes and holds on one axis per object, with the object's ends and its grasp
+points marked.
 
 Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds of
 :func:`hybrid_transport.evaluation.evaluate`), so a probe's outcomes are those of the same episodes in a
@@ -42,8 +43,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_transport.env import TransportEnv
-from hybrid_transport.evaluation import controller_commands, object_scenario, tell_object_knowledge
+from hybrid_transport.env_api import EnvOutput
+from hybrid_transport.evaluation import run_episodes
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scenario_schema import InputError
@@ -64,59 +65,59 @@ class HandRecord:
     robot: int
     closes: tuple[tuple[float, float, float], ...]  #: the hand at each close, in order
     close_steps: tuple[int, ...]  #: the control step of each close, from 0
-    hold: tuple[float, float, float] | None  #: the hand at the last team-grasp step, or None
+    hold: tuple[float, float, float] | None  #: the hand at the last step both robots squeezed, or None
     outcome: str
+
+
+class HandTracker:
+    """Builds :class:`HandRecord` s from the outputs of :func:`hybrid_transport.evaluation.run_episodes`
+    (its ``observe``: the reset's output first, then every step's), in the order the episodes end."""
+
+    def __init__(self, object_name: str) -> None:
+        self.object_name = object_name
+        self.records: list[HandRecord] = []
+        self._closed: np.ndarray | None = None  # (N, 2) some finger closed at the previous output
+
+    def __call__(self, out: EnvOutput) -> None:
+        now_closed = out.obs[..., FINGER_BITS].any(axis=-1)
+        if self._closed is None:  # the reset
+            n = len(now_closed)
+            self._closes: list[list[list[tuple]]] = [[[], []] for _ in range(n)]
+            self._close_steps: list[list[list[int]]] = [[[], []] for _ in range(n)]
+            self._holds: list[np.ndarray | None] = [None] * n
+            self._step = np.zeros(n, dtype=np.int64)
+            self._episode = np.arange(n)
+            self._next_episode = n
+            self._closed = now_closed
+            return
+        assert out.done is not None
+        hand = out.info["hand_in_object_frame"]  # (N, 2, 3): this step's, also where the step ended an episode
+        for k in np.flatnonzero(out.info["hand_squeezes"].all(axis=1)):
+            self._holds[k] = hand[k].copy()
+        # where the step ended an episode, the observation is the next one's first: no close is read there
+        for k, a in zip(*np.nonzero(now_closed & ~self._closed & ~out.done[:, None])):
+            self._closes[k][a].append(_point(hand[k, a]))
+            self._close_steps[k][a].append(int(self._step[k]))
+        for k in np.flatnonzero(out.done):
+            outcome = OUTCOMES[int(out.info["outcome"][k])]
+            hold = self._holds[k]
+            self.records += [HandRecord(self.object_name, int(self._episode[k]), a, tuple(self._closes[k][a]),
+                                        tuple(self._close_steps[k][a]), None if hold is None else _point(hold[a]),
+                                        outcome) for a in range(2)]
+            self._closes[k], self._close_steps[k], self._holds[k] = [[], []], [[], []], None
+            self._episode[k], self._next_episode = self._next_episode, self._next_episode + 1
+        self._closed = now_closed
+        self._step = np.where(out.done, 0, self._step + 1)
 
 
 def record_hands(scenario: Scenario, make_controller: Callable[[], Any], object_name: str, episodes: int,
                  seed: int, progress: tqdm | None = None) -> list[HandRecord]:
-    """Run ``episodes`` episodes of ``object_name`` with a fresh ``make_controller()`` and record both hands
-    (module doc). The environments and seeds are those :func:`hybrid_transport.evaluation.run_episodes` uses."""
-    num_envs = max(1, min(scenario.sim.num_envs, episodes))
-    env = TransportEnv(object_scenario(scenario, object_name, num_envs))
-    controller = make_controller()
-    records: list[HandRecord] = []
-    try:
-        out = env.reset(seed=seed)
-        controller.reset(num_envs)
-        tell_object_knowledge(controller, env, None)
-        closed = out.obs[..., FINGER_BITS].any(axis=-1)  # (N, 2)
-        closes: list[list[list[tuple]]] = [[[], []] for _ in range(num_envs)]
-        close_steps: list[list[list[int]]] = [[[], []] for _ in range(num_envs)]
-        step = np.zeros(num_envs, dtype=np.int64)
-        holds: list[np.ndarray | None] = [None] * num_envs
-        episode = np.arange(num_envs)
-        next_episode = num_envs
-        while len(records) < 2 * episodes:
-            out = env.step(controller_commands(controller, out))
-            assert out.done is not None
-            hand = out.info["hand_in_object_frame"]  # (N, 2, 3): this step's, also where the step ended an episode
-            for k in np.flatnonzero(out.info["hand_squeezes"].all(axis=1)):
-                holds[k] = hand[k].copy()
-            # where the step ended an episode, the observation is the next one's first: no close is read there
-            now_closed = out.obs[..., FINGER_BITS].any(axis=-1)
-            for k, a in zip(*np.nonzero(now_closed & ~closed & ~out.done[:, None])):
-                closes[k][a].append(_point(hand[k, a]))
-                close_steps[k][a].append(int(step[k]))
-            for k in np.flatnonzero(out.done):
-                if len(records) < 2 * episodes:
-                    outcome = OUTCOMES[int(out.info["outcome"][k])]
-                    hold = holds[k]
-                    records += [HandRecord(object_name, int(episode[k]), a, tuple(closes[k][a]),
-                                           tuple(close_steps[k][a]), None if hold is None else _point(hold[a]),
-                                           outcome) for a in range(2)]
-                    if progress is not None:
-                        progress.update(1)
-                closes[k], close_steps[k], holds[k] = [[], []], [[], []], None
-                episode[k], next_episode = next_episode, next_episode + 1
-            closed = now_closed
-            step = np.where(out.done, 0, step + 1)
-            if out.done.any():
-                controller.reset(num_envs, out.done)
-                tell_object_knowledge(controller, env, out.done)
-    finally:
-        env.close()
-    return records
+    """Run ``episodes`` episodes of ``object_name`` with a fresh ``make_controller()`` through
+    :func:`hybrid_transport.evaluation.run_episodes` (its environments, seeds and episodes) and record both hands
+    (module doc)."""
+    tracker = HandTracker(object_name)
+    run_episodes(scenario, make_controller, object_name, episodes, seed, progress=progress, observe=tracker)
+    return tracker.records[: 2 * episodes]  # the episodes run_episodes keeps: the first to end
 
 
 def _point(x: np.ndarray) -> tuple[float, float, float]:
