@@ -77,12 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
 
     from hybrid_transport.catalog_command import add_catalog_command
+    from hybrid_transport.filter_usage import add_probe_filter_command
     from hybrid_transport.grasp_sites import add_probe_grasp_command
     from hybrid_transport.run_commands import add_run_commands
 
     add_catalog_command(sub)
     add_run_commands(sub)
     add_probe_grasp_command(sub)
+    add_probe_filter_command(sub)
     from learning.cli_commands import add_learning_commands
 
     add_learning_commands(sub)

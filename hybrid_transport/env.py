@@ -15,8 +15,9 @@
    QP (all robots of all environments in one batched call),
    which returns the joint velocities for the actuators; the gripper torque bypasses both. The
    table half-space keeps the finger pads and the palm ``safety_filter.table_clearance`` above
-   each episode's table top. ``info`` carries the command applied (``applied_command``, float64,
-   (N, 2, 5)), the previous command the filter will use at the next step (``previous_command``:
+   each episode's table top. ``info`` carries the filter's input (``filter_reference``, float64, (N, 2, 5):
+   the reference after the command filters and zones, NaN where the action was invalid), the command applied
+   (``applied_command``, (N, 2, 5)), the previous command the filter will use at the next step (``previous_command``:
    the applied one, or the new episode's where an episode was reset), the filter's per-robot
    rung (``filter_status``, :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`),
    where the chain's watchdog is stopping a robot whose commands stopped arriving (``watchdog_stop``,
@@ -394,6 +395,7 @@ class TransportEnv:
             "invalid_actions": ~valid,
             "interventions": interventions,
             "filter_status": filter_status,
+            "filter_reference": reference.copy(),  # the filter's input: after the command filters, NaN where invalid
             "applied_command": command.copy(),
             "watchdog_stop": (
                 self.command_filters.watchdog_fired.copy()

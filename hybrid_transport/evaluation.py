@@ -199,7 +199,7 @@ def evaluate(
     objects: dict[str, dict] = {}
     with tqdm(total=trials * len(names), desc=description, unit="episode", disable=not progress) as bar:
         for index, name in enumerate(names):
-            seed = scenario.evaluation.seed + 1009 * index
+            seed = scenario.evaluation.object_seed(index)
             records, _ = run_episodes(
                 scenario,
                 make_controller,

@@ -45,9 +45,9 @@ from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
+from hybrid_transport.probe_cli import add_probe_arguments, probe_factories
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
-from hybrid_transport.scenario_schema import InputError
 
 REPORT_FILE = "grasp_sites.json"
 PLOT_FILE = "grasp_sites.png"
@@ -167,7 +167,7 @@ def probe_grasp_sites(scenario: Scenario, factories: dict[str, Callable[[], Any]
         for label, make in factories.items():
             per_object, raw = {}, []
             for index, name in enumerate(names):
-                records = record_hands(scenario, make, name, episodes, scenario.evaluation.seed + 1009 * index, bar)
+                records = record_hands(scenario, make, name, episodes, scenario.evaluation.object_seed(index), bar)
                 per_object[name] = summarize_hands(records, scenario.catalog[name].grasp_points)
                 raw += [asdict(r) for r in records]
             report["controllers"][label] = per_object
@@ -215,45 +215,12 @@ def add_probe_grasp_command(subparsers: argparse._SubParsersAction) -> None:
                                                        "often (any controller or trained policy)",
                                    description=(__doc__ or "").strip(),
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("scenario", help="scenario whose objects and evaluation episodes are probed")
-    parser.add_argument("--controllers", default="", help="comma-separated controller names, e.g. scripted,oracle")
-    parser.add_argument("--policy", action="append", default=[], metavar="CHECKPOINT",
-                        help="a trained policy (.pt), labelled by its folder; repeatable")
-    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
-                        help="episodes per object and controller (default %(default)s)")
-    parser.add_argument("--out", required=True, help=f"folder for {REPORT_FILE} and {PLOT_FILE}")
-    parser.add_argument("--no-progress", action="store_true")
+    add_probe_arguments(parser, DEFAULT_EPISODES, f"{REPORT_FILE} and {PLOT_FILE}")
     parser.set_defaults(func=_cmd_probe_grasp)
 
 
 def _cmd_probe_grasp(args: argparse.Namespace) -> int:
-    from controllers.registry import CONTROLLERS, controller_factory
-    from hybrid_transport.machine_limits import MAX_TRIALS
-    from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
-    from hybrid_transport.scenario import load_scenario
-
-    scenario = load_scenario(args.scenario)
-    if not 1 <= args.episodes <= MAX_TRIALS:
-        raise InputError(f"option '--episodes' = {args.episodes}: allowed [1, {MAX_TRIALS}]")
-    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
-    for name in names:
-        if name not in CONTROLLERS or name == "policy":
-            allowed = ", ".join(n for n in CONTROLLERS if n != "policy")
-            raise InputError(f"option '--controllers' names {name!r}: allowed {allowed} (a policy: --policy PATH)")
-    if not names and not args.policy:
-        raise InputError("nothing to probe: give '--controllers' and/or '--policy'")
-    resolve_output_dir(args.out, "option '--out'")
-    factories = {name: controller_factory(name, scenario) for name in names}
-    for checkpoint in args.policy:
-        label = Path(checkpoint).parent.name or checkpoint
-        if label in factories:
-            raise InputError(f"option '--policy' = {checkpoint!r}: label {label!r} is taken; policies are labelled "
-                             "by their folder")
-        try:
-            factories[label] = controller_factory("policy", scenario, {"checkpoint": checkpoint})
-        except InputError as error:
-            raise InputError(f"option '--policy' = {checkpoint!r}: {error}") from error
-    out = prepare_output_dir(args.out, "option '--out'")
+    scenario, factories, out = probe_factories(args)
     report = probe_grasp_sites(scenario, factories, args.episodes, progress=not args.no_progress)
     (out / REPORT_FILE).write_text(json.dumps(report, indent=1))
     plot_grasp_sites(report, out / PLOT_FILE)

@@ -236,10 +236,19 @@ class ControllerSection:
         return f"controller.options_for.{controller}"
 
 
+#: evaluation gives object j of a scenario the seed ``evaluation.seed + OBJECT_SEED_STRIDE * j``
+OBJECT_SEED_STRIDE = 1009
+
+
 @dataclass(frozen=True)
 class EvaluationSection:
     trials: int = field(default=10, metadata=_range(1, MAX_TRIALS))
     seed: int = field(default=1000, metadata=_range(0, 2**31 - 1))
+
+    def object_seed(self, index: int) -> int:
+        """The episode seed of the scenario's object ``index`` (its place in ``objects.names``):
+        ``seed + OBJECT_SEED_STRIDE * index``, so that each object has its own paired episodes."""
+        return self.seed + OBJECT_SEED_STRIDE * index
 
 
 @dataclass(frozen=True)

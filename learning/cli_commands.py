@@ -128,7 +128,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def seed_overlap(scenario: Scenario, seed_ranges: Sequence[Sequence[int]]) -> list[int]:
     """The scenario's per-object evaluation seeds (see hybrid_transport.evaluation) inside a training range."""
-    seeds = [scenario.evaluation.seed + 1009 * index for index in range(len(scenario.objects.names))]
+    seeds = [scenario.evaluation.object_seed(index) for index in range(len(scenario.objects.names))]
     return [s for s in seeds if any(low <= s < high for low, high in seed_ranges)]
 
 

@@ -20,6 +20,8 @@ seeds of one run are disjoint from its training seeds, and from those of every o
 
 from __future__ import annotations
 
+from hybrid_transport.scenario import OBJECT_SEED_STRIDE
+
 TRAINING_SEED_BASE = 1_000_000_000
 SEEDS_PER_RUN = 100_000
 STAGE1_SEED_OFFSET = 0
@@ -29,8 +31,6 @@ EXPERT_START_SEED_OFFSET = 55_000
 STAGE3_SEED_OFFSET = 60_000
 SELECTION_SEED_OFFSET = 80_000
 FINAL_EVAL_SEED_OFFSET = 90_000
-#: evaluation gives object j of a scenario the seed ``evaluation.seed + OBJECT_SEED_STRIDE * j``
-OBJECT_SEED_STRIDE = 1009
 MAX_RUN_SEED = (2**31 - 1 - TRAINING_SEED_BASE) // SEEDS_PER_RUN - 1
 
 
