@@ -77,14 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
 
     from hybrid_transport.catalog_command import add_catalog_command
-    from hybrid_transport.filter_usage import add_probe_filter_command
-    from hybrid_transport.grasp_sites import add_probe_grasp_command
+    from hybrid_transport import filter_usage, grasp_sites
+    from hybrid_transport.probe_cli import add_probe_command
     from hybrid_transport.run_commands import add_run_commands
 
     add_catalog_command(sub)
     add_run_commands(sub)
-    add_probe_grasp_command(sub)
-    add_probe_filter_command(sub)
+    add_probe_command(sub, grasp_sites.PROBE)
+    add_probe_command(sub, filter_usage.PROBE)
     from learning.cli_commands import add_learning_commands
 
     add_learning_commands(sub)

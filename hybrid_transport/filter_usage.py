@@ -31,9 +31,6 @@ component, one bar per controller.
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -45,7 +42,7 @@ from tqdm import tqdm
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
 from hybrid_transport.kinematics.safety_filter import COMMAND_DIM, FilterStatus
-from hybrid_transport.probe_cli import add_probe_arguments, probe_factories
+from hybrid_transport.probe_cli import EpisodeProbe
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -241,23 +238,14 @@ def plot_filter_usage(report: dict[str, Any], path: str | Path) -> Path:
     return save_figure(fig, path, dpi=120)
 
 
-def add_probe_filter_command(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("probe-filter", help="how much the safety filter rewrites each controller's "
-                                                        "commands, and which limit does it",
-                                   description=(__doc__ or "").strip(),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_probe_arguments(parser, DEFAULT_EPISODES, f"{REPORT_FILE} and {PLOT_FILE}")
-    parser.set_defaults(func=_cmd_probe_filter)
+def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
+    return {label: {"success": s["all"]["success_rate"], "changed_share": s["all"]["changed_share"],
+                    "relative_change": {c: v["relative_change"] for c, v in s["all"]["components"].items()}}
+            for label, s in report["controllers"].items()}
 
 
-def _cmd_probe_filter(args: argparse.Namespace) -> int:
-    scenario, factories, out = probe_factories(args)
-    report = probe_filter_usage(scenario, factories, args.episodes, progress=not args.no_progress)
-    (out / REPORT_FILE).write_text(json.dumps(report, indent=1))
-    plot_filter_usage(report, out / PLOT_FILE)
-    summary = {label: {"success": s["all"]["success_rate"], "changed_share": s["all"]["changed_share"],
-                       "relative_change": {c: v["relative_change"] for c, v in s["all"]["components"].items()}}
-               for label, s in report["controllers"].items()}
-    print(json.dumps(summary, indent=1))
-    print(f"wrote {out / REPORT_FILE} and {out / PLOT_FILE}", file=sys.stderr)
-    return 0
+PROBE = EpisodeProbe(
+    name="probe-filter", help="how much the safety filter rewrites each controller's commands, and which limit does it",
+    description=__doc__ or "", default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+    run=probe_filter_usage, plot=plot_filter_usage, summarize=_printed_summary,
+)

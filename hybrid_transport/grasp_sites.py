@@ -32,9 +32,6 @@ Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -45,7 +42,7 @@ from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
-from hybrid_transport.probe_cli import add_probe_arguments, probe_factories
+from hybrid_transport.probe_cli import EpisodeProbe
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -210,23 +207,15 @@ def plot_grasp_sites(report: dict[str, Any], path: str | Path) -> Path:
     return save_figure(fig, path, dpi=120)
 
 
-def add_probe_grasp_command(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("probe-grasp", help="where each controller's hands close on the object, and how "
-                                                       "often (any controller or trained policy)",
-                                   description=(__doc__ or "").strip(),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_probe_arguments(parser, DEFAULT_EPISODES, f"{REPORT_FILE} and {PLOT_FILE}")
-    parser.set_defaults(func=_cmd_probe_grasp)
+def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
+    return {label: {name: {"success": s["success_rate"], "first_close_median": (s["first_close_abs_x"] or {})
+                           .get("median"), "regrasped": s["regrasped"]} for name, s in per_object.items()}
+            for label, per_object in report["controllers"].items()}
 
 
-def _cmd_probe_grasp(args: argparse.Namespace) -> int:
-    scenario, factories, out = probe_factories(args)
-    report = probe_grasp_sites(scenario, factories, args.episodes, progress=not args.no_progress)
-    (out / REPORT_FILE).write_text(json.dumps(report, indent=1))
-    plot_grasp_sites(report, out / PLOT_FILE)
-    summary = {label: {name: {"success": s["success_rate"], "first_close_median": (s["first_close_abs_x"] or {})
-                              .get("median"), "regrasped": s["regrasped"]} for name, s in per_object.items()}
-               for label, per_object in report["controllers"].items()}
-    print(json.dumps(summary, indent=1))
-    print(f"wrote {out / REPORT_FILE} and {out / PLOT_FILE}", file=sys.stderr)
-    return 0
+PROBE = EpisodeProbe(
+    name="probe-grasp",
+    help="where each controller's hands close on the object, and how often (any controller or trained policy)",
+    description=__doc__ or "", default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+    run=probe_grasp_sites, plot=plot_grasp_sites, summarize=_printed_summary,
+)

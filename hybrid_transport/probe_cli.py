@@ -9,12 +9,50 @@ scenario, and writes a report and a plot into ``--out``.
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scenario_schema import InputError
+
+
+@dataclass(frozen=True)
+class EpisodeProbe:
+    """One probe subcommand: ``run(scenario, factories, episodes, progress)`` returns the report, which is written
+    to ``report_file`` and drawn by ``plot(report, path)`` into ``plot_file``; ``summarize(report)`` is printed."""
+
+    name: str
+    help: str
+    description: str
+    default_episodes: int
+    report_file: str
+    plot_file: str
+    run: Callable[[Scenario, dict[str, Callable[[], Any]], int, bool], dict[str, Any]]
+    plot: Callable[[dict[str, Any], Path], Path]
+    summarize: Callable[[dict[str, Any]], dict[str, Any]]
+
+
+def add_probe_command(subparsers: argparse._SubParsersAction, probe: EpisodeProbe) -> None:
+    """Register ``probe`` as a subcommand with the options of :func:`add_probe_arguments`."""
+    parser = subparsers.add_parser(probe.name, help=probe.help, description=probe.description.strip(),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_probe_arguments(parser, probe.default_episodes, f"{probe.report_file} and {probe.plot_file}")
+    parser.set_defaults(func=lambda args: run_probe_command(probe, args))
+
+
+def run_probe_command(probe: EpisodeProbe, args: argparse.Namespace) -> int:
+    """Check the options, run the probe, write its report and plot, print its summary as JSON."""
+    scenario, factories, out = probe_factories(args)
+    report = probe.run(scenario, factories, args.episodes, not args.no_progress)
+    (out / probe.report_file).write_text(json.dumps(report, indent=1))
+    probe.plot(report, out / probe.plot_file)
+    print(json.dumps(probe.summarize(report), indent=1))
+    print(f"wrote {out / probe.report_file} and {out / probe.plot_file}", file=sys.stderr)
+    return 0
 
 
 def add_probe_arguments(parser: argparse.ArgumentParser, default_episodes: int, writes: str) -> None:
