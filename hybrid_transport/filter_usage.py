@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from hybrid_transport.env import NUM_AGENTS
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
 from hybrid_transport.kinematics.safety_filter import COMMAND_DIM, FilterStatus
@@ -53,7 +54,6 @@ DEFAULT_EPISODES = 16
 COMPONENTS = ("base_vx", "base_vy", "arm_lift", "arm_flex", "wrist_flex")
 #: a component counts as changed, or at its acceleration limit, beyond this (m/s or rad/s)
 EPSILON = 1e-6
-NUM_ROBOTS = 2
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ class FilterTracker:
     def __call__(self, out: EnvOutput) -> None:
         n = len(out.obs)
         if self._previous is None:  # the reset
-            self._previous = np.zeros((n, NUM_ROBOTS, COMMAND_DIM))
+            self._previous = np.zeros((n, NUM_AGENTS, COMMAND_DIM))
             self._robot_steps = np.zeros(n, dtype=np.int64)
             self._changed_steps = np.zeros(n, dtype=np.int64)
             self._changed = np.zeros((n, COMMAND_DIM), dtype=np.int64)
