@@ -8,7 +8,9 @@
 
 METHOD is a ``train --method`` name. Each statistic is over the run seeds (one value per seed: that run's
 success rate over its evaluation trials), with the 95 % t interval ``mean -/+ t_{0.975, n-1} s / sqrt(n)``
-of :func:`learning.sweep.mean_interval`; with a single seed there is no interval and ``ci95`` is null. Each
+of :func:`learning.sweep.mean_interval`; with a single seed there is no interval and ``ci95`` is null;
+``per_seed`` maps each seed to its value, so a reader can see the spread that a wide two- or three-seed t
+interval summarises. Each
 method also carries the paper's figures (``paper``) for the side-by-side table. The model-based controllers
 evaluated on the same episodes follow under
 ``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their intervals
@@ -50,9 +52,14 @@ PAPER_TABLE1: dict[str, tuple[float, float]] = {
 
 
 def _statistic(stat: dict[str, Any]) -> dict[str, Any]:
+    """``{"mean", "ci95": [lo, hi] | None, "seeds": n}``, plus ``"per_seed": {seed: value}`` where the
+    statistic names its seeds."""
     half = stat["ci95"]
     interval = None if half is None else [stat["mean"] - half, stat["mean"] + half]
-    return {"mean": stat["mean"], "ci95": interval, "seeds": len(stat["seeds"])}
+    out = {"mean": stat["mean"], "ci95": interval, "seeds": len(stat["seeds"])}
+    if "per_seed" in stat:
+        out["per_seed"] = {str(seed): value for seed, value in stat["per_seed"].items()}
+    return out
 
 
 #: diagnostic -> path of keys inside a DeReCo run's ``stage2_report.json``
@@ -160,17 +167,32 @@ def interval_cell(stat: dict[str, Any] | None) -> str:
     return f"{stat['mean']:.2f} [{stat['ci95'][0]:.2f}, {stat['ci95'][1]:.2f}]"
 
 
+def per_seed_cell(seen: dict[str, Any] | None, unseen: dict[str, Any] | None) -> str:
+    """``seed k: seen / unseen`` for every seed either statistic names (``-`` where one lacks it), two decimals."""
+    seen_of = (seen or {}).get("per_seed", {})
+    unseen_of = (unseen or {}).get("per_seed", {})
+    seeds = sorted(set(seen_of) | set(unseen_of), key=int)
+    if not seeds:
+        return "-"
+
+    def value(table: dict[str, float], seed: str) -> str:
+        return f"{table[seed]:.2f}" if seed in table else "-"
+
+    return "; ".join(f"seed {seed}: {value(seen_of, seed)} / {value(unseen_of, seed)}" for seed in seeds)
+
+
 def table1_markdown(summary: dict[str, Any]) -> str:
     """Seen and unseen averages per method (mean [95 % interval] over seeds) beside the paper's."""
-    lines = ["| method | seeds | seen (measured) | seen (paper) | unseen (measured) | unseen (paper) |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = ["| method | seeds | seen (measured) | seen (paper) | unseen (measured) | unseen (paper) | seen / unseen per seed |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
     for method, entry in summary["methods"].items():
         paper = entry.get("paper", {})
         lines.append(f"| {method} | {entry['seeds']} | {interval_cell(entry['seen_avg'])} | {paper.get('seen_avg', '-')} | "
-                     f"{interval_cell(entry['unseen_avg'])} | {paper.get('unseen_avg', '-')} |")
+                     f"{interval_cell(entry['unseen_avg'])} | {paper.get('unseen_avg', '-')} | "
+                     f"{per_seed_cell(entry['seen_avg'], entry['unseen_avg'])} |")
     for name, entry in summary.get("model_based", {}).items():
         lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | {interval_cell(entry['seen_avg'])} | - | "
-                     f"{interval_cell(entry['unseen_avg'])} | - |")
+                     f"{interval_cell(entry['unseen_avg'])} | - | - |")
     if summary.get("model_based"):
         lines += ["", "Learned methods: mean [95 % t interval] over the run seeds. Model-based controllers: one "
                   "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]

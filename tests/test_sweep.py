@@ -84,7 +84,9 @@ def test_aggregate_means_intervals_and_paired_differences():
     assert summary["a"]["seeds"] == 2 and summary["a"]["seen_avg"]["mean"] == pytest.approx(0.8)
     assert summary["a"]["objects"]["bar"]["ci95"] == pytest.approx([0.8 - half, 0.8 + half], rel=1e-4)
     assert summary["b"]["seen_avg"]["ci95"] == pytest.approx([0.6, 0.6]) and summary["a"]["unseen_avg"] is None
+    assert summary["a"]["seen_avg"]["per_seed"] == {"0": 0.9, "1": 0.7}
     assert "| a | 2 | 0.80 [" in table1_markdown({"methods": summary})
+    assert "| seed 0: 0.90 / -; seed 1: 0.70 / - |" in table1_markdown({"methods": summary})
     with pytest.raises(ValueError, match="reference"):
         aggregate_sweep(summaries, reference="c")
 
