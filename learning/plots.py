@@ -8,6 +8,9 @@
   present; with delayed privilege its episodes are not all MAPPO w PI's, so it is labelled as the teacher.
 - :func:`plot_success_table` / :func:`success_table_markdown`: per-object success rates and split averages per
   controller (the paper's Table), from ``evaluate --json`` outputs, seen and unseen files merged.
+- :func:`plot_success_heatmap`: rows of methods or controllers against objects and split averages, each cell
+  coloured by its mean success over seeds and annotated with the mean and, for more than one seed, the range
+  of the seeds' values (Table I at a glance).
 - :func:`plot_failure_bars`: per controller, the rate of each failure type (grasp-and-lift, post-lift drop,
   transport) per object of a split (the paper's failure analysis on unseen objects).
 """
@@ -183,3 +186,39 @@ def plot_failure_bars(results: dict, path: str | Path, split: str = "unseen") ->
     axes[0][0].legend(fontsize=7)
     return save_figure(fig, path)
 
+
+
+def success_matrix(rows: dict[str, dict[str, list[float]]], columns: list[str]) -> np.ndarray:
+    """``rows[label][column]`` (one value per seed) as a (rows x columns) array of means; NaN where absent."""
+    matrix = np.full((len(rows), len(columns)), np.nan)
+    for i, values_of in enumerate(rows.values()):
+        for j, name in enumerate(columns):
+            if values_of.get(name):
+                matrix[i, j] = float(np.mean(values_of[name]))
+    return matrix
+
+
+def plot_success_heatmap(rows: dict[str, dict[str, list[float]]], columns: list[str], path: str | Path,
+                         title: str = "success rate: mean over seeds (range of seeds below)") -> Path:
+    """Success per row (method or controller) and column (object or split average), coloured 0 (red) to 1
+    (green); a cell shows the mean of its values and, when there are several, their min to max."""
+    if not rows or not columns:
+        raise ValueError("a success heatmap needs at least one row and one column")
+    matrix = success_matrix(rows, columns)
+    fig, axis = plt.subplots(figsize=(1.6 + 0.85 * len(columns), 0.9 + 0.5 * len(rows)))
+    axis.imshow(np.ma.masked_invalid(matrix), cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
+    for i, values_of in enumerate(rows.values()):
+        for j, name in enumerate(columns):
+            values = values_of.get(name) or []
+            if not values:
+                axis.text(j, i, "-", ha="center", va="center", fontsize=8)
+                continue
+            text = f"{np.mean(values):.2f}"
+            if len(values) > 1:
+                text += f"\n{min(values):.2f}-{max(values):.2f}"
+            axis.text(j, i, text, ha="center", va="center", fontsize=7 if len(values) > 1 else 8)
+    axis.set_xticks(np.arange(len(columns)), [c.replace("_", " ") for c in columns], rotation=35, ha="right",
+                    fontsize=8)
+    axis.set_yticks(np.arange(len(rows)), list(rows), fontsize=8)
+    axis.set_title(title, fontsize=9)
+    return save_figure(fig, path)

@@ -311,10 +311,11 @@ def aggregate_markdown(aggregate: dict) -> str:
 def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: str | None = None) -> list[Path]:
     """Aggregate, then write ``aggregate.json``, ``table.md``, Table I's ``summary.json`` and ``table1.md``
     (:mod:`learning.table1`), the learning curves of the trained runs (DeReCo as its stage 3, its teacher
-    beside), the failure types on the unseen objects of the paper's four methods (``failure_types.png``, its
+    beside), the success per method and object with the seeds' range (``success_per_object.png``), the failure
+    types on the unseen objects of the paper's four methods (``failure_types.png``, its
     Fig. 4) and of every method and controller (``failure_types_all.png``)."""
     from learning.methods import METHODS
-    from learning.plots import plot_failure_bars, plot_learning_curves, run_curves
+    from learning.plots import plot_failure_bars, plot_learning_curves, plot_success_heatmap, run_curves
     from learning.table1 import method_diagnostics, table1_markdown, table1_summary
 
     out = Path(out_dir)
@@ -341,6 +342,12 @@ def write_aggregate(summaries: Sequence[dict], out_dir: str | Path, reference: s
                                                     for name, kinds in failures[label].items()}}
                                 for label in labels}}
 
+    heat_rows = {METHODS[m].label if m in METHODS else m: {key: list(stat["per_seed"].values())
+                                                            for key, stat in table.items()}
+                 for m, table in aggregate["success"].items()}
+    heat_rows |= {name: {key: [stat["mean"]] for key, stat in (stats_of["objects"] | stats_of["splits"]).items()}
+                  for name, stats_of in aggregate["model_based"].items()}
+    written.append(plot_success_heatmap(heat_rows, aggregate["columns"], out / "success_per_object.png"))
     paper_four = [METHODS[m].label for m in PAPER_FAILURE_METHODS if METHODS[m].label in failures]
     if paper_four:
         written.append(plot_failure_bars(bars(paper_four), out / "failure_types.png"))

@@ -11,8 +11,10 @@ from learning.plots import (
     moving_average,
     plot_failure_bars,
     plot_learning_curves,
+    plot_success_heatmap,
     plot_success_table,
     run_curves,
+    success_matrix,
     success_table_markdown,
 )
 from learning.training_log import LOG_COLUMNS, TrainingLog
@@ -77,3 +79,13 @@ def test_learning_curves_from_run_folders(tmp_path):
     assert plot_learning_curves(curves, tmp_path / "curves.png").stat().st_size > 0
     with pytest.raises(ValueError, match="not a run folder"):
         run_curves([tmp_path])
+
+
+def test_success_heatmap_means_over_seeds_and_marks_what_is_absent(tmp_path):
+    rows = {"DeReCo": {"bar": [1.0, 0.5], "seen avg": [0.75]}, "oracle": {"bar": [1.0]}}
+    matrix = success_matrix(rows, ["bar", "seen avg"])
+    np.testing.assert_allclose(matrix[0], [0.75, 0.75])
+    assert matrix[1, 0] == 1.0 and np.isnan(matrix[1, 1])
+    assert plot_success_heatmap(rows, ["bar", "seen avg"], tmp_path / "heat.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="row"):
+        plot_success_heatmap({}, ["bar"], tmp_path / "empty.png")
