@@ -84,6 +84,24 @@ def sweep_runs(methods: Sequence[str], seeds: Sequence[int], root: str | Path) -
     return [SweepRun(m, int(s), root / f"{m}_seed{int(s)}") for s in seeds for m in methods]
 
 
+def run_progress(run: SweepRun) -> str:
+    """A cell's state from its folder alone, for the sweep's status lines: ``finished``, ``in progress:
+    STAGE at N of BUDGET M environment steps`` (its latest checkpoint against ``budget.steps`` of its
+    ``run.json``), ``started`` (a folder without a checkpoint yet) or ``not started``."""
+    from learning.checkpoints import LATEST, RUN_SETTINGS, load_checkpoint
+
+    if run.finished:
+        return "finished"
+    if not (run.run_dir / LATEST).is_file():
+        return "started" if run.run_dir.is_dir() else "not started"
+    state = load_checkpoint(run.run_dir / LATEST)
+    steps = int(state.get("total_env_steps", state.get("env_steps", 0)))
+    settings_file = run.run_dir / RUN_SETTINGS
+    budget = json.loads(settings_file.read_text()).get("budget.steps") if settings_file.is_file() else None
+    of_budget = f" of {budget / 1e6:.2f} M" if budget else ""
+    return f"in progress: {state.get('stage', '?')} at {steps / 1e6:.2f} M{of_budget} environment steps"
+
+
 def model_based_runs(names: Sequence[str], root: str | Path) -> list[SweepRun]:
     """One cell per model-based controller, ``<root>/model_based/<name>``, seed 0 (they are not trained; the
     evaluation episodes fix everything random they meet)."""

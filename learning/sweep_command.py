@@ -155,12 +155,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _recorded(run) -> dict:
-    """A cell's summary from its result file, without running anything (``--aggregate-only``)."""
-    from learning.sweep import execute_run
+    """A cell's summary from its result file, without running anything (``--aggregate-only``); an unfinished
+    cell's status says how far it got (:func:`learning.sweep.run_progress`)."""
+    from learning.sweep import execute_run, run_progress
 
     if run.finished:
         return execute_run(_refuse, run)
-    return {"method": run.method, "seed": run.seed, "run_dir": str(run.run_dir)}
+    return {"method": run.method, "seed": run.seed, "run_dir": str(run.run_dir), "status": run_progress(run)}
 
 
 def _refuse(method: str, seed: int, run_dir: Path) -> dict:

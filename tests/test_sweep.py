@@ -15,6 +15,7 @@ from learning.sweep import (
     execute_run,
     mean_interval,
     model_based_runs,
+    run_progress,
     sweep_runs,
     wilson_interval,
 )
@@ -273,3 +274,18 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert again.returncode == 0 and again.stdout.count(": skipped") == 5, again.stdout
     assert time.monotonic() - started < 60  # no Ray, no training: every run was finished
+
+
+def test_run_progress_reads_how_far_an_unfinished_cell_got(tmp_path):
+    from learning.checkpoints import LATEST, save_checkpoint
+
+    fresh, started, running = sweep_runs(["m"], [0, 1, 2], tmp_path)
+    assert run_progress(fresh) == "not started"
+    started.run_dir.mkdir(parents=True)
+    assert run_progress(started) == "started"
+    (running.run_dir).mkdir(parents=True)
+    (running.run_dir / "run.json").write_text(json.dumps({"budget.steps": 5_600_000}))
+    save_checkpoint(running.run_dir / LATEST, {"stage": "stage1", "env_steps": 1_250_000, "total_env_steps": 1_250_000})
+    assert run_progress(running) == "in progress: stage1 at 1.25 M of 5.60 M environment steps"
+    running.result_path.write_text(json.dumps({"method": "m", "seed": 2, "result": {}}))
+    assert run_progress(running) == "finished"
