@@ -187,7 +187,6 @@ def plot_failure_bars(results: dict, path: str | Path, split: str = "unseen") ->
     return save_figure(fig, path)
 
 
-
 def success_matrix(rows: dict[str, dict[str, list[float]]], columns: list[str]) -> np.ndarray:
     """``rows[label][column]`` (one value per seed) as a (rows x columns) array of means; NaN where absent."""
     matrix = np.full((len(rows), len(columns)), np.nan)

@@ -241,7 +241,7 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
     keys = [k for k in splits_of] + [f"{s} avg" for s in SPLITS if any(f"{s} avg" in success[m] for m in methods)]
     per_method = {
         m: {key: mean_interval(list(success[m][key].values()))
-            | {"seeds": sorted(success[m][key]), "per_seed": {seed: success[m][key][seed] for seed in sorted(success[m][key])}}
+            | {"seeds": sorted(success[m][key]), "per_seed": dict(sorted(success[m][key].items()))}
             for key in keys if key in success[m]}
         for m in methods
     }

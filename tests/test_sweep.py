@@ -283,7 +283,7 @@ def test_run_progress_reads_how_far_an_unfinished_cell_got(tmp_path):
     assert run_progress(fresh) == "not started"
     started.run_dir.mkdir(parents=True)
     assert run_progress(started) == "started"
-    (running.run_dir).mkdir(parents=True)
+    running.run_dir.mkdir(parents=True)
     (running.run_dir / "run.json").write_text(json.dumps({"budget.steps": 5_600_000}))
     save_checkpoint(running.run_dir / LATEST, {"stage": "stage1", "env_steps": 1_250_000, "total_env_steps": 1_250_000})
     assert run_progress(running) == "in progress: stage1 at 1.25 M of 5.60 M environment steps"
