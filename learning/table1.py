@@ -8,7 +8,9 @@
 
 METHOD is a ``train --method`` name. Each statistic is over the run seeds (one value per seed: that run's
 success rate over its evaluation trials), with the 95 % t interval ``mean -/+ t_{0.975, n-1} s / sqrt(n)``
-of :func:`learning.sweep.mean_interval`; with a single seed there is no interval and ``ci95`` is null;
+of :func:`learning.sweep.mean_interval`, clipped to the range the statistic can take (a success rate's to
+[0, 1]: at two seeds t_{0.975, 1} = 12.7 and the raw interval often reaches past 0 or 1; ``t_half_width`` keeps
+the unclipped half-width); with a single seed there is no interval and ``ci95`` is null;
 ``per_seed`` maps each seed to its value, so a reader can see the spread that a wide two- or three-seed t
 interval summarises. Each
 method also carries the paper's figures (``paper``) for the side-by-side table. The model-based controllers
@@ -37,6 +39,7 @@ w/o PI 0.70 / 0.58; w/o PI + LSTM 0.42 / 0.36; w/o AE 0.82 / 0.68; w/o AE + LSTM
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -51,12 +54,21 @@ PAPER_TABLE1: dict[str, tuple[float, float]] = {
 }
 
 
-def _statistic(stat: dict[str, Any]) -> dict[str, Any]:
-    """``{"mean", "ci95": [lo, hi] | None, "seeds": n}``, plus ``"per_seed": {seed: value}`` where the
-    statistic names its seeds."""
+#: the range a success rate can take, to which its interval is clipped
+RATE_RANGE = (0.0, 1.0)
+
+
+def _statistic(stat: dict[str, Any], value_range: tuple[float, float] = RATE_RANGE) -> dict[str, Any]:
+    """``{"mean", "ci95": [lo, hi] | None, "t_half_width", "seeds": n}``, plus ``"per_seed": {seed: value}``
+    where the statistic names its seeds.
+
+    ``ci95`` is ``[max(a, mean - h), min(b, mean + h)]`` for the t half-width h and ``value_range`` (a, b): the
+    true value lies in (a, b), so clipping keeps the interval's coverage and only drops values it cannot take.
+    """
     half = stat["ci95"]
-    interval = None if half is None else [stat["mean"] - half, stat["mean"] + half]
-    out = {"mean": stat["mean"], "ci95": interval, "seeds": len(stat["seeds"])}
+    low, high = value_range
+    interval = None if half is None else [max(low, stat["mean"] - half), min(high, stat["mean"] + half)]
+    out = {"mean": stat["mean"], "ci95": interval, "t_half_width": half, "seeds": len(stat["seeds"])}
     if "per_seed" in stat:
         out["per_seed"] = {str(seed): value for seed, value in stat["per_seed"].items()}
     return out
@@ -78,6 +90,15 @@ PROBE_DIAGNOSTICS: dict[str, tuple[str, str]] = {
     "probe_identity_late": ("late", "identity"),
     "probe_mass_late": ("late", "mass"),
     "probe_friction_late": ("late", "friction"),
+}
+
+
+#: the range of each diagnostic that is not a success rate (success rates take :data:`RATE_RANGE`)
+DIAGNOSTIC_RANGES: dict[str, tuple[float, float]] = {
+    "privileged_worth": (-1.0, 1.0),  # a difference of two success rates
+    "encoder_loss_ratio": (0.0, math.inf),  # MSE ratios
+    "encoder_early_loss_ratio": (0.0, math.inf),
+    **{key: (0.0, math.inf) for key in PROBE_DIAGNOSTICS},
 }
 
 
@@ -124,7 +145,8 @@ def method_diagnostics(runs: Sequence[tuple[str, str | Path]]) -> dict[str, dict
     for method, run_dir in runs:
         for key, value in run_diagnostics(run_dir).items():
             values.setdefault(method, {}).setdefault(key, []).append(value)
-    return {method: {key: _statistic(mean_interval(v) | {"seeds": v}) for key, v in table.items()}
+    return {method: {key: _statistic(mean_interval(v) | {"seeds": v}, DIAGNOSTIC_RANGES.get(key, RATE_RANGE))
+                     for key, v in table.items()}
             for method, table in values.items()}
 
 
@@ -194,12 +216,13 @@ def table1_markdown(summary: dict[str, Any]) -> str:
         lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | {interval_cell(entry['seen_avg'])} | - | "
                      f"{interval_cell(entry['unseen_avg'])} | - | - |")
     if summary.get("model_based"):
-        lines += ["", "Learned methods: mean [95 % t interval] over the run seeds. Model-based controllers: one "
+        lines += ["", "Learned methods: mean [95 % t interval, clipped to [0, 1]] over the run seeds. Model-based controllers: one "
                   "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]
     diagnosed = {m: e["diagnostics"] for m, e in summary["methods"].items() if e.get("diagnostics")}
     if diagnosed:
         columns = list(dict.fromkeys(key for table in diagnosed.values() for key in table))
-        lines += ["", "What training recorded on its held-out episodes (mean [95 % t interval] over seeds; "
+        lines += ["", "What training recorded on its held-out episodes (mean [95 % t interval, clipped to the values each can "
+                  "take] over seeds; "
                   "`learning.table1` defines each column):", "",
                   "| method | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
         for method, table in diagnosed.items():

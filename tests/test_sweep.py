@@ -83,7 +83,9 @@ def test_aggregate_means_intervals_and_paired_differences():
     summary = table1_summary(aggregate)["methods"]
     half = 12.7062 * math.sqrt(0.02) / math.sqrt(2)  # seeds 0.9 and 0.7: s = sqrt(0.02), t_0.975,1 = 12.7062
     assert summary["a"]["seeds"] == 2 and summary["a"]["seen_avg"]["mean"] == pytest.approx(0.8)
-    assert summary["a"]["objects"]["bar"]["ci95"] == pytest.approx([0.8 - half, 0.8 + half], rel=1e-4)
+    # the t interval 0.8 -/+ 1.27 is clipped to the rates a success can take; the raw half-width is kept
+    assert summary["a"]["objects"]["bar"]["ci95"] == pytest.approx([0.0, 1.0])
+    assert summary["a"]["objects"]["bar"]["t_half_width"] == pytest.approx(half, rel=1e-4)
     assert summary["b"]["seen_avg"]["ci95"] == pytest.approx([0.6, 0.6]) and summary["a"]["unseen_avg"] is None
     assert summary["a"]["seen_avg"]["per_seed"] == {"0": 0.9, "1": 0.7}
     assert "| a | 2 | 0.80 [" in table1_markdown({"methods": summary})
@@ -119,7 +121,10 @@ def test_run_diagnostics_read_the_pipeline_records_and_average_over_seeds(tmp_pa
     table = method_diagnostics([("dereco", tmp_path / "d0"), ("dereco", tmp_path / "d1"), ("w", tmp_path / "m0")])
     worth = table["dereco"]["privileged_worth"]
     half = 12.706205 * 0.1414214 / math.sqrt(2)  # t_{0.975, 1} * s / sqrt(n), s of (0.4, 0.2)
-    assert worth["mean"] == pytest.approx(0.3) and worth["ci95"] == pytest.approx([0.3 - half, 0.3 + half], rel=1e-5)
+    # a difference of rates is clipped to [-1, 1]; a loss ratio only below, at 0
+    assert worth["mean"] == pytest.approx(0.3) and worth["ci95"] == pytest.approx([0.3 - half, 1.0], rel=1e-5)
+    ratio_half = 12.706205 * 0.1414214 / math.sqrt(2)  # ratios 0.3 and 0.5: the same spread, mean 0.4
+    assert table["dereco"]["encoder_loss_ratio"]["ci95"] == pytest.approx([0.0, 0.4 + ratio_half], rel=1e-5)
     assert table["w"]["held_out_success"]["ci95"] is None and "teacher_true_p" not in table["w"]
     aggregate = aggregate_sweep([{"method": "dereco", "seed": 0, "result": {"seen": _document("seen", {"bar": 0.5})}}])
     markdown = table1_markdown(table1_summary(aggregate, table))
