@@ -24,8 +24,10 @@ on the same episodes as every policy.
 Aggregate (:func:`aggregate_sweep`): per method, per object and per split, the mean success over the seeds
 with a 95 % confidence interval, :math:`\bar x \pm t_{0.975,\,n-1}\, s / \sqrt{n}`; the paired difference of
 every method to a reference method over the seeds they share (the evaluation episodes are the same for every
-method, so a seed's difference compares the same episodes), with its interval; written as JSON and as a
-Table-I-style Markdown table. A model-based controller's interval is over its trials instead (one evaluation,
+method, so a seed's difference compares the same episodes), with its interval; each run's own counts
+(``per_seed_trials``: successes, trials and their Wilson interval, below), so that the noise of one run's
+success over its trials can be set beside the spread over the seeds; written as JSON and as a Table-I-style
+Markdown table. A model-based controller's interval is over its trials instead (one evaluation,
 ``k`` successes in ``n`` episodes): the Wilson score interval
 :math:`\frac{\hat p + z^2/2n \pm z \sqrt{\hat p (1 - \hat p)/n + z^2/4n^2}}{1 + z^2/n}`, ``z = 1.96``.
 """
@@ -225,6 +227,8 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
         raise ValueError(f"reference method {reference!r} has no finished run; finished: {methods}")
     # success[method][key][seed], key = object name or "<split> avg"
     success: dict[str, dict[str, dict[int, float]]] = {m: {} for m in methods}
+    # counts[method][key][seed] = [successes, trials] of one run, pooled over a split's objects for "<split> avg"
+    counts: dict[str, dict[str, dict[int, list[int]]]] = {m: {} for m in methods}
     failures: dict[str, dict[str, dict[str, list[float]]]] = {m: {} for m in methods}
     splits_of: dict[str, str] = {}
     for summary in finished:
@@ -234,6 +238,12 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
             for name, entry in result["objects"].items():
                 table.setdefault(name, {})[summary["seed"]] = float(entry["success_rate"])
                 splits_of[name] = entry.get("split", split)
+                if "successes" in entry and "trials" in entry:
+                    k, n = int(entry["successes"]), int(entry["trials"])
+                    counts[summary["method"]].setdefault(name, {})[summary["seed"]] = [k, n]
+                    pooled = counts[summary["method"]].setdefault(f"{split} avg", {}).setdefault(summary["seed"], [0, 0])
+                    pooled[0] += k
+                    pooled[1] += n
                 for kind, rate in entry["failures"].items():
                     failures[summary["method"]].setdefault(name, {}).setdefault(kind, []).append(float(rate))
             if result.get(f"{split}_avg") is not None:
@@ -242,6 +252,8 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
     per_method = {
         m: {key: mean_interval(list(success[m][key].values()))
             | {"seeds": sorted(success[m][key]), "per_seed": dict(sorted(success[m][key].items()))}
+            | ({"per_seed_trials": {seed: _rate(k, n) for seed, (k, n) in sorted(counts[m][key].items())}}
+               if key in counts[m] else {})
             for key in keys if key in success[m]}
         for m in methods
     }

@@ -12,7 +12,9 @@ of :func:`learning.sweep.mean_interval`, clipped to the range the statistic can 
 [0, 1]: at two seeds t_{0.975, 1} = 12.7 and the raw interval often reaches past 0 or 1; ``t_half_width`` keeps
 the unclipped half-width); with a single seed there is no interval and ``ci95`` is null;
 ``per_seed`` maps each seed to its value, so a reader can see the spread that a wide two- or three-seed t
-interval summarises. Each
+interval summarises, ``std`` is the spread's standard deviation, and ``per_seed_ci95`` each run's Wilson
+interval over its own trials, ``trial_half_width`` their mean half-width: the noise of one run's figure, which
+``table1.md`` sets beside the spread over seeds. Each
 method also carries the paper's figures (``paper``) for the side-by-side table. The model-based controllers
 evaluated on the same episodes follow under
 ``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their intervals
@@ -69,9 +71,37 @@ def _statistic(stat: dict[str, Any], value_range: tuple[float, float] = RATE_RAN
     low, high = value_range
     interval = None if half is None else [max(low, stat["mean"] - half), min(high, stat["mean"] + half)]
     out = {"mean": stat["mean"], "ci95": interval, "t_half_width": half, "seeds": len(stat["seeds"])}
+    if "std" in stat:
+        out["std"] = stat["std"]
     if "per_seed" in stat:
         out["per_seed"] = {str(seed): value for seed, value in stat["per_seed"].items()}
+    if "per_seed_trials" in stat:
+        out["per_seed_ci95"] = {str(seed): rate["ci95"] for seed, rate in stat["per_seed_trials"].items()}
+        out["trial_half_width"] = float(sum((hi - lo) / 2 for lo, hi in out["per_seed_ci95"].values())
+                                        / len(out["per_seed_ci95"]))
     return out
+
+
+def noise_markdown(summary: dict[str, Any]) -> list[str]:
+    """The table of one run's trial noise (``trial_half_width``: the Wilson 95 % half-width of a run's split
+    success over its trials, mean over the runs) beside the spread over the seeds (``std``); empty where no
+    statistic has both."""
+    rows = []
+    for method, entry in summary["methods"].items():
+        cells = []
+        for split in ("seen_avg", "unseen_avg"):
+            stat = entry.get(split) or {}
+            noise, spread = stat.get("trial_half_width"), stat.get("std")
+            cells += [f"{noise:.3f}" if noise is not None else "-", f"{spread:.3f}" if spread is not None else "-"]
+        if any(cell != "-" for cell in cells[1::2]):
+            rows.append(f"| {method} | " + " | ".join(cells) + " |")
+    if not rows:
+        return []
+    return ["", "One run's trial noise against the spread over seeds: the Wilson 95 % half-width of a run's "
+            "success over its trials (mean over the runs) and the standard deviation of success over the seeds. "
+            "Where the spread is several times the noise, more seeds, not more trials, narrow the table.", "",
+            "| method | seen: trial half-width | seen: seed std | unseen: trial half-width | unseen: seed std |",
+            "| --- | --- | --- | --- | --- |", *rows]
 
 
 #: diagnostic -> path of keys inside a DeReCo run's ``stage2_report.json``
@@ -218,6 +248,7 @@ def table1_markdown(summary: dict[str, Any]) -> str:
     if summary.get("model_based"):
         lines += ["", "Learned methods: mean [95 % t interval, clipped to [0, 1]] over the run seeds. Model-based controllers: one "
                   "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]
+    lines += noise_markdown(summary)
     diagnosed = {m: e["diagnostics"] for m, e in summary["methods"].items() if e.get("diagnostics")}
     if diagnosed:
         columns = list(dict.fromkeys(key for table in diagnosed.values() for key in table))

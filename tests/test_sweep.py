@@ -88,6 +88,16 @@ def test_aggregate_means_intervals_and_paired_differences():
     assert summary["a"]["objects"]["bar"]["t_half_width"] == pytest.approx(half, rel=1e-4)
     assert summary["b"]["seen_avg"]["ci95"] == pytest.approx([0.6, 0.6]) and summary["a"]["unseen_avg"] is None
     assert summary["a"]["seen_avg"]["per_seed"] == {"0": 0.9, "1": 0.7}
+    # each run's own trial noise: its split's successes pooled over the objects (18 and 14 of 20), Wilson
+    # intervals, beside the spread over seeds
+    assert aggregate["success"]["a"]["seen avg"]["per_seed_trials"][0]["successes"] == 18
+    seed_intervals = [wilson_interval(18, 20), wilson_interval(14, 20)]
+    assert summary["a"]["seen_avg"]["per_seed_ci95"] == {"0": pytest.approx(list(seed_intervals[0])),
+                                                          "1": pytest.approx(list(seed_intervals[1]))}
+    noise = sum((hi - lo) / 2 for lo, hi in seed_intervals) / 2
+    assert summary["a"]["seen_avg"]["trial_half_width"] == pytest.approx(noise)
+    assert summary["a"]["seen_avg"]["std"] == pytest.approx(math.sqrt(0.02))
+    assert f"| a | {noise:.3f} | {math.sqrt(0.02):.3f} | - | - |" in table1_markdown({"methods": summary})
     assert "| a | 2 | 0.80 [" in table1_markdown({"methods": summary})
     assert "| seed 0: 0.90 / -; seed 1: 0.70 / - |" in table1_markdown({"methods": summary})
     with pytest.raises(ValueError, match="reference"):
