@@ -77,6 +77,7 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     plot.add_argument("--smooth", type=int, default=10, help="moving-average window in iterations")
     plot.set_defaults(func=_cmd_plot)
 
+    from learning.encoder_belief import add_belief_command
     from learning.encoder_probe import add_probe_command
     from learning.object_probe import add_object_probe_command
     from learning.sweep_command import add_sweep_command
@@ -84,6 +85,7 @@ def add_learning_commands(subparsers: argparse._SubParsersAction) -> None:
     add_sweep_command(subparsers)
     add_probe_command(subparsers)
     add_object_probe_command(subparsers)
+    add_belief_command(subparsers)
 
 
 def _scenario(path: str) -> Scenario:
