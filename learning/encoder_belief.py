@@ -232,7 +232,8 @@ def plot_beliefs(report: dict[str, Any], path: str | Path) -> Path:
 
 def add_belief_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("probe-belief", help="which training object a DeReCo student's encoder takes "
-                                                        "each object for, step by step")
+                                                        "each object for, step by step",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", metavar="RUN",
                         help="DeReCo run folders (policy.pt, stage1.pt, experiment.toml), labelled by their name")
     parser.add_argument("--scenario", required=True, help="scenario whose objects and evaluation episodes are probed")
