@@ -147,6 +147,13 @@ def summarize_hands(records: list[HandRecord], grasp_points: np.ndarray) -> dict
     }
 
 
+def object_geometry(spec: Any) -> dict[str, Any]:
+    """An object's split, half-length along its long axis and the |x| of its catalog grasp points (metres)."""
+    lowest, highest = spec.bounds()
+    return {"split": spec.split, "half_length": float(max(-lowest[0], highest[0])),
+            "grasp_abs_x": [float(abs(x)) for x in spec.grasp_points[:, 0]]}
+
+
 def probe_grasp_sites(scenario: Scenario, factories: dict[str, Callable[[], Any]], episodes: int,
                       progress: bool = True) -> dict[str, Any]:
     """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
@@ -155,10 +162,7 @@ def probe_grasp_sites(scenario: Scenario, factories: dict[str, Callable[[], Any]
     report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes,
                               "episode_steps": scenario.episode_steps, "objects": {}, "controllers": {}, "records": {}}
     for name in names:
-        spec = scenario.catalog[name]
-        lowest, highest = spec.bounds()
-        report["objects"][name] = {"split": spec.split, "half_length": float(max(-lowest[0], highest[0])),
-                                   "grasp_abs_x": [float(abs(x)) for x in spec.grasp_points[:, 0]]}
+        report["objects"][name] = object_geometry(scenario.catalog[name])
     total = episodes * len(names) * len(factories)
     with tqdm(total=total, desc="grasp-site probe", unit="episode", disable=not progress) as bar:
         for label, make in factories.items():

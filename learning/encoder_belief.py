@@ -157,6 +157,7 @@ def probe_beliefs(scenario: Scenario, runs: dict[str, Path], episodes: int, prog
     """Every DeReCo run of ``runs`` (label -> run folder with ``policy.pt``, ``stage1.pt``, ``experiment.toml``) on
     the first ``episodes`` evaluation episodes of each of ``scenario``'s objects: the report (module doc)."""
     from hybrid_transport.evaluation import run_episodes
+    from hybrid_transport.grasp_sites import object_geometry
     from learning.checkpoints import load_checkpoint
     from learning.experiment import load_experiment
     from learning.methods import actor_from_spec
@@ -166,10 +167,7 @@ def probe_beliefs(scenario: Scenario, runs: dict[str, Path], episodes: int, prog
     report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes, "early_steps": EARLY_STEPS,
                               "bin_steps": BIN_STEPS, "objects": {}, "runs": {}}
     for name in names:
-        spec = scenario.catalog[name]
-        lowest, highest = spec.bounds()
-        report["objects"][name] = {"split": spec.split, "half_length": float(max(-lowest[0], highest[0])),
-                                   "grasp_abs_x": [float(abs(x)) for x in spec.grasp_points[:, 0]]}
+        report["objects"][name] = object_geometry(scenario.catalog[name])
     mass_friction_column = len(scenario.objects.one_hot_shapes)
     with tqdm(total=episodes * len(names) * len(runs), desc="belief probe", unit="episode",
               disable=not progress) as bar:
@@ -183,7 +181,7 @@ def probe_beliefs(scenario: Scenario, runs: dict[str, Path], episodes: int, prog
             shape_priv = shape_privileged_information(teacher_scenario)
             policy_state = load_checkpoint(run / "policy.pt")
             entry: dict[str, Any] = {
-                "shapes": {k: {"grasp_abs_x": [float(abs(x)) for x in teacher_scenario.catalog[k].grasp_points[:, 0]]}
+                "shapes": {k: {"grasp_abs_x": object_geometry(teacher_scenario.catalog[k])["grasp_abs_x"]}
                            for k in shapes},
                 "objects": {}}
             for index, name in enumerate(names):

@@ -133,8 +133,8 @@ def test_run_diagnostics_read_the_pipeline_records_and_average_over_seeds(tmp_pa
     half = 12.706205 * 0.1414214 / math.sqrt(2)  # t_{0.975, 1} * s / sqrt(n), s of (0.4, 0.2)
     # a difference of rates is clipped to [-1, 1]; a loss ratio only below, at 0
     assert worth["mean"] == pytest.approx(0.3) and worth["ci95"] == pytest.approx([0.3 - half, 1.0], rel=1e-5)
-    ratio_half = 12.706205 * 0.1414214 / math.sqrt(2)  # ratios 0.3 and 0.5: the same spread, mean 0.4
-    assert table["dereco"]["encoder_loss_ratio"]["ci95"] == pytest.approx([0.0, 0.4 + ratio_half], rel=1e-5)
+    # ratios 0.3 and 0.5: the same spread (the same half-width), mean 0.4
+    assert table["dereco"]["encoder_loss_ratio"]["ci95"] == pytest.approx([0.0, 0.4 + half], rel=1e-5)
     assert table["w"]["held_out_success"]["ci95"] is None and "teacher_true_p" not in table["w"]
     aggregate = aggregate_sweep([{"method": "dereco", "seed": 0, "result": {"seen": _document("seen", {"bar": 0.5})}}])
     markdown = table1_markdown(table1_summary(aggregate, table))
