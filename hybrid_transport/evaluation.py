@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from hybrid_transport.env import TransportEnv
 from hybrid_transport.env_api import EnvOutput
+from hybrid_transport.object_catalog import SPLITS
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -214,7 +215,7 @@ def evaluate(
             )
             objects[name] = summarize(records, scenario.catalog[name].split)
     result: dict = {"objects": objects}
-    for split in ("seen", "unseen", "real"):
+    for split in SPLITS:
         rates = [o["success_rate"] for o in objects.values() if o["split"] == split]
         result[f"{split}_avg"] = float(np.mean(rates)) if rates else None
     result["limit_violations_per_episode"] = float(
@@ -245,7 +246,7 @@ def format_table(results: dict) -> str:
                 f"{f['grasp_lift']:>6.2f} {f['drop']:>6.2f} {f['transport']:>6.2f} {error:>15} "
                 f"{o['interventions_per_episode']:>7.1f} {o['limit_violations_per_episode']:>7.1f}"
             )
-        for split in ("seen", "unseen", "real"):
+        for split in SPLITS:
             if result.get(f"{split}_avg") is not None:
                 lines.append(f"{controller:<22} {split + ' avg':<14} {'':>9} {result[f'{split}_avg']:>7.2f}")
     return "\n".join(lines)

@@ -30,7 +30,10 @@ from scipy.spatial import ConvexHull
 
 from hybrid_transport.paths import models_dir
 
-SPLITS = ("seen", "unseen", "real")
+#: what an object is for: the paper's training shapes (``seen``), its held-out shapes (``unseen``), its real-robot
+#: objects (``real``), and shapes outside the paper that widen a training set beyond its three (``extra``; never
+#: part of Table I's seen or unseen averages)
+SPLITS = ("seen", "unseen", "real", "extra")
 PIECE_TYPES = ("box", "cylinder", "regular_prism", "semi_ellipse", "polygon_prism")
 _PIECE_FIELDS = {
     "box": {"size"},

@@ -241,7 +241,8 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
                 if "successes" in entry and "trials" in entry:
                     k, n = int(entry["successes"]), int(entry["trials"])
                     counts[summary["method"]].setdefault(name, {})[summary["seed"]] = [k, n]
-                    pooled = counts[summary["method"]].setdefault(f"{split} avg", {}).setdefault(summary["seed"], [0, 0])
+                    pooled = counts[summary["method"]].setdefault(f"{splits_of[name]} avg", {}).setdefault(
+                        summary["seed"], [0, 0])
                     pooled[0] += k
                     pooled[1] += n
                 for kind, rate in entry["failures"].items():

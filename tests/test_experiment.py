@@ -22,7 +22,8 @@ def test_shipped_experiment_files_load_and_name_existing_scenarios():
     for path in EXPERIMENTS:
         experiment = load_experiment(path)
         assert experiment.scenario_path.is_file()
-        assert experiment.load_scenario().name == ("train_sim2real" if path.stem.endswith("sim2real") else "train")
+        suffix = next((s for s in ("sim2real", "wide") if path.stem.endswith(s)), "")
+        assert experiment.load_scenario().name == "_".join(["train", suffix] if suffix else ["train"])
         if experiment.stage1.init_from:  # a continued teacher names a shipped checkpoint
             assert (scenarios_dir().parent / experiment.stage1.init_from).is_file(), path.name
     shipped = load_experiment(scenarios_dir() / "experiments" / "shipped_dereco_seed0.toml")
@@ -31,6 +32,12 @@ def test_shipped_experiment_files_load_and_name_existing_scenarios():
             shipped.mappo.ppo_epochs, shipped.mappo.num_minibatches, shipped.stage2.episodes) == \
         (5_600_000, 0.142857, 100, 5, 4, 256)
     assert shipped.mappo.lr_schedule == "constant" and not shipped.model.normalize_inputs
+    # the wider training set changes the scenario and the grid, nothing of Table I's training settings
+    table1 = load_experiment(scenarios_dir() / "experiments" / "dereco.toml")
+    wide = load_experiment(scenarios_dir() / "experiments" / "dereco_wide.toml")
+    for section in ("budget", "mappo", "model", "expert_starts", "stage1", "stage2", "stage3", "evaluation"):
+        assert getattr(wide, section) == getattr(table1, section), section
+    assert set(wide.load_scenario().objects.names) > set(table1.load_scenario().objects.names)
 
 
 def test_omitted_keys_take_the_training_defaults():

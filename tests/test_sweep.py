@@ -104,6 +104,20 @@ def test_aggregate_means_intervals_and_paired_differences():
         aggregate_sweep(summaries, reference="c")
 
 
+def test_extra_training_shapes_in_the_seen_evaluation_stay_out_of_the_seen_average():
+    """A wider training set's evaluation lists extra shapes (split "extra") beside the paper's seen ones: they are
+    reported per object, and neither the seen average nor its pooled trial counts include them."""
+    seen = _document("seen", {"bar": 0.9, "cylinder": 0.5})
+    extra = _document("extra", {"short_bar": 0.1})["controllers"]["policy"]["objects"]
+    seen["controllers"]["policy"]["objects"].update(extra)
+    aggregate = aggregate_sweep([{"method": "a", "seed": 0, "run_dir": "a_0", "result": {"seen": seen}}])
+    success = aggregate["success"]["a"]
+    assert success["short_bar"]["mean"] == pytest.approx(0.1)
+    assert success["seen avg"]["mean"] == pytest.approx(0.7)
+    assert success["seen avg"]["per_seed_trials"][0]["successes"] == 14  # 9 + 5 of 20, not 15 of 30
+    assert success["seen avg"]["per_seed_trials"][0]["trials"] == 20
+
+
 def _write_run_records(run_dir, teacher: float, mean_p: float, ratio: float, kept_final: float) -> None:
     run_dir.mkdir(parents=True)
     (run_dir / "stage2_report.json").write_text(json.dumps({
