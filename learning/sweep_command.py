@@ -126,8 +126,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError(f"option '--reference' = {args.reference!r} is not a method of the experiment: "
                          f"allowed {', '.join(experiment.methods)}")
     evaluations = (("seen", args.seen), ("unseen", args.unseen))
-    for _, path in evaluations:
-        load_scenario(path)  # a bad evaluation scenario stops the sweep before any training
+    for split, path in evaluations:
+        evaluation = load_scenario(path)  # a bad evaluation scenario stops the sweep before any training
+        if evaluation.objects.one_hot_shapes != scenario.objects.one_hot_shapes:
+            raise InputError(
+                f"option '--{split}' = {path}: its objects.one_hot_shapes {list(evaluation.objects.one_hot_shapes)} "
+                f"differ from the training scenario's {list(scenario.objects.one_hot_shapes)} ({experiment.scenario}); "
+                f"give a {split}-object evaluation scenario whose one-hot ranges over the training shapes")
     root = Path(args.out or Path("runs") / experiment.name)
     runs = sweep_runs(experiment.methods, experiment.seeds, root)
     controller_runs = model_based_runs(controllers, root)

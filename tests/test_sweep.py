@@ -229,6 +229,23 @@ def test_sweep_refuses_a_controller_that_is_not_model_based(tmp_path, tiny_exper
     assert not (tmp_path / "sweep").exists()
 
 
+def test_sweep_refuses_an_evaluation_whose_one_hot_is_not_the_training_one(tmp_path, tiny_experiment):
+    """A wider training set evaluated on the default eval scenarios (one-hot over three shapes) is refused before
+    anything runs, naming the option."""
+    import subprocess
+    import sys
+
+    from hybrid_transport.paths import scenarios_dir
+
+    experiment = tiny_experiment("tiny", ["dereco"], [0], ITERATIONS)
+    experiment.write_text(experiment.read_text().replace(str(tmp_path / "train.toml"),
+                                                         str(scenarios_dir() / "train_wide.toml")))
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out",
+                           str(tmp_path / "sweep")], capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "option '--seen'" in done.stderr and "short_bar" in done.stderr
+    assert not (tmp_path / "sweep").exists()
+
+
 def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggregates(tmp_path, tiny_experiment):
     import os
     import signal
