@@ -52,6 +52,28 @@ def test_the_oracle_closes_at_the_catalog_points_and_the_blind_hands_miss_the_bo
     assert {r["robot"] for r in report["records"]["oracle"]} == {0, 1}
 
 
+def test_the_extra_training_shapes_need_their_own_grasp_point_where_the_blind_one_misses():
+    """Known answers for train_wide's extra shapes: the oracle closes once at each one's catalog point (0.09 m out
+    on the short bar, 0.20 on the long cylinder and inside the flanged bar's cross-pieces) and carries it; the blind
+    scripted hands close 0.165 m out, past the short bar's end (0.13), which they never lift."""
+    scenario = load_scenario(scenarios_dir() / "eval_seen_wide.toml")
+    extra = [name for name in scenario.objects.names if scenario.catalog[name].split == "extra"]
+    assert extra == ["short_bar", "long_cylinder", "flanged_bar"]
+    scenario = scenario.replace(sim=dataclasses.replace(scenario.sim, num_envs=2),
+                                objects=dataclasses.replace(scenario.objects, names=tuple(extra)))
+    factories = {name: controller_factory(name, scenario) for name in ("oracle", "scripted")}
+    report = probe_grasp_sites(scenario, factories, episodes=2, progress=False)
+    for name, geometry in report["objects"].items():
+        oracle = report["controllers"]["oracle"][name]
+        assert oracle["success_rate"] == 1.0 and oracle["regrasped"] == 0.0, name
+        assert oracle["hold_abs_x"]["median"] == pytest.approx(geometry["grasp_abs_x"][0], abs=0.015), name
+        assert report["controllers"]["scripted"][name]["first_close_abs_x"]["median"] == pytest.approx(0.165,
+                                                                                                      abs=0.015)
+    assert report["objects"]["short_bar"]["half_length"] == pytest.approx(0.13)
+    assert report["controllers"]["scripted"]["short_bar"]["success_rate"] == 0.0
+    assert report["controllers"]["scripted"]["long_cylinder"]["success_rate"] == 1.0
+
+
 def test_the_probe_plays_the_evaluations_episodes(seen):
     """Agreement with an independent run: the probe's outcomes are those of ``evaluate`` on the same seeds."""
     bar = object_scenario(seen, "bar", 2)
