@@ -12,7 +12,9 @@ writes the result atomically to ``<run_dir>/sweep_result.json``. That file marks
   (``fcntl.flock``, released by the kernel when the process dies), so two sweeps over the same root never
   train one run twice at the same time; the second reports it ``busy``.
 
-Ray runs embedded on the local machine by default, as many runs at once as ``num_cpus / cpus_per_run``
+Every run gets a worker process of its own (Ray's ``max_calls=1``): a run sees the project's code and data
+files as they stood when it started, both of them, never code imported for an earlier run beside data edited
+since. Ray runs embedded on the local machine by default, as many runs at once as ``num_cpus / cpus_per_run``
 allows; ``address`` connects to an existing cluster instead (``ray start --head`` on one machine, ``ray
 start --address=...`` on the others, then ``hybrid-transport sweep ... --address auto``); the run folders
 must then lie on storage every node sees.
@@ -174,7 +176,8 @@ def run_sweep(
                 raise ValueError(f"a run needs {cpus_per_run} CPUs, the sweep has {cpus}")
             ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=progress)
         try:
-            task = ray.remote(num_cpus=cpus_per_run)(execute_run)
+            # a fresh worker process per run (module docstring)
+            task = ray.remote(num_cpus=cpus_per_run, max_calls=1)(execute_run)
             handles = {task.remote(run_fn, runs[k]): k for k in pending}
             with tqdm(total=len(runs), initial=len(runs) - len(pending), desc="sweep", unit="run",
                       disable=not progress) as bar:

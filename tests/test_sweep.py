@@ -335,3 +335,25 @@ def test_run_progress_reads_how_far_an_unfinished_cell_got(tmp_path):
     assert run_progress(running) == "in progress: stage1 at 1.25 M of 5.60 M environment steps"
     running.result_path.write_text(json.dumps({"method": "m", "seed": 2, "result": {}}))
     assert run_progress(running) == "finished"
+
+
+
+def test_each_run_of_a_sweep_gets_a_worker_process_of_its_own(tmp_path, monkeypatch):
+    """A worker reused across runs keeps the code it imported for the first run while it reads data files edited
+    since (a catalog with a new split once failed a run that way); a process per run reads both afresh."""
+    import importlib
+    import os
+    import sys
+
+    from learning.sweep import run_sweep
+
+    (tmp_path / "pid_run.py").write_text("import os\n\ndef run(method, seed, run_dir):\n"
+                                         "    return {'pid': os.getpid()}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))  # the workers import the run function by module name
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(tmp_path), *sys.path]))
+    run_fn = importlib.import_module("pid_run").run
+    runs = sweep_runs(["m"], [0, 1, 2], tmp_path / "sweep")
+    summaries = run_sweep(runs, run_fn, num_cpus=1, cpus_per_run=1, progress=False)
+    pids = [summary["result"]["pid"] for summary in summaries]
+    assert all(summary["status"] == "finished" for summary in summaries)
+    assert len(set(pids)) == 3 and os.getpid() not in pids
