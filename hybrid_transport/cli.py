@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=_cmd_demo)
 
     from hybrid_transport.catalog_command import add_catalog_command
-    from hybrid_transport import filter_usage, grasp_sites
+    from hybrid_transport import filter_usage, goal_arrival, grasp_sites
     from hybrid_transport.probe_cli import add_probe_command
     from hybrid_transport.run_commands import add_run_commands
 
@@ -85,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_commands(sub)
     add_probe_command(sub, grasp_sites.PROBE)
     add_probe_command(sub, filter_usage.PROBE)
+    add_probe_command(sub, goal_arrival.PROBE)
     from learning.cli_commands import add_learning_commands
 
     add_learning_commands(sub)

@@ -1,4 +1,4 @@
-"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``): which controllers to play and where
+"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): which controllers to play and where
 to write, checked before any episode runs.
 
 A probe plays named controllers (``--controllers scripted,oracle``) and trained policies (``--policy PATH``,

@@ -1,0 +1,210 @@
+r"""``hybrid-transport probe-arrival SCENARIO``: how close each episode's object comes to the goal, when, and where
+it is at the end.
+
+Why: a transport failure (the object lifted, not dropped, and farther than the success radius ``r`` from the goal
+at the episode's end) can be an object that never got there or one that got there and was carried away again; the
+two call for different explanations (a policy that cannot carry the object against one that does not stop with
+it), and the evaluation's records, which keep only the final distance, cannot tell them apart.
+
+Per episode the probe records the object's distance to the goal at every control step,
+``d_t = || p_obj,t - g ||`` (``info["goal_distance"]`` of :class:`~hybrid_transport.env.TransportEnv`), and from it
+
+* the closest approach ``d_min = min_t d_t`` and its step ``t_min``, and the final distance ``d_T``;
+* whether the object *arrived* (``d_min <= r``) and, having arrived, *left* (``d_T > r``), and the departure
+  ``d_T - d_min``;
+* whether both hands squeeze at the last step (``info["hand_squeezes"]``), i.e. the object is still held;
+* the outcome, and the episode's mass, friction and table height (the evaluation's record of the same episode).
+
+Per object and controller it reports the shares of episodes that arrived and that arrived and left, the share of
+transport failures that had arrived, and the quartiles of ``d_min``, ``t_min``, ``d_T`` and the departure over the
+successes and over the transport failures; the plot draws every episode's ``d_t`` coloured by its outcome, with
+the success radius marked.
+
+Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds of
+:func:`hybrid_transport.evaluation.evaluate`), so a probe's outcomes are those of the same episodes in a
+``compare`` or ``evaluate`` run with the same scenario.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_transport.env_api import EnvOutput
+from hybrid_transport.evaluation import run_episodes
+from hybrid_transport.probe_cli import EpisodeProbe
+from hybrid_transport.scenario import Scenario
+
+REPORT_FILE = "goal_arrival.json"
+PLOT_FILE = "goal_arrival.png"
+DEFAULT_EPISODES = 32
+#: outcome colours of the plot
+OUTCOME_COLORS = {"success": "tab:green", "transport": "tab:red", "drop": "tab:orange", "grasp_lift": "0.6"}
+
+
+@dataclass(frozen=True)
+class ArrivalRecord:
+    """One episode's object-to-goal distance (metres) and what the evaluation knows of the episode."""
+
+    object_name: str
+    env_index: int
+    episode_index: int
+    mass: float
+    friction: float
+    table_height: float
+    outcome: str
+    goal_distance: tuple[float, ...]  #: d_t at every control step, the last one the episode's end
+    held_at_end: bool  #: both hands squeeze at the last step
+
+    @property
+    def closest(self) -> float:
+        return min(self.goal_distance)
+
+    @property
+    def closest_step(self) -> int:
+        return int(np.argmin(self.goal_distance))
+
+    @property
+    def final(self) -> float:
+        return self.goal_distance[-1]
+
+
+class GoalDistanceTracker:
+    """Collects every environment's ``d_t`` from the outputs of :func:`hybrid_transport.evaluation.run_episodes`
+    (its ``observe``: the reset's output first, then every step's); ``finished`` holds, in the order the
+    episodes end (the order of ``run_episodes``' records), each episode's trace and whether it ended held."""
+
+    def __init__(self) -> None:
+        self.finished: list[tuple[tuple[float, ...], bool]] = []
+        self._traces: list[list[float]] | None = None
+
+    def __call__(self, out: EnvOutput) -> None:
+        if self._traces is None:  # the reset
+            self._traces = [[] for _ in range(len(out.obs))]
+            return
+        assert out.done is not None
+        distance = out.info["goal_distance"]  # this step's, also where the step ended an episode
+        held = out.info["hand_squeezes"].all(axis=1)
+        for k, trace in enumerate(self._traces):
+            trace.append(round(float(distance[k]), 5))
+        for k in np.flatnonzero(out.done):
+            self.finished.append((tuple(self._traces[k]), bool(held[k])))
+            self._traces[k] = []
+
+
+def record_arrivals(scenario: Scenario, make_controller: Callable[[], Any], object_name: str, episodes: int,
+                    seed: int, progress: tqdm | None = None) -> list[ArrivalRecord]:
+    """Run ``episodes`` episodes of ``object_name`` with a fresh ``make_controller()`` through
+    :func:`hybrid_transport.evaluation.run_episodes` and pair each of its records with the episode's trace."""
+    tracker = GoalDistanceTracker()
+    records, _ = run_episodes(scenario, make_controller, object_name, episodes, seed, progress=progress,
+                              observe=tracker)
+    return [ArrivalRecord(object_name, r.env_index, r.episode_index, r.mass, r.friction, r.table_height, r.outcome,
+                          trace, held)
+            for r, (trace, held) in zip(records, tracker.finished)]
+
+
+def _quartiles(values: list[float]) -> dict[str, float] | None:
+    if not values:
+        return None
+    q1, median, q3 = np.percentile(values, [25, 50, 75])
+    return {"q1": float(q1), "median": float(median), "q3": float(q3)}
+
+
+def _figures(records: list[ArrivalRecord]) -> dict[str, Any]:
+    return {
+        "episodes": len(records),
+        "closest_m": _quartiles([r.closest for r in records]),
+        "closest_step": _quartiles([r.closest_step for r in records]),
+        "final_m": _quartiles([r.final for r in records]),
+        "departure_m": _quartiles([r.final - r.closest for r in records]),
+        "held_at_end": float(np.mean([r.held_at_end for r in records])) if records else None,
+        "mean_friction": float(np.mean([r.friction for r in records])) if records else None,
+        "mean_mass": float(np.mean([r.mass for r in records])) if records else None,
+    }
+
+
+def summarize_arrivals(records: list[ArrivalRecord], radius: float) -> dict[str, Any]:
+    """Per-object figures of one controller's records (module doc), ``radius`` the success radius."""
+    arrived = [r.closest <= radius for r in records]
+    left = [a and r.final > radius for a, r in zip(arrived, records)]
+    transport = [r for r in records if r.outcome == "transport"]
+    return {
+        "episodes": len(records),
+        "success_rate": sum(r.outcome == "success" for r in records) / len(records),
+        "transport_rate": len(transport) / len(records),
+        "arrived": float(np.mean(arrived)),
+        "arrived_and_left": float(np.mean(left)),
+        "transport_arrived": (sum(r.closest <= radius for r in transport) / len(transport)) if transport else None,
+        "success": _figures([r for r in records if r.outcome == "success"]),
+        "transport": _figures(transport),
+    }
+
+
+def probe_goal_arrival(scenario: Scenario, factories: dict[str, Callable[[], Any]], episodes: int,
+                       progress: bool = True) -> dict[str, Any]:
+    """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
+    each of ``scenario``'s objects: the report (module doc), its raw records under ``records``."""
+    radius = scenario.task.success_radius
+    names = scenario.objects.names
+    report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes,
+                              "episode_steps": scenario.episode_steps, "success_radius_m": radius,
+                              "objects": list(names), "controllers": {}, "records": {}}
+    total = episodes * len(names) * len(factories)
+    with tqdm(total=total, desc="goal-arrival probe", unit="episode", disable=not progress) as bar:
+        for label, make in factories.items():
+            per_object, raw = {}, []
+            for index, name in enumerate(names):
+                records = record_arrivals(scenario, make, name, episodes, scenario.evaluation.object_seed(index), bar)
+                per_object[name] = summarize_arrivals(records, radius)
+                raw += [asdict(r) for r in records]
+            report["controllers"][label] = per_object
+            report["records"][label] = raw
+    return report
+
+
+def plot_goal_arrival(report: dict[str, Any], path: str | Path) -> Path:
+    """One panel per controller and object: every episode's distance to the goal over the control steps,
+    coloured by its outcome, the success radius dashed."""
+    import matplotlib.pyplot as plt
+
+    from hybrid_transport.plots import save_figure  # selects the Agg backend
+
+    objects, labels = report["objects"], list(report["controllers"])
+    fig, axes = plt.subplots(len(labels), len(objects), figsize=(2.4 * len(objects), 1.9 * len(labels) + 0.3),
+                             squeeze=False, sharex=True, sharey=True)
+    for row, label in enumerate(labels):
+        for col, name in enumerate(objects):
+            ax = axes[row, col]
+            for r in (r for r in report["records"][label] if r["object_name"] == name):
+                ax.plot(r["goal_distance"], color=OUTCOME_COLORS.get(r["outcome"], "k"), lw=0.6, alpha=0.6)
+            ax.axhline(report["success_radius_m"], color="k", ls="--", lw=0.8)
+            s = report["controllers"][label][name]
+            ax.set_title(f"{name}: success {s['success_rate']:.2f}, left {s['arrived_and_left']:.2f}", fontsize=7)
+            if col == 0:
+                ax.set_ylabel(f"{label}\ngoal distance (m)", fontsize=7)
+            if row == len(labels) - 1:
+                ax.set_xlabel("control step", fontsize=7)
+    handles = [plt.Line2D([], [], color=c, label=o) for o, c in OUTCOME_COLORS.items()]
+    axes[0, 0].legend(handles=handles, loc="upper right", fontsize=6, frameon=False)
+    return save_figure(fig, path, dpi=110)
+
+
+def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
+    return {label: {name: {"success": s["success_rate"], "transport": s["transport_rate"],
+                           "arrived_and_left": s["arrived_and_left"]} for name, s in per_object.items()}
+            for label, per_object in report["controllers"].items()}
+
+
+PROBE = EpisodeProbe(
+    name="probe-arrival",
+    help="how close each episode's object comes to the goal, when, and where it ends (transport failures: "
+         "never there, or there and carried away)",
+    description=__doc__ or "", default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+    run=probe_goal_arrival, plot=plot_goal_arrival, summarize=_printed_summary,
+)
