@@ -17,8 +17,8 @@ Per episode the probe records the object's distance to the goal at every control
 
 Per object and controller it reports the shares of episodes that arrived and that arrived and left, the share of
 transport failures that had arrived, and the quartiles of ``d_min``, ``t_min``, ``d_T`` and the departure over the
-successes and over the transport failures; the plot draws every episode's ``d_t`` coloured by its outcome, with
-the success radius marked.
+successes and over the transport failures; the plot draws every episode's ``d_t`` (every fifth step, the records'
+``trace``) coloured by its outcome, with the success radius marked.
 
 Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds of
 :func:`hybrid_transport.evaluation.evaluate`), so a probe's outcomes are those of the same episodes in a
@@ -43,6 +43,8 @@ from hybrid_transport.scenario import Scenario
 REPORT_FILE = "goal_arrival.json"
 PLOT_FILE = "goal_arrival.png"
 DEFAULT_EPISODES = 32
+#: the plot's traces keep every TRACE_STRIDE-th control step (the figures use every step)
+TRACE_STRIDE = 5
 #: outcome colours of the plot
 OUTCOME_COLORS = {"success": "tab:green", "transport": "tab:red", "drop": "tab:orange", "grasp_lift": "0.6"}
 
@@ -58,29 +60,34 @@ class ArrivalRecord:
     friction: float
     table_height: float
     outcome: str
-    goal_distance: tuple[float, ...]  #: d_t at every control step, the last one the episode's end
+    closest: float  #: d_min over every control step
+    closest_step: int  #: the first step at which d_t = d_min
+    final: float  #: d_T, at the episode's last step
     held_at_end: bool  #: both hands squeeze at the last step
+    steps: int  #: the episode's control steps
+    trace: tuple[float, ...]  #: d_t at the steps of :func:`trace_steps`, for the plot (mm resolution)
 
-    @property
-    def closest(self) -> float:
-        return min(self.goal_distance)
+    @classmethod
+    def from_distances(cls, distances: list[float], held_at_end: bool, **episode: Any) -> ArrivalRecord:
+        """The record of one episode whose distance at each control step was ``distances``."""
+        d = np.asarray(distances, dtype=float)
+        return cls(**episode, closest=float(d.min()), closest_step=int(d.argmin()), final=float(d[-1]),
+                   held_at_end=held_at_end, steps=len(d),
+                   trace=tuple(round(float(d[t]), 3) for t in trace_steps(len(d))))
 
-    @property
-    def closest_step(self) -> int:
-        return int(np.argmin(self.goal_distance))
 
-    @property
-    def final(self) -> float:
-        return self.goal_distance[-1]
+def trace_steps(steps: int) -> list[int]:
+    """The control steps a record's trace keeps: every TRACE_STRIDE-th of an episode of ``steps``, and its last."""
+    return sorted({*range(0, steps, TRACE_STRIDE), steps - 1})
 
 
 class GoalDistanceTracker:
     """Collects every environment's ``d_t`` from the outputs of :func:`hybrid_transport.evaluation.run_episodes`
     (its ``observe``: the reset's output first, then every step's); ``finished`` holds, in the order the
-    episodes end (the order of ``run_episodes``' records), each episode's trace and whether it ended held."""
+    episodes end (the order of ``run_episodes``' records), each episode's distances and whether it ended held."""
 
     def __init__(self) -> None:
-        self.finished: list[tuple[tuple[float, ...], bool]] = []
+        self.finished: list[tuple[list[float], bool]] = []
         self._traces: list[list[float]] | None = None
 
     def __call__(self, out: EnvOutput) -> None:
@@ -91,9 +98,9 @@ class GoalDistanceTracker:
         distance = out.info["goal_distance"]  # this step's, also where the step ended an episode
         held = out.info["hand_squeezes"].all(axis=1)
         for k, trace in enumerate(self._traces):
-            trace.append(round(float(distance[k]), 5))
+            trace.append(float(distance[k]))
         for k in np.flatnonzero(out.done):
-            self.finished.append((tuple(self._traces[k]), bool(held[k])))
+            self.finished.append((self._traces[k], bool(held[k])))
             self._traces[k] = []
 
 
@@ -104,9 +111,10 @@ def record_arrivals(scenario: Scenario, make_controller: Callable[[], Any], obje
     tracker = GoalDistanceTracker()
     records, _ = run_episodes(scenario, make_controller, object_name, episodes, seed, progress=progress,
                               observe=tracker)
-    return [ArrivalRecord(object_name, r.env_index, r.episode_index, r.mass, r.friction, r.table_height, r.outcome,
-                          trace, held)
-            for r, (trace, held) in zip(records, tracker.finished)]
+    return [ArrivalRecord.from_distances(distances, held, object_name=object_name, env_index=r.env_index,
+                                         episode_index=r.episode_index, mass=r.mass, friction=r.friction,
+                                         table_height=r.table_height, outcome=r.outcome)
+            for r, (distances, held) in zip(records, tracker.finished)]
 
 
 def _quartiles(values: list[float]) -> dict[str, float] | None:
@@ -182,7 +190,7 @@ def plot_goal_arrival(report: dict[str, Any], path: str | Path) -> Path:
         for col, name in enumerate(objects):
             ax = axes[row, col]
             for r in (r for r in report["records"][label] if r["object_name"] == name):
-                ax.plot(r["goal_distance"], color=OUTCOME_COLORS.get(r["outcome"], "k"), lw=0.6, alpha=0.6)
+                ax.plot(trace_steps(r["steps"]), r["trace"], color=OUTCOME_COLORS.get(r["outcome"], "k"), lw=0.6, alpha=0.6)
             ax.axhline(report["success_radius_m"], color="k", ls="--", lw=0.8)
             s = report["controllers"][label][name]
             ax.set_title(f"{name}: success {s['success_rate']:.2f}, left {s['arrived_and_left']:.2f}", fontsize=7)
@@ -192,7 +200,7 @@ def plot_goal_arrival(report: dict[str, Any], path: str | Path) -> Path:
                 ax.set_xlabel("control step", fontsize=7)
     handles = [plt.Line2D([], [], color=c, label=o) for o, c in OUTCOME_COLORS.items()]
     axes[0, 0].legend(handles=handles, loc="upper right", fontsize=6, frameon=False)
-    return save_figure(fig, path, dpi=110)
+    return save_figure(fig, path, dpi=90)
 
 
 def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:

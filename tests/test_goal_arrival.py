@@ -8,7 +8,7 @@ import pytest
 from controllers.registry import controller_factory
 from hybrid_transport.cli import main
 from hybrid_transport.evaluation import evaluate, object_scenario
-from hybrid_transport.goal_arrival import ArrivalRecord, record_arrivals, summarize_arrivals
+from hybrid_transport.goal_arrival import ArrivalRecord, record_arrivals, summarize_arrivals, trace_steps
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
 
@@ -19,8 +19,9 @@ def seen():
     return scenario.replace(sim=dataclasses.replace(scenario.sim, num_envs=2))
 
 
-def _record(outcome: str, trace: tuple[float, ...], held: bool = True, friction: float = 0.5) -> ArrivalRecord:
-    return ArrivalRecord("hexagon", 0, 0, 0.5, friction, 0.4, outcome, trace, held)
+def _record(outcome: str, distances: tuple[float, ...], held: bool = True, friction: float = 0.5) -> ArrivalRecord:
+    return ArrivalRecord.from_distances(list(distances), held, object_name="hexagon", env_index=0, episode_index=0,
+                                        mass=0.5, friction=friction, table_height=0.4, outcome=outcome)
 
 
 def test_summary_of_hand_made_records():
@@ -41,6 +42,12 @@ def test_summary_of_hand_made_records():
     assert summary["success"]["final_m"]["median"] == pytest.approx(0.04)
 
 
+def test_the_trace_keeps_every_fifth_step_and_the_last():
+    record = _record("success", tuple(0.5 - 0.001 * t for t in range(12)))
+    assert trace_steps(12) == [0, 5, 10, 11]
+    assert record.trace == pytest.approx((0.5, 0.495, 0.49, 0.489)) and record.closest_step == 11
+
+
 def test_no_transport_failure_leaves_its_figures_empty():
     summary = summarize_arrivals([_record("success", (0.5, 0.05))], radius=0.1)
     assert summary["transport_arrived"] is None and summary["transport"]["closest_m"] is None
@@ -58,8 +65,8 @@ def test_the_probe_plays_the_evaluations_episodes_and_ends_at_their_final_errors
     assert [r.final for r in probed] == pytest.approx([e["final_error_m"] for e in evaluated], abs=1e-5)
     assert [r.friction for r in probed] == [e["friction"] for e in evaluated]
     for r in probed:
-        assert len(r.goal_distance) == bar.episode_steps and r.held_at_end
-        assert r.goal_distance[0] > 0.3 and r.closest <= r.final <= bar.task.success_radius
+        assert r.steps == bar.episode_steps and r.held_at_end and len(r.trace) == len(trace_steps(r.steps))
+        assert r.trace[0] > 0.3 and r.closest <= r.final <= bar.task.success_radius
 
 
 def test_the_command_writes_its_report_and_plot(tmp_path):
