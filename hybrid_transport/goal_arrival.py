@@ -36,8 +36,8 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
-from hybrid_transport.evaluation import run_episodes
-from hybrid_transport.probe_cli import EpisodeProbe
+from hybrid_transport.evaluation import EpisodeRecord, run_episodes
+from hybrid_transport.probe_cli import EpisodeProbe, quartiles
 from hybrid_transport.scenario import Scenario
 
 REPORT_FILE = "goal_arrival.json"
@@ -51,15 +51,9 @@ OUTCOME_COLORS = {"success": "tab:green", "transport": "tab:red", "drop": "tab:o
 
 @dataclass(frozen=True)
 class ArrivalRecord:
-    """One episode's object-to-goal distance (metres) and what the evaluation knows of the episode."""
+    """One episode's object-to-goal distance (metres) beside the evaluation's record of the same episode."""
 
-    object_name: str
-    env_index: int
-    episode_index: int
-    mass: float
-    friction: float
-    table_height: float
-    outcome: str
+    episode: EpisodeRecord  #: what ``run_episodes`` records: object, seeds, mass, friction, outcome, ...
     closest: float  #: d_min over every control step
     closest_step: int  #: the first step at which d_t = d_min
     final: float  #: d_T, at the episode's last step
@@ -68,10 +62,10 @@ class ArrivalRecord:
     trace: tuple[float, ...]  #: d_t at the steps of :func:`trace_steps`, for the plot (mm resolution)
 
     @classmethod
-    def from_distances(cls, distances: list[float], held_at_end: bool, **episode: Any) -> ArrivalRecord:
-        """The record of one episode whose distance at each control step was ``distances``."""
+    def from_distances(cls, episode: EpisodeRecord, distances: list[float], held_at_end: bool) -> ArrivalRecord:
+        """The record of ``episode``, whose distance at each control step was ``distances``."""
         d = np.asarray(distances, dtype=float)
-        return cls(**episode, closest=float(d.min()), closest_step=int(d.argmin()), final=float(d[-1]),
+        return cls(episode, closest=float(d.min()), closest_step=int(d.argmin()), final=float(d[-1]),
                    held_at_end=held_at_end, steps=len(d),
                    trace=tuple(round(float(d[t]), 3) for t in trace_steps(len(d))))
 
@@ -111,29 +105,20 @@ def record_arrivals(scenario: Scenario, make_controller: Callable[[], Any], obje
     tracker = GoalDistanceTracker()
     records, _ = run_episodes(scenario, make_controller, object_name, episodes, seed, progress=progress,
                               observe=tracker)
-    return [ArrivalRecord.from_distances(distances, held, object_name=object_name, env_index=r.env_index,
-                                         episode_index=r.episode_index, mass=r.mass, friction=r.friction,
-                                         table_height=r.table_height, outcome=r.outcome)
-            for r, (distances, held) in zip(records, tracker.finished)]
+    return [ArrivalRecord.from_distances(r, distances, held) for r, (distances, held) in zip(records, tracker.finished)]
 
-
-def _quartiles(values: list[float]) -> dict[str, float] | None:
-    if not values:
-        return None
-    q1, median, q3 = np.percentile(values, [25, 50, 75])
-    return {"q1": float(q1), "median": float(median), "q3": float(q3)}
 
 
 def _figures(records: list[ArrivalRecord]) -> dict[str, Any]:
     return {
         "episodes": len(records),
-        "closest_m": _quartiles([r.closest for r in records]),
-        "closest_step": _quartiles([r.closest_step for r in records]),
-        "final_m": _quartiles([r.final for r in records]),
-        "departure_m": _quartiles([r.final - r.closest for r in records]),
+        "closest_m": quartiles([r.closest for r in records]),
+        "closest_step": quartiles([r.closest_step for r in records]),
+        "final_m": quartiles([r.final for r in records]),
+        "departure_m": quartiles([r.final - r.closest for r in records]),
         "held_at_end": float(np.mean([r.held_at_end for r in records])) if records else None,
-        "mean_friction": float(np.mean([r.friction for r in records])) if records else None,
-        "mean_mass": float(np.mean([r.mass for r in records])) if records else None,
+        "mean_friction": float(np.mean([r.episode.friction for r in records])) if records else None,
+        "mean_mass": float(np.mean([r.episode.mass for r in records])) if records else None,
     }
 
 
@@ -141,15 +126,15 @@ def summarize_arrivals(records: list[ArrivalRecord], radius: float) -> dict[str,
     """Per-object figures of one controller's records (module doc), ``radius`` the success radius."""
     arrived = [r.closest <= radius for r in records]
     left = [a and r.final > radius for a, r in zip(arrived, records)]
-    transport = [r for r in records if r.outcome == "transport"]
+    transport = [r for r in records if r.episode.outcome == "transport"]
     return {
         "episodes": len(records),
-        "success_rate": sum(r.outcome == "success" for r in records) / len(records),
+        "success_rate": sum(r.episode.outcome == "success" for r in records) / len(records),
         "transport_rate": len(transport) / len(records),
         "arrived": float(np.mean(arrived)),
         "arrived_and_left": float(np.mean(left)),
         "transport_arrived": (sum(r.closest <= radius for r in transport) / len(transport)) if transport else None,
-        "success": _figures([r for r in records if r.outcome == "success"]),
+        "success": _figures([r for r in records if r.episode.outcome == "success"]),
         "transport": _figures(transport),
     }
 
@@ -189,8 +174,9 @@ def plot_goal_arrival(report: dict[str, Any], path: str | Path) -> Path:
     for row, label in enumerate(labels):
         for col, name in enumerate(objects):
             ax = axes[row, col]
-            for r in (r for r in report["records"][label] if r["object_name"] == name):
-                ax.plot(trace_steps(r["steps"]), r["trace"], color=OUTCOME_COLORS.get(r["outcome"], "k"), lw=0.6, alpha=0.6)
+            for r in (r for r in report["records"][label] if r["episode"]["object_name"] == name):
+                color = OUTCOME_COLORS.get(r["episode"]["outcome"], "k")
+                ax.plot(trace_steps(r["steps"]), r["trace"], color=color, lw=0.6, alpha=0.6)
             ax.axhline(report["success_radius_m"], color="k", ls="--", lw=0.8)
             s = report["controllers"][label][name]
             ax.set_title(f"{name}: success {s['success_rate']:.2f}, left {s['arrived_and_left']:.2f}", fontsize=7)

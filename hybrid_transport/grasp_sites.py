@@ -42,7 +42,7 @@ from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
-from hybrid_transport.probe_cli import EpisodeProbe
+from hybrid_transport.probe_cli import EpisodeProbe, quartiles
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -121,12 +121,6 @@ def _point(x: np.ndarray) -> tuple[float, float, float]:
     return float(x[0]), float(x[1]), float(x[2])
 
 
-def _quartiles(values: list[float]) -> dict[str, float] | None:
-    if not values:
-        return None
-    q1, median, q3 = np.percentile(values, [25, 50, 75])
-    return {"q1": float(q1), "median": float(median), "q3": float(q3)}
-
 
 def summarize_hands(records: list[HandRecord], grasp_points: np.ndarray) -> dict[str, Any]:
     """Per-object figures of one controller's records (module doc); ``grasp_points`` (2, 3) the catalog's."""
@@ -136,13 +130,13 @@ def summarize_hands(records: list[HandRecord], grasp_points: np.ndarray) -> dict
     return {
         "episodes": len(episodes),
         "success_rate": sum(o == "success" for o in episodes.values()) / len(episodes),
-        "first_close_abs_x": _quartiles(first),
-        "hold_abs_x": _quartiles(held),
+        "first_close_abs_x": quartiles(first),
+        "hold_abs_x": quartiles(held),
         "never_closed": sum(not r.closes for r in records) / len(records),
         "regrasped": sum(len(r.closes) > 1 for r in records) / len(records),
         "closes_per_hand": float(np.mean([len(r.closes) for r in records])),
-        "first_close_step": _quartiles([r.close_steps[0] for r in records if r.close_steps]),
-        "last_close_step": _quartiles([r.close_steps[-1] for r in records if r.close_steps]),
+        "first_close_step": quartiles([r.close_steps[0] for r in records if r.close_steps]),
+        "last_close_step": quartiles([r.close_steps[-1] for r in records if r.close_steps]),
         "catalog_grasp_abs_x": [float(abs(x)) for x in grasp_points[:, 0]],
     }
 

@@ -1,5 +1,5 @@
-"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): which controllers to play and where
-to write, checked before any episode runs.
+"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): which controllers
+to play and where to write, checked before any episode runs, and the quartiles their reports give.
 
 A probe plays named controllers (``--controllers scripted,oracle``) and trained policies (``--policy PATH``,
 repeatable, each labelled by its folder) on the first ``--episodes`` evaluation episodes of every object of a
@@ -15,6 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scenario_schema import InputError
@@ -98,3 +100,11 @@ def probe_factories(args: argparse.Namespace) -> tuple[Scenario, dict[str, Calla
         except InputError as error:
             raise InputError(f"option '--policy' = {checkpoint!r}: {error}") from error
     return scenario, factories, prepare_output_dir(args.out, "option '--out'")
+
+
+def quartiles(values: list[float]) -> dict[str, float] | None:
+    """The first quartile, median and third quartile of ``values`` (None where there are none)."""
+    if not values:
+        return None
+    q1, median, q3 = np.percentile(values, [25, 50, 75])
+    return {"q1": float(q1), "median": float(median), "q3": float(q3)}

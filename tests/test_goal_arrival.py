@@ -7,7 +7,7 @@ import pytest
 
 from controllers.registry import controller_factory
 from hybrid_transport.cli import main
-from hybrid_transport.evaluation import evaluate, object_scenario
+from hybrid_transport.evaluation import EpisodeRecord, evaluate, object_scenario
 from hybrid_transport.goal_arrival import ArrivalRecord, record_arrivals, summarize_arrivals, trace_steps
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.scenario import load_scenario
@@ -20,8 +20,10 @@ def seen():
 
 
 def _record(outcome: str, distances: tuple[float, ...], held: bool = True, friction: float = 0.5) -> ArrivalRecord:
-    return ArrivalRecord.from_distances(list(distances), held, object_name="hexagon", env_index=0, episode_index=0,
-                                        mass=0.5, friction=friction, table_height=0.4, outcome=outcome)
+    episode = EpisodeRecord("hexagon", seed=0, env_index=0, episode_index=0, mass=0.5, friction=friction,
+                            table_height=0.4, outcome=outcome, final_error_m=distances[-1], interventions=0,
+                            limit_violations=0, episode_return=0.0)
+    return ArrivalRecord.from_distances(episode, list(distances), held)
 
 
 def test_summary_of_hand_made_records():
@@ -61,9 +63,9 @@ def test_the_probe_plays_the_evaluations_episodes_and_ends_at_their_final_errors
     make = controller_factory("oracle", bar)
     evaluated = evaluate(bar, make, trials=2, progress=False)["objects"]["bar"]["episodes"]
     probed = record_arrivals(bar, make, "bar", 2, bar.evaluation.seed)
-    assert [r.outcome for r in probed] == [e["outcome"] for e in evaluated] == ["success", "success"]
+    assert [r.episode.outcome for r in probed] == [e["outcome"] for e in evaluated] == ["success", "success"]
     assert [r.final for r in probed] == pytest.approx([e["final_error_m"] for e in evaluated], abs=1e-5)
-    assert [r.friction for r in probed] == [e["friction"] for e in evaluated]
+    assert [r.episode.friction for r in probed] == [e["friction"] for e in evaluated]
     for r in probed:
         assert r.steps == bar.episode_steps and r.held_at_end and len(r.trace) == len(trace_steps(r.steps))
         assert r.trace[0] > 0.3 and r.closest <= r.final <= bar.task.success_radius
