@@ -43,7 +43,7 @@ from hybrid_transport.env import NUM_AGENTS
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
 from hybrid_transport.kinematics.safety_filter import COMMAND_DIM, FilterStatus
-from hybrid_transport.probe_cli import EpisodeProbe
+from hybrid_transport.probe_cli import EpisodeProbe, play_objects
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -184,24 +184,16 @@ def probe_filter_usage(scenario: Scenario, factories: dict[str, Callable[[], Any
                        progress: bool = True) -> dict[str, Any]:
     """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
     each of ``scenario``'s objects: per object and pooled (``all``), and the raw records under ``records``."""
-    names = scenario.objects.names
     report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes,
                               "episode_steps": scenario.episode_steps, "safety_filter": scenario.safety_filter.enabled,
                               "epsilon": EPSILON, "acceleration_step": acceleration_step(scenario).tolist(),
                               "components": list(COMPONENTS), "controllers": {}, "records": {}}
-    with tqdm(total=episodes * len(names) * len(factories), desc="filter probe", unit="episode",
-              disable=not progress) as bar:
-        for label, make in factories.items():
-            per_object: dict[str, Any] = {}
-            pooled: list[EpisodeFilterRecord] = []
-            for index, name in enumerate(names):
-                records = record_filter_usage(scenario, make, name, episodes, scenario.evaluation.object_seed(index),
-                                              bar)
-                per_object[name] = summarize_filter_usage(records)
-                pooled += records
-            per_object["all"] = summarize_filter_usage(pooled)
-            report["controllers"][label] = per_object
-            report["records"][label] = [asdict(r) for r in pooled]
+    for label, per_object in play_objects(scenario, factories, episodes, record_filter_usage, "filter probe",
+                                          progress).items():
+        pooled = [r for records in per_object.values() for r in records]
+        summaries = {name: summarize_filter_usage(records) for name, records in per_object.items()}
+        report["controllers"][label] = {**summaries, "all": summarize_filter_usage(pooled)}
+        report["records"][label] = [asdict(r) for r in pooled]
     return report
 
 

@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import EpisodeRecord, run_episodes
-from hybrid_transport.probe_cli import EpisodeProbe, quartiles
+from hybrid_transport.probe_cli import EpisodeProbe, play_objects, quartiles
 from hybrid_transport.scenario import Scenario
 
 REPORT_FILE = "goal_arrival.json"
@@ -144,21 +144,13 @@ def probe_goal_arrival(scenario: Scenario, factories: dict[str, Callable[[], Any
     """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
     each of ``scenario``'s objects: the report (module doc), its raw records under ``records``."""
     radius = scenario.task.success_radius
-    names = scenario.objects.names
-    report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes,
-                              "episode_steps": scenario.episode_steps, "success_radius_m": radius,
-                              "objects": list(names), "controllers": {}, "records": {}}
-    total = episodes * len(names) * len(factories)
-    with tqdm(total=total, desc="goal-arrival probe", unit="episode", disable=not progress) as bar:
-        for label, make in factories.items():
-            per_object, raw = {}, []
-            for index, name in enumerate(names):
-                records = record_arrivals(scenario, make, name, episodes, scenario.evaluation.object_seed(index), bar)
-                per_object[name] = summarize_arrivals(records, radius)
-                raw += [asdict(r) for r in records]
-            report["controllers"][label] = per_object
-            report["records"][label] = raw
-    return report
+    played = play_objects(scenario, factories, episodes, record_arrivals, "goal-arrival probe", progress)
+    return {"scenario": scenario.name, "episodes_per_object": episodes, "episode_steps": scenario.episode_steps,
+            "success_radius_m": radius, "objects": list(scenario.objects.names),
+            "controllers": {label: {name: summarize_arrivals(records, radius) for name, records in per_object.items()}
+                            for label, per_object in played.items()},
+            "records": {label: [asdict(r) for records in per_object.values() for r in records]
+                        for label, per_object in played.items()}}
 
 
 def plot_goal_arrival(report: dict[str, Any], path: str | Path) -> Path:

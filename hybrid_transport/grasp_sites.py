@@ -42,7 +42,7 @@ from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import run_episodes
-from hybrid_transport.probe_cli import EpisodeProbe, quartiles
+from hybrid_transport.probe_cli import EpisodeProbe, play_objects, quartiles
 from hybrid_transport.rewards import OUTCOMES
 from hybrid_transport.scenario import Scenario
 
@@ -152,22 +152,13 @@ def probe_grasp_sites(scenario: Scenario, factories: dict[str, Callable[[], Any]
                       progress: bool = True) -> dict[str, Any]:
     """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
     each of ``scenario``'s objects: the report (module doc), its raw records under ``records``."""
-    names = scenario.objects.names
-    report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes,
-                              "episode_steps": scenario.episode_steps, "objects": {}, "controllers": {}, "records": {}}
-    for name in names:
-        report["objects"][name] = object_geometry(scenario.catalog[name])
-    total = episodes * len(names) * len(factories)
-    with tqdm(total=total, desc="grasp-site probe", unit="episode", disable=not progress) as bar:
-        for label, make in factories.items():
-            per_object, raw = {}, []
-            for index, name in enumerate(names):
-                records = record_hands(scenario, make, name, episodes, scenario.evaluation.object_seed(index), bar)
-                per_object[name] = summarize_hands(records, scenario.catalog[name].grasp_points)
-                raw += [asdict(r) for r in records]
-            report["controllers"][label] = per_object
-            report["records"][label] = raw
-    return report
+    played = play_objects(scenario, factories, episodes, record_hands, "grasp-site probe", progress)
+    return {"scenario": scenario.name, "episodes_per_object": episodes, "episode_steps": scenario.episode_steps,
+            "objects": {name: object_geometry(scenario.catalog[name]) for name in scenario.objects.names},
+            "controllers": {label: {name: summarize_hands(records, scenario.catalog[name].grasp_points)
+                                    for name, records in per_object.items()} for label, per_object in played.items()},
+            "records": {label: [asdict(r) for records in per_object.values() for r in records]
+                        for label, per_object in played.items()}}
 
 
 def plot_grasp_sites(report: dict[str, Any], path: str | Path) -> Path:

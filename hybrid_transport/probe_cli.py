@@ -102,6 +102,22 @@ def probe_factories(args: argparse.Namespace) -> tuple[Scenario, dict[str, Calla
     return scenario, factories, prepare_output_dir(args.out, "option '--out'")
 
 
+def play_objects(scenario: Scenario, factories: dict[str, Callable[[], Any]], episodes: int,
+                 record: Callable[..., list[Any]], desc: str, progress: bool = True) -> dict[str, dict[str, list[Any]]]:
+    """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
+    each of ``scenario``'s objects, recorded by ``record(scenario, make, object_name, episodes, seed, bar)`` (the
+    seeds of :func:`hybrid_transport.evaluation.evaluate`); returns the records by label, then object."""
+    from tqdm import tqdm
+
+    names = scenario.objects.names
+    played: dict[str, dict[str, list[Any]]] = {}
+    with tqdm(total=episodes * len(names) * len(factories), desc=desc, unit="episode", disable=not progress) as bar:
+        for label, make in factories.items():
+            played[label] = {name: record(scenario, make, name, episodes, scenario.evaluation.object_seed(index), bar)
+                             for index, name in enumerate(names)}
+    return played
+
+
 def quartiles(values: list[float]) -> dict[str, float] | None:
     """The first quartile, median and third quartile of ``values`` (None where there are none)."""
     if not values:
