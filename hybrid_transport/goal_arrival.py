@@ -20,9 +20,8 @@ transport failures that had arrived, and the quartiles of ``d_min``, ``t_min``, 
 successes and over the transport failures; the plot draws every episode's ``d_t`` (every fifth step, the records'
 ``trace``) coloured by its outcome, with the success radius marked.
 
-Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds of
-:func:`hybrid_transport.evaluation.evaluate`), so a probe's outcomes are those of the same episodes in a
-``compare`` or ``evaluate`` run with the same scenario.
+Episodes: as in every probe (:func:`hybrid_transport.probe_cli.play_objects`), each object's first evaluation
+episodes, so the outcomes here are those an ``evaluate`` run of the same scenario records for them.
 """
 
 from __future__ import annotations
