@@ -9,7 +9,8 @@ it), and the evaluation's records, which keep only the final distance, cannot te
 Per episode the probe records the object's distance to the goal at every control step,
 ``d_t = || p_obj,t - g ||`` (``info["goal_distance"]`` of :class:`~hybrid_transport.env.TransportEnv`), and from it
 
-* the closest approach ``d_min = min_t d_t`` and its step ``t_min``, and the final distance ``d_T``;
+* the closest approach ``d_min = min_t d_t`` and its step ``t_min``, and the final distance ``d_T`` (the
+  evaluation record's ``final_error_m``, checked against the trace);
 * whether the object *arrived* (``d_min <= r``) and, having arrived, *left* (``d_T > r``), and the departure
   ``d_T - d_min``;
 * whether both hands squeeze at the last step (``info["hand_squeezes"]``), i.e. the object is still held;
@@ -55,17 +56,19 @@ class ArrivalRecord:
     episode: EpisodeRecord  #: what ``run_episodes`` records: object, seeds, mass, friction, outcome, ...
     closest: float  #: d_min over every control step
     closest_step: int  #: the first step at which d_t = d_min
-    final: float  #: d_T, at the episode's last step
     held_at_end: bool  #: both hands squeeze at the last step
     steps: int  #: the episode's control steps
     trace: tuple[float, ...]  #: d_t at the steps of :func:`trace_steps`, for the plot (mm resolution)
 
     @classmethod
     def from_distances(cls, episode: EpisodeRecord, distances: list[float], held_at_end: bool) -> ArrivalRecord:
-        """The record of ``episode``, whose distance at each control step was ``distances``."""
+        """The record of ``episode``, whose distance at each control step was ``distances``; its last is the
+        evaluation's final error, which is checked (the tracker and ``run_episodes`` pair the same episodes)."""
         d = np.asarray(distances, dtype=float)
-        return cls(episode, closest=float(d.min()), closest_step=int(d.argmin()), final=float(d[-1]),
-                   held_at_end=held_at_end, steps=len(d),
+        if d[-1] != episode.final_error_m:
+            raise RuntimeError(f"episode {episode.episode_index} of env {episode.env_index}: the trace ends at "
+                               f"{d[-1]} m, the evaluation recorded {episode.final_error_m} m")
+        return cls(episode, closest=float(d.min()), closest_step=int(d.argmin()), held_at_end=held_at_end, steps=len(d),
                    trace=tuple(round(float(d[t]), 3) for t in trace_steps(len(d))))
 
 
@@ -107,14 +110,13 @@ def record_arrivals(scenario: Scenario, make_controller: Callable[[], Any], obje
     return [ArrivalRecord.from_distances(r, distances, held) for r, (distances, held) in zip(records, tracker.finished)]
 
 
-
 def _figures(records: list[ArrivalRecord]) -> dict[str, Any]:
     return {
         "episodes": len(records),
         "closest_m": quartiles([r.closest for r in records]),
         "closest_step": quartiles([r.closest_step for r in records]),
-        "final_m": quartiles([r.final for r in records]),
-        "departure_m": quartiles([r.final - r.closest for r in records]),
+        "final_m": quartiles([r.episode.final_error_m for r in records]),
+        "departure_m": quartiles([r.episode.final_error_m - r.closest for r in records]),
         "held_at_end": float(np.mean([r.held_at_end for r in records])) if records else None,
         "mean_friction": float(np.mean([r.episode.friction for r in records])) if records else None,
         "mean_mass": float(np.mean([r.episode.mass for r in records])) if records else None,
@@ -124,7 +126,7 @@ def _figures(records: list[ArrivalRecord]) -> dict[str, Any]:
 def summarize_arrivals(records: list[ArrivalRecord], radius: float) -> dict[str, Any]:
     """Per-object figures of one controller's records (module doc), ``radius`` the success radius."""
     arrived = [r.closest <= radius for r in records]
-    left = [a and r.final > radius for a, r in zip(arrived, records)]
+    left = [a and r.episode.final_error_m > radius for a, r in zip(arrived, records)]
     transport = [r for r in records if r.episode.outcome == "transport"]
     return {
         "episodes": len(records),

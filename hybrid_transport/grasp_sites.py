@@ -121,7 +121,6 @@ def _point(x: np.ndarray) -> tuple[float, float, float]:
     return float(x[0]), float(x[1]), float(x[2])
 
 
-
 def summarize_hands(records: list[HandRecord], grasp_points: np.ndarray) -> dict[str, Any]:
     """Per-object figures of one controller's records (module doc); ``grasp_points`` (2, 3) the catalog's."""
     first = [abs(r.closes[0][0]) for r in records if r.closes]

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from hybrid_transport.scenario import Scenario
 from hybrid_transport.scenario_schema import InputError
@@ -107,8 +108,6 @@ def play_objects(scenario: Scenario, factories: dict[str, Callable[[], Any]], ep
     """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
     each of ``scenario``'s objects, recorded by ``record(scenario, make, object_name, episodes, seed, bar)`` (the
     seeds of :func:`hybrid_transport.evaluation.evaluate`); returns the records by label, then object."""
-    from tqdm import tqdm
-
     names = scenario.objects.names
     played: dict[str, dict[str, list[Any]]] = {}
     with tqdm(total=episodes * len(names) * len(factories), desc=desc, unit="episode", disable=not progress) as bar:

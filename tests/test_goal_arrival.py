@@ -50,6 +50,12 @@ def test_the_trace_keeps_every_fifth_step_and_the_last():
     assert record.trace == pytest.approx((0.5, 0.495, 0.49, 0.489)) and record.closest_step == 11
 
 
+def test_a_trace_that_does_not_end_at_the_evaluations_final_error_is_refused():
+    episode = _record("success", (0.5, 0.05)).episode
+    with pytest.raises(RuntimeError, match="the trace ends at 0.06 m, the evaluation recorded 0.05 m"):
+        ArrivalRecord.from_distances(episode, [0.5, 0.06], held_at_end=True)
+
+
 def test_no_transport_failure_leaves_its_figures_empty():
     summary = summarize_arrivals([_record("success", (0.5, 0.05))], radius=0.1)
     assert summary["transport_arrived"] is None and summary["transport"]["closest_m"] is None
@@ -64,11 +70,13 @@ def test_the_probe_plays_the_evaluations_episodes_and_ends_at_their_final_errors
     evaluated = evaluate(bar, make, trials=2, progress=False)["objects"]["bar"]["episodes"]
     probed = record_arrivals(bar, make, "bar", 2, bar.evaluation.seed)
     assert [r.episode.outcome for r in probed] == [e["outcome"] for e in evaluated] == ["success", "success"]
-    assert [r.final for r in probed] == pytest.approx([e["final_error_m"] for e in evaluated], abs=1e-5)
+    assert [r.episode.final_error_m for r in probed] == pytest.approx([e["final_error_m"] for e in evaluated],
+                                                                      abs=1e-5)
     assert [r.episode.friction for r in probed] == [e["friction"] for e in evaluated]
     for r in probed:
         assert r.steps == bar.episode_steps and r.held_at_end and len(r.trace) == len(trace_steps(r.steps))
-        assert r.trace[0] > 0.3 and r.closest <= r.final <= bar.task.success_radius
+        assert r.trace[0] > 0.3 and r.closest <= r.episode.final_error_m <= bar.task.success_radius
+        assert r.trace[-1] == pytest.approx(r.episode.final_error_m, abs=5e-4)  # the trace's mm resolution
 
 
 def test_the_command_writes_its_report_and_plot(tmp_path):
