@@ -14,11 +14,30 @@ Per episode the probe records the object's distance to the goal at every control
 * whether the object *arrived* (``d_min <= r``) and, having arrived, *left* (``d_T > r``), and the departure
   ``d_T - d_min``;
 * whether both hands squeeze at the last step (``info["hand_squeezes"]``), i.e. the object is still held;
-* the outcome, and the episode's mass, friction and table height (the evaluation's record of the same episode).
+* the outcome, and the episode's mass, friction and table height (the evaluation's record of the same episode);
+* the *departure* in robot 0's base frame: how far the object moved along the line of the two robots (x, robot 0
+  faces robot 1 and the grasps lie on that line) and across it (y) from the closest approach to the end,
+  ``|g_T - g_{t_min+1}|`` per axis, with ``g`` the goal vector ``goal - p_obj`` that robot 0 observes (its
+  actor's input) and ``g_{t+1}`` the observation after step ``t``;
+* for an episode that arrived and ends held, the *holding* phase from the closest approach to the end: the
+  moments of a least-squares fit of the pair's common base command to the goal vector it was chosen from,
+
+  .. math::
+
+      w_t = \tfrac12 (u_{0,t} - u_{1,t}) \approx K g_t + b, \qquad t = t_{min}+1, \dots, T-1,
+
+  with ``u_i`` robot i's applied base velocity ``(v_x, v_y)`` in its own frame (the safety filter's output);
+  robot 1 stands turned by pi and neither base turns (yaw is not commanded), so ``w`` is the two bases' mean
+  velocity in robot 0's frame, the motion they give an object both carry (``d g / dt = -w`` if it moves with
+  them). ``K`` is the controller's feedback on the goal error near the goal: a controller that keeps the
+  object there corrects both components (``k_xx, k_yy > 0``); ``k_yx`` is lateral motion made in answer to an
+  error along the grasp line. The record keeps the fit's moments ``X^T X``, ``X^T W``, ``sum |w|^2`` and
+  ``sum |w|`` (``X`` the rows ``[g_x, g_y, 1]``, ``W`` the rows ``w``), so that the fit pools episodes exactly.
 
 Per object and controller it reports the shares of episodes that arrived and that arrived and left, the share of
-transport failures that had arrived, and the quartiles of ``d_min``, ``t_min``, ``d_T`` and the departure over the
-successes and over the transport failures; the plot draws every episode's ``d_t`` (every fifth step, the records'
+transport failures that had arrived, the quartiles of ``d_min``, ``t_min``, ``d_T`` and the departures over the
+successes and over the transport failures, and the holding fit pooled over every episode that arrived and ends
+held (``K``, ``b``, its R^2 and the mean common speed ``|w|``); the plot draws every episode's ``d_t`` (every fifth step, the records'
 ``trace``) coloured by its outcome, with the success radius marked.
 
 Episodes: as in every probe (:func:`hybrid_transport.probe_cli.play_objects`), each object's first evaluation
@@ -37,6 +56,7 @@ from tqdm import tqdm
 
 from hybrid_transport.env_api import EnvOutput
 from hybrid_transport.evaluation import EpisodeRecord, run_episodes
+from hybrid_transport.observations import OBS_SLICES
 from hybrid_transport.probe_cli import EpisodeProbe, play_objects, quartiles
 from hybrid_transport.scenario import Scenario
 
@@ -50,6 +70,58 @@ OUTCOME_COLORS = {"success": "tab:green", "transport": "tab:red", "drop": "tab:o
 
 
 @dataclass(frozen=True)
+class EpisodeTrace:
+    """What the tracker saw of one episode of ``T`` steps: ``distances`` d_t after each step (T), robot 0's
+    observed goal vector ``(x, y)`` before each step and after the last (T + 1), the pair's common base command
+    ``w_t`` of each step (T), and whether both hands squeeze at the end."""
+
+    distances: list[float]
+    goal_vectors: list[np.ndarray]
+    commands: list[np.ndarray]
+    held_at_end: bool
+
+
+@dataclass(frozen=True)
+class HoldingMoments:
+    """Sufficient statistics of the least-squares fit ``w = K g + b`` (module doc) over some steps: with ``X`` the
+    rows ``[g_x, g_y, 1]`` and ``W`` the rows ``w``, ``xtx = X^T X`` (3 x 3), ``xtw = X^T W`` (3 x 2),
+    ``sum_sq = sum |w|^2`` and ``sum_speed = sum |w|``. Moments of disjoint steps add."""
+
+    xtx: tuple[tuple[float, ...], ...]
+    xtw: tuple[tuple[float, ...], ...]
+    sum_sq: float
+    sum_speed: float
+
+    @classmethod
+    def of(cls, goal_vectors: np.ndarray, commands: np.ndarray) -> HoldingMoments:
+        x = np.column_stack([goal_vectors, np.ones(len(goal_vectors))])
+        return cls(xtx=_tuples(x.T @ x), xtw=_tuples(x.T @ commands), sum_sq=float((commands ** 2).sum()),
+                   sum_speed=float(np.linalg.norm(commands, axis=1).sum()))
+
+
+def _tuples(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in a)
+
+
+def holding_fit(moments: list[HoldingMoments]) -> dict[str, Any] | None:
+    r"""The fit ``w = K g + b`` pooled over the records' ``moments``: ``K`` (rows: the command's x, y), ``b``
+    (m/s), ``r2`` ``= 1 - RSS / TSS`` and the mean common speed; None without steps. With ``C = [K^T; b^T] = (X^T X)^{-1} X^T W``:
+    ``RSS = sum |w|^2 - 2 tr(C^T X^T W) + tr(C^T X^T X C)``, ``TSS = sum |w|^2 - |sum w|^2 / n``."""
+    if not moments:
+        return None
+    xtx = sum(np.asarray(m.xtx) for m in moments)
+    xtw = sum(np.asarray(m.xtw) for m in moments)
+    sum_sq = sum(m.sum_sq for m in moments)
+    n = xtx[2, 2]
+    c = np.linalg.lstsq(xtx, xtw, rcond=None)[0]
+    rss = sum_sq - 2 * np.trace(c.T @ xtw) + np.trace(c.T @ xtx @ c)
+    tss = sum_sq - float(xtw[2] @ xtw[2]) / n
+    return {"steps": int(round(n)), "episodes": len(moments), "K": c[:2].T.tolist(), "b_mps": c[2].tolist(),
+            "r2": float(1 - rss / tss) if tss > 0 else None,
+            "mean_speed_mps": sum(m.sum_speed for m in moments) / n}
+
+
+@dataclass(frozen=True)
 class ArrivalRecord:
     """One episode's object-to-goal distance (metres) beside the evaluation's record of the same episode."""
 
@@ -59,17 +131,31 @@ class ArrivalRecord:
     held_at_end: bool  #: both hands squeeze at the last step
     steps: int  #: the episode's control steps
     trace: tuple[float, ...]  #: d_t at the steps of :func:`trace_steps`, for the plot (mm resolution)
+    departure_along: float  #: |x| of g_T - g_{t_min+1} (m): along the line of the two robots
+    departure_across: float  #: |y| of the same (m): across it
+    holding: HoldingMoments | None  #: the holding phase's fit moments; None unless it arrived and ends held
 
     @classmethod
-    def from_distances(cls, episode: EpisodeRecord, distances: list[float], held_at_end: bool) -> ArrivalRecord:
-        """The record of ``episode``, whose distance at each control step was ``distances``; its last is the
-        evaluation's final error, which is checked (the tracker and ``run_episodes`` pair the same episodes)."""
-        d = np.asarray(distances, dtype=float)
+    def from_trace(cls, episode: EpisodeRecord, trace: EpisodeTrace, radius: float) -> ArrivalRecord:
+        """The record of ``episode``, whose per-step distances, goal vectors and commands are ``trace``; its last
+        distance is the evaluation's final error, which is checked (the tracker and ``run_episodes`` pair the same
+        episodes). ``radius`` is the success radius (arrived: ``d_min <= radius``)."""
+        d = np.asarray(trace.distances, dtype=float)
         if d[-1] != episode.final_error_m:
             raise RuntimeError(f"episode {episode.episode_index} of env {episode.env_index}: the trace ends at "
                                f"{d[-1]} m, the evaluation recorded {episode.final_error_m} m")
-        return cls(episode, closest=float(d.min()), closest_step=int(d.argmin()), held_at_end=held_at_end, steps=len(d),
-                   trace=tuple(round(float(d[t]), 3) for t in trace_steps(len(d))))
+        g, w = np.asarray(trace.goal_vectors, dtype=float), np.asarray(trace.commands, dtype=float)
+        if g.shape != (len(d) + 1, 2) or w.shape != (len(d), 2):
+            raise ValueError(f"an episode of {len(d)} steps needs {len(d) + 1} goal vectors and {len(d)} commands "
+                             f"(x, y), got {g.shape} and {w.shape}")
+        t_min = int(d.argmin())
+        departure = np.abs(g[-1] - g[t_min + 1])
+        holding = None
+        if d[t_min] <= radius and trace.held_at_end and t_min + 1 < len(d):
+            holding = HoldingMoments.of(g[t_min + 1:len(d)], w[t_min + 1:])
+        return cls(episode, closest=float(d[t_min]), closest_step=t_min, held_at_end=trace.held_at_end,
+                   steps=len(d), trace=tuple(round(float(d[t]), 3) for t in trace_steps(len(d))),
+                   departure_along=float(departure[0]), departure_across=float(departure[1]), holding=holding)
 
 
 def trace_steps(steps: int) -> list[int]:
@@ -78,26 +164,39 @@ def trace_steps(steps: int) -> list[int]:
 
 
 class GoalDistanceTracker:
-    """Collects every environment's ``d_t`` from the outputs of :func:`hybrid_transport.evaluation.run_episodes`
-    (its ``observe``: the reset's output first, then every step's); ``finished`` holds, in the order the
-    episodes end (the order of ``run_episodes``' records), each episode's distances and whether it ended held."""
+    """Collects every environment's ``d_t``, robot 0's goal vector and the pair's common base command from the
+    outputs of :func:`hybrid_transport.evaluation.run_episodes` (its ``observe``: the reset's output first, then
+    every step's); ``finished`` holds, in the order the episodes end (the order of ``run_episodes``' records),
+    each episode's :class:`EpisodeTrace`."""
 
     def __init__(self) -> None:
-        self.finished: list[tuple[list[float], bool]] = []
-        self._traces: list[list[float]] | None = None
+        self.finished: list[EpisodeTrace] = []
+        self._open: list[tuple[list[float], list[np.ndarray], list[np.ndarray]]] = []
+
+    @staticmethod
+    def _goal_vectors(obs: np.ndarray) -> np.ndarray:
+        return obs[:, 0, OBS_SLICES["goal_vector"]][:, :2].astype(float)
 
     def __call__(self, out: EnvOutput) -> None:
-        if self._traces is None:  # the reset
-            self._traces = [[] for _ in range(len(out.obs))]
+        if not self._open:  # the reset
+            self._open = [([], [g], []) for g in self._goal_vectors(out.obs)]
             return
         assert out.done is not None
         distance = out.info["goal_distance"]  # this step's, also where the step ended an episode
         held = out.info["hand_squeezes"].all(axis=1)
-        for k, trace in enumerate(self._traces):
-            trace.append(float(distance[k]))
-        for k in np.flatnonzero(out.done):
-            self.finished.append((self._traces[k], bool(held[k])))
-            self._traces[k] = []
+        base = out.info["applied_command"][:, :, :2]
+        common = (base[:, 0] - base[:, 1]) / 2  # robot 1's frame is robot 0's turned by pi
+        after = self._goal_vectors(out.obs)  # where an episode ended: the next one's first observation
+        final = self._goal_vectors(out.info["final_obs"]) if out.done.any() else None
+        for k, (distances, goals, commands) in enumerate(self._open):
+            distances.append(float(distance[k]))
+            commands.append(common[k].copy())
+            if out.done[k]:
+                goals.append(final[k])
+                self.finished.append(EpisodeTrace(distances, goals, commands, bool(held[k])))
+                self._open[k] = ([], [after[k]], [])
+            else:
+                goals.append(after[k])
 
 
 def record_arrivals(scenario: Scenario, make_controller: Callable[[], Any], object_name: str, episodes: int,
@@ -107,7 +206,8 @@ def record_arrivals(scenario: Scenario, make_controller: Callable[[], Any], obje
     tracker = GoalDistanceTracker()
     records, _ = run_episodes(scenario, make_controller, object_name, episodes, seed, progress=progress,
                               observe=tracker)
-    return [ArrivalRecord.from_distances(r, distances, held) for r, (distances, held) in zip(records, tracker.finished)]
+    radius = scenario.task.success_radius
+    return [ArrivalRecord.from_trace(r, trace, radius) for r, trace in zip(records, tracker.finished)]
 
 
 def _figures(records: list[ArrivalRecord]) -> dict[str, Any]:
@@ -117,6 +217,8 @@ def _figures(records: list[ArrivalRecord]) -> dict[str, Any]:
         "closest_step": quartiles([r.closest_step for r in records]),
         "final_m": quartiles([r.episode.final_error_m for r in records]),
         "departure_m": quartiles([r.episode.final_error_m - r.closest for r in records]),
+        "departure_along_m": quartiles([r.departure_along for r in records]),
+        "departure_across_m": quartiles([r.departure_across for r in records]),
         "held_at_end": float(np.mean([r.held_at_end for r in records])) if records else None,
         "mean_friction": float(np.mean([r.episode.friction for r in records])) if records else None,
         "mean_mass": float(np.mean([r.episode.mass for r in records])) if records else None,
@@ -137,6 +239,7 @@ def summarize_arrivals(records: list[ArrivalRecord], radius: float) -> dict[str,
         "transport_arrived": (sum(r.closest <= radius for r in transport) / len(transport)) if transport else None,
         "success": _figures([r for r in records if r.episode.outcome == "success"]),
         "transport": _figures(transport),
+        "holding": holding_fit([r.holding for r in records if r.holding is not None]),
     }
 
 
