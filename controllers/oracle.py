@@ -1,12 +1,12 @@
 """The object-aware model-based controller: the scripted plan told the episode's object.
 
 ``oracle`` is :mod:`controllers.scripted` given the privileged ground truth of each episode
-(:class:`~hybrid_transport.env_api.ObjectKnowledge`: catalog entry, grasp points, centre of mass, mass,
+(:class:`~hybrid_transport.task.env_api.ObjectKnowledge`: catalog entry, grasp points, centre of mass, mass,
 friction) and using it the way a careful engineer would:
 
 * **where to hold**: each robot goes for its own catalog grasp point instead of the blind plan's one
   offset (the cylinder is too short for it, the board too wide except at its handles);
-* **how hard to squeeze**: the grip force the grasp needs (:func:`~hybrid_transport.grasp_feasibility.
+* **how hard to squeeze**: the grip force the grasp needs (:func:`~hybrid_transport.sim.grasp_feasibility.
   required_grip_force`, from the pad contacts' tilt, this robot's share of the weight and the friction)
   times ``grip_safety``, between ``min_grip`` and the HSR's full force;
 * **how gently to lift**: where even the full force leaves less than ``gentle_margin`` times the need, it
@@ -28,10 +28,10 @@ import numpy as np
 from controllers.base import RobotController
 from controllers.scripted import ScriptedController, ScriptedOptions, ScriptedRobot
 from controllers.transport_plan import PlanParameters
-from hybrid_transport.env_api import ObjectKnowledge
-from hybrid_transport.grasp_feasibility import GRAVITY, HSR_MAX_GRIP_FORCE, pad_contacts, required_grip_force, weight_shares
+from hybrid_transport.task.env_api import ObjectKnowledge
+from hybrid_transport.sim.grasp_feasibility import GRAVITY, HSR_MAX_GRIP_FORCE, pad_contacts, required_grip_force, weight_shares
 from hybrid_transport.kinematics import RobotModel
-from hybrid_transport.scenario_schema import bounded
+from hybrid_transport.config.schema import bounded
 
 
 @dataclass(frozen=True)

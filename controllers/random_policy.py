@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.base import ACT_DIM, NUM_AGENTS, Controller
-from hybrid_transport.scenario_schema import bounded
+from hybrid_transport.config.schema import bounded
 
 
 @dataclass(frozen=True)

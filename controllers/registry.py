@@ -13,7 +13,7 @@
     a trained policy; option ``checkpoint`` names its file (:mod:`learning.policy_controller`).
 
 Every controller class declares its options as a frozen dataclass, its ``Options`` (``ScriptedOptions``,
-``MPCOptions``, ...: types, defaults and allowed values, see :mod:`hybrid_transport.scenario_schema`), and
+``MPCOptions``, ...: types, defaults and allowed values, see :mod:`hybrid_transport.config.schema`), and
 builds itself with ``from_scenario(scenario, options)``. The scenario's ``[controller] options`` and
 ``options_for`` tables are checked against them before anything runs (:func:`check_controller_section`);
 a new controller is one line in :data:`CONTROLLERS`.
@@ -26,8 +26,8 @@ from collections.abc import Callable
 from typing import Any
 
 from controllers.base import Controller
-from hybrid_transport.scenario import ControllerSection, Scenario
-from hybrid_transport.scenario_schema import InputError, ScenarioError, parse_table
+from hybrid_transport.config.scenario import ControllerSection, Scenario
+from hybrid_transport.config.schema import InputError, ScenarioError, parse_table
 
 #: controller name -> ``module:class``; a module is imported only when its controller is asked for
 CONTROLLERS = {

@@ -18,7 +18,7 @@ import pinocchio as pin
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
 from controllers.transport_plan import WORKING_ARM_FLEX, PlanFollowingController, PlanFollowingRobot, PlanParameters
-from hybrid_transport.env import VELOCITY_SCALE
+from hybrid_transport.task.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import (
     AccelerationLimit,
     BaseFrameCommand,
@@ -32,8 +32,8 @@ from hybrid_transport.kinematics import (
 )
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import EE_FRAME
-from hybrid_transport.scenario_schema import bounded, one_of
-from hybrid_transport.scene import HOME_QPOS
+from hybrid_transport.config.schema import bounded, one_of
+from hybrid_transport.sim.scene import HOME_QPOS
 
 
 

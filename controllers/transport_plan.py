@@ -15,7 +15,7 @@ Phases (per robot, no communication):
 5. ``hold`` once the object is within ``hold_tolerance`` of the goal.
 
 The grasp point is the robot's own end of the object: ``grasp_offset`` in the object frame turned
-to face the robot (see :mod:`hybrid_transport.observations`). A blind controller (``scripted``,
+to face the robot (see :mod:`hybrid_transport.task.observations`). A blind controller (``scripted``,
 ``mpc``) knows nothing of the object and uses one offset for every object, 0.16 m from the centre
 along the long axis: the best single choice for the seen objects (its pads end 2.5 cm inside the
 cylinder's end, room for tracking error), since the 0.40 m cylinder ends
@@ -34,11 +34,11 @@ import numpy as np
 
 from controllers.base import DecentralizedController, RobotController
 from controllers.local_view import LocalView
-from hybrid_transport.env import VELOCITY_SCALE
+from hybrid_transport.task.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import RobotModel
 
 if TYPE_CHECKING:
-    from hybrid_transport.scenario import Scenario
+    from hybrid_transport.config.scenario import Scenario
 
 PHASES = ("approach", "descend", "close", "carry", "hold")
 #: arm_flex angle both tracking layers pull towards (arm near horizontal: good reach and lift range, and the

@@ -12,7 +12,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from hybrid_transport.scenario_schema import InputError
+from hybrid_transport.config.schema import InputError
 
 
 def resolve_output_dir(value: str, label: str) -> Path:

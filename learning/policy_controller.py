@@ -24,10 +24,10 @@ import numpy as np
 import torch
 
 from controllers.base import ACT_DIM, NUM_AGENTS, Controller
-from hybrid_transport.scenario import Scenario
-from hybrid_transport.scenario_schema import bounded
-from learning.checkpoints import load_checkpoint, resolve_policy_path
-from learning.methods import METHODS, actor_from_spec
+from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.config.schema import bounded
+from learning.runs.checkpoints import load_checkpoint, resolve_policy_path
+from learning.dereco.methods import METHODS, actor_from_spec
 
 
 @dataclass(frozen=True)

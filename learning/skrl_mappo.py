@@ -1,7 +1,7 @@
 """Train the transport task with skrl's MAPPO through the PettingZoo adapter: the example of using the ecosystem.
 
-This is not the project's own training pipeline (``hybrid-transport train``, :mod:`learning.stages`): it shows
-that :func:`hybrid_transport.marl_api.parallel_env` plugs into a MARL library as it is. skrl (the optional
+This is not the project's own training pipeline (``hybrid-transport train``, :mod:`learning.dereco.stages`): it shows
+that :func:`hybrid_transport.task.marl_api.parallel_env` plugs into a MARL library as it is. skrl (the optional
 ``skrl`` extra: ``pip install -e ".[skrl]"``) wraps the PettingZoo environment, gives each robot a Gaussian
 policy on its local observation and a value function on ``state()`` (the centralized critic input), and trains
 them with MAPPO; TensorBoard logs and checkpoints go to ``OUT/mappo``.
@@ -19,9 +19,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from hybrid_transport.marl_api import parallel_env
-from hybrid_transport.scenario import Scenario, load_scenario
-from hybrid_transport.scenario_schema import InputError
+from hybrid_transport.task.marl_api import parallel_env
+from hybrid_transport.config.scenario import Scenario, load_scenario
+from hybrid_transport.config.schema import InputError
 
 EXPERIMENT = "mappo"
 
@@ -70,7 +70,7 @@ def train(scenario: Scenario, config: SkrlMappoConfig, out: str | Path) -> Path:
         models[agent] = {
             "policy": gaussian_model(
                 observation_space=env.observation_space(agent), action_space=env.action_space(agent),
-                device=env.device, clip_actions=True, initial_log_std=-1.6,  # sigma 0.2, as learning/stages.py
+                device=env.device, clip_actions=True, initial_log_std=-1.6,  # sigma 0.2, as learning/dereco/stages.py
                 network=[{"name": "net", "input": "OBSERVATIONS", "layers": layers, "activations": "relu"}],
                 output="ACTIONS",
             ),

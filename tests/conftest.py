@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from hybrid_transport.object_catalog import load_catalog
-from hybrid_transport.scene import SceneConfig, build_scene
+from hybrid_transport.sim.object_catalog import load_catalog
+from hybrid_transport.sim.scene import SceneConfig, build_scene
 
 
 @pytest.fixture(scope="session")

@@ -5,14 +5,14 @@ import json
 import pytest
 import torch
 
-from learning.checkpoints import (
+from learning.runs.checkpoints import (
     CHECKPOINT_FORMAT,
     check_run_settings,
     load_checkpoint,
     resolve_policy_path,
     save_checkpoint,
 )
-from learning.networks import build_actor
+from learning.ppo.networks import build_actor
 
 
 def test_round_trip_through_weights_only_load(tmp_path):

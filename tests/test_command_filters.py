@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_transport.command_filters import (
+from hybrid_transport.deploy.command_filters import (
     DEFAULT_ORDER,
     AccelerationLimiter,
     CommandFilterChain,

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_transport.domain_randomization import (
+from hybrid_transport.deploy.domain_randomization import (
     PARAMETERS,
     DomainRandomizationSettings,
     ForceRanges,
@@ -19,10 +19,10 @@ from hybrid_transport.domain_randomization import (
     MotionCaptureRanges,
     ServoRanges,
 )
-from hybrid_transport.env import VELOCITY_SCALE, TransportEnv
+from hybrid_transport.task.env import VELOCITY_SCALE, TransportEnv
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import CommandFiltersSection, load_scenario, with_deployment
-from hybrid_transport.scenario_schema import InputError
+from hybrid_transport.config.scenario import CommandFiltersSection, load_scenario, with_deployment
+from hybrid_transport.config.schema import InputError
 
 SETTINGS = DomainRandomizationSettings(
     deployment="real_robot.toml",

@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.env import TransportEnv
-from hybrid_transport.observations import OBS_SLICES
+from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.task.observations import OBS_SLICES
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import ObservationSection, load_scenario
+from hybrid_transport.config.scenario import ObservationSection, load_scenario
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -246,8 +246,8 @@ def test_command_filters_run_before_the_safety_filter(scenario):
 
 def test_fingers_read_closed_on_every_catalog_object_held_and_open_at_home(catalog):
     """The observation's finger bits, from the finger joints while each object is squeezed and after opening."""
-    from hybrid_transport.analytic_grasp import drive, grasp_and_lift
-    from hybrid_transport.scene import HOME_QPOS, EpisodeParams, SceneConfig, build_scene
+    from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
+    from hybrid_transport.sim.scene import HOME_QPOS, EpisodeParams, SceneConfig, build_scene
 
     threshold = ObservationSection().finger_closed_below
     assert HOME_QPOS[6] > threshold

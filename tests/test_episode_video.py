@@ -8,8 +8,8 @@ from pathlib import Path
 import imageio.v2 as imageio
 import numpy as np
 
-from hybrid_transport.cli import main
-from hybrid_transport.episode_video import HOLD_SECONDS
+from hybrid_transport.cli.main import main
+from hybrid_transport.evaluation.video import HOLD_SECONDS
 
 TINY = Path(__file__).parent / "data" / "tiny.toml"
 EPISODE_SECONDS = 0.3  # 6 control steps

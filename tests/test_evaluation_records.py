@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from hybrid_transport.paths import data_root, scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from learning.checkpoints import load_checkpoint, save_checkpoint
-from learning.cli_commands import evaluate_policy
+from hybrid_transport.config.scenario import load_scenario
+from learning.runs.checkpoints import load_checkpoint, save_checkpoint
+from learning.cli.commands import evaluate_policy
 from learning.policy_controller import PolicyController
-from learning.provenance import provenance, repo_relative
-from learning.stages import encoder_from_state
+from learning.runs.provenance import provenance, repo_relative
+from learning.dereco.stages import encoder_from_state
 from test_policy_controller import policy_checkpoint
 
 RECORD_KEYS = {"object_name", "seed", "env_index", "episode_index", "mass", "friction", "table_height", "outcome",

@@ -7,10 +7,10 @@ import tomllib
 import pytest
 
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from learning.experiment import TRAIN_MAPPO, apply_overrides, load_experiment, parse_experiment
-from learning.mappo import MAPPOConfig, PPOSettings
-from learning.validation import ExperimentError
+from hybrid_transport.config.scenario import load_scenario
+from learning.runs.experiment import TRAIN_MAPPO, apply_overrides, load_experiment, parse_experiment
+from learning.ppo.mappo import MAPPOConfig, PPOSettings
+from learning.runs.validation import ExperimentError
 
 EXPERIMENTS = sorted((scenarios_dir() / "experiments").glob("*.toml"))
 MINIMAL = {"name": "x", "scenario": "train.toml", "methods": ["dereco"], "seeds": [0]}
@@ -210,7 +210,7 @@ def test_configurations_built_in_code_are_checked_too():
 
 
 def test_the_train_command_refuses_a_bad_override_naming_the_key(tmp_path, capsys, monkeypatch):
-    from hybrid_transport.cli import main
+    from hybrid_transport.cli.main import main
 
     monkeypatch.chdir(tmp_path)
     path = scenarios_dir() / "experiments" / "dereco.toml"

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from controllers.oracle import OracleController
-from hybrid_transport.env import TransportEnv
+from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from hybrid_transport.evaluation import tell_object_knowledge
-from learning.expert_starts import record_expert_starts
-from learning.training_log import RolloutMonitor
+from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.evaluation.episodes import tell_object_knowledge
+from learning.dereco.expert_starts import record_expert_starts
+from learning.runs.training_log import RolloutMonitor
 
 
 @pytest.fixture(scope="module")

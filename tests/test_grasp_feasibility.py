@@ -9,15 +9,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.analytic_grasp import drive, joint_targets
-from hybrid_transport.grasp_feasibility import (
+from hybrid_transport.sim.analytic_grasp import drive, joint_targets
+from hybrid_transport.sim.grasp_feasibility import (
     HSR_MAX_GRIP_FORCE,
     grasp_feasibility,
     pad_contacts,
     required_friction,
 )
-from hybrid_transport.object_catalog import parse_object
-from hybrid_transport.scene import EpisodeParams, SceneConfig, build_scene, unit_mass_properties
+from hybrid_transport.sim.object_catalog import parse_object
+from hybrid_transport.sim.scene import EpisodeParams, SceneConfig, build_scene, unit_mass_properties
 
 
 def _lifts(scene, name: str, mass: float, friction: float, grip: float) -> bool:
@@ -98,7 +98,7 @@ def test_off_centre_mass_loads_the_nearer_robot(catalog):
 
 
 def test_catalog_command_reports_every_object_and_fails_below_the_share(capsys):
-    from hybrid_transport.cli import main
+    from hybrid_transport.cli.main import main
 
     assert main(["catalog", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.analytic_grasp import drive, grasp_and_lift
-from hybrid_transport.scene import EpisodeParams
+from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
+from hybrid_transport.sim.scene import EpisodeParams
 
 
 def _ee_midpoint(scene, data):

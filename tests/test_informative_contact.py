@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from hybrid_transport.env import TransportEnv
-from hybrid_transport.evaluation import controller_commands, tell_object_knowledge
-from hybrid_transport.informative_contact import hand_probes_object, in_object_frame, information_box
+from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.evaluation.episodes import controller_commands, tell_object_knowledge
+from hybrid_transport.task.informative_contact import hand_probes_object, in_object_frame, information_box
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
+from hybrid_transport.config.scenario import load_scenario
 
 
 def test_the_information_box_bounds_every_object_with_the_margin():
@@ -48,7 +48,7 @@ def test_closing_the_hands_at_home_is_no_probe_and_the_blind_grasp_is():
     probe; the blind scripted controller's hands probe the bar once they close on it, and not before."""
     scenario = load_scenario(scenarios_dir() / "eval_seen.toml")
     from controllers.registry import controller_factory
-    from hybrid_transport.evaluation import object_scenario
+    from hybrid_transport.evaluation.episodes import object_scenario
 
     bar = object_scenario(scenario, "bar", 2)
     with TransportEnv(bar, num_envs=2) as env:

@@ -15,12 +15,12 @@ from pathlib import Path
 
 import pytest
 
-import hybrid_transport.env
+import hybrid_transport.task.env
 from controllers.registry import check_controller_section
-from hybrid_transport.cli import main
+from hybrid_transport.cli.main import main
 from hybrid_transport.machine_limits import MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
+from hybrid_transport.config.scenario import load_scenario
 
 NAN = math.nan
 
@@ -239,7 +239,7 @@ def workdir(tmp_path, monkeypatch):
         built.append(args)
         raise AssertionError("an environment was built before the inputs were checked")
 
-    monkeypatch.setattr(hybrid_transport.env.TransportEnv, "__init__", no_environment)
+    monkeypatch.setattr(hybrid_transport.task.env.TransportEnv, "__init__", no_environment)
     return Workdir(work, built)
 
 
@@ -307,7 +307,7 @@ def test_a_failed_probe_leaves_no_directory_behind(workdir, monkeypatch):
     import tempfile
 
     from hybrid_transport.output_dir import prepare_output_dir
-    from hybrid_transport.scenario_schema import InputError
+    from hybrid_transport.config.schema import InputError
 
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")
@@ -373,7 +373,7 @@ def test_shipped_scenarios_pass_every_check(path):
 
 def test_machine_bounds_follow_this_machine(workdir):
     """The limits are this machine's: exactly at them a scenario loads, one beyond it is refused."""
-    from hybrid_transport.scenario_schema import ScenarioError
+    from hybrid_transport.config.schema import ScenarioError
 
     def load(**sim) -> None:
         load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, {"sim": sim})))

@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from hybrid_transport.benchmarks import encoder, step_size
+from learning.benchmarks import encoder, step_size
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -1,11 +1,11 @@
-"""Learning-curve statistics and the result figures of learning.plots."""
+"""Learning-curve statistics and the result figures of learning.experiments.plots."""
 
 import json
 
 import numpy as np
 import pytest
 
-from learning.plots import (
+from learning.experiments.plots import (
     load_results,
     mean_and_spread,
     moving_average,
@@ -17,7 +17,7 @@ from learning.plots import (
     success_matrix,
     success_table_markdown,
 )
-from learning.training_log import LOG_COLUMNS, TrainingLog
+from learning.runs.training_log import LOG_COLUMNS, TrainingLog
 
 
 def test_moving_average_is_the_trailing_mean_of_finite_values():

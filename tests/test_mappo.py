@@ -1,4 +1,4 @@
-"""MAPPO trainer on toy cooperative environments that follow the learning.env_protocol API."""
+"""MAPPO trainer on toy cooperative environments that follow the learning.ppo.env_protocol API."""
 
 import dataclasses
 import io
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from learning.env_protocol import EnvOutput, MultiAgentVecEnv
-from learning.mappo import MAPPOConfig, MAPPOTrainer
-from learning.networks import LSTMEncoder, build_actor, build_critic
+from learning.ppo.env_protocol import EnvOutput, MultiAgentVecEnv
+from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from learning.ppo.networks import LSTMEncoder, build_actor, build_critic
 
 TARGET_HALF_RANGE = 0.6
 TARGET_VARIANCE = 2 * (2 * TARGET_HALF_RANGE) ** 2 / 12  # summed over the two action dimensions: 0.24

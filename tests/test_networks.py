@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from learning.networks import (
+from learning.ppo.networks import (
     Actor,
     FeedForwardEncoder,
     LSTMEncoder,
@@ -176,7 +176,7 @@ def test_input_normalization_standardizes_before_every_layer():
 def test_privileged_readout_outputs_teacher_embeddings_of_its_estimate():
     torch.manual_seed(0)
     teacher = FeedForwardEncoder(OBS, PRIV, H)
-    from learning.networks import PrivilegedLSTMEncoder
+    from learning.ppo.networks import PrivilegedLSTMEncoder
 
     encoder = PrivilegedLSTMEncoder.from_teacher(teacher)
     assert not any(p.requires_grad for p in encoder.layer.parameters())

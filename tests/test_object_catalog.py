@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.object_catalog import (
+from hybrid_transport.sim.object_catalog import (
     GRIPPER_OPENING,
     PAD_CLEARANCE,
     CatalogError,
@@ -20,7 +20,7 @@ from hybrid_transport.object_catalog import (
     parse_object,
 )
 from hybrid_transport.paths import models_dir
-from hybrid_transport.scene import EpisodeParams, RandomizationRanges, sample_episode_params
+from hybrid_transport.sim.scene import EpisodeParams, RandomizationRanges, sample_episode_params
 
 PAPER_SHAPES = {
     "seen": {"bar", "cylinder", "board"},

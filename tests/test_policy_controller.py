@@ -1,5 +1,5 @@
 """A trained policy as a Controller: deterministic bounded actions, recurrent resets, random one-hots for unseen
-shapes, and evaluation through hybrid_transport.evaluation."""
+shapes, and evaluation through hybrid_transport.evaluation.episodes."""
 
 import dataclasses
 
@@ -8,12 +8,12 @@ import pytest
 import torch
 
 from controllers.registry import controller_factory
-from hybrid_transport.evaluation import evaluate
+from hybrid_transport.evaluation.episodes import evaluate
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from learning.checkpoints import save_checkpoint
-from learning.cli_commands import evaluate_policy, seed_overlap
-from learning.methods import actor_from_spec
+from hybrid_transport.config.scenario import load_scenario
+from learning.runs.checkpoints import save_checkpoint
+from learning.cli.commands import evaluate_policy, seed_overlap
+from learning.dereco.methods import actor_from_spec
 from learning.policy_controller import PolicyController
 
 OBS_DIM, PRIV_DIM, ACT_DIM, SHAPES = 27, 8, 6, ["bar", "cylinder", "board"]
@@ -146,9 +146,9 @@ def test_evaluation_refuses_training_seeds(tmp_path):
 
 
 def test_the_contact_reveal_teacher_sees_the_prior_until_its_episode_probes_the_object():
-    from hybrid_transport.env_api import EnvOutput
-    from hybrid_transport.evaluation import controller_commands
-    from learning.held_out import ContactRevealController
+    from hybrid_transport.task.env_api import EnvOutput
+    from hybrid_transport.evaluation.episodes import controller_commands
+    from learning.runs.held_out import ContactRevealController
 
     prior = np.full(PRIV_DIM, 0.25, dtype=np.float32)
     teacher = ContactRevealController(policy_checkpoint(uses_priv=True, recurrent=False), prior)

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from learning.ppo_losses import clipped_surrogate_loss, clipped_value_loss, huber_loss, policy_update_diagnostics
+from learning.ppo.losses import clipped_surrogate_loss, clipped_value_loss, huber_loss, policy_update_diagnostics
 
 EPS = 0.2
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from hybrid_transport.rendering import FrameRenderer, draw_overlay, framing_camera, save_png, save_video
-from hybrid_transport.scene import EpisodeParams
+from hybrid_transport.sim.rendering import FrameRenderer, draw_overlay, framing_camera, save_png, save_video
+from hybrid_transport.sim.scene import EpisodeParams
 
 
 def test_frame_shows_both_robots_table_and_object(full_scene, tmp_path):

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from learning.returns import compute_gae
+from learning.ppo.returns import compute_gae
 
 GAMMA, LAMBDA = 0.9, 0.5
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hybrid_transport.cli import main
+from hybrid_transport.cli.main import main
 
 TINY = Path(__file__).parent / "data" / "tiny.toml"
 
@@ -91,8 +91,8 @@ def test_no_command_filters_switches_the_chain_and_zones_off_and_keeps_the_senso
     filter stay, and the results say so; the file's own run keeps its chain."""
     from conftest import shortened_scenario_text
 
-    from hybrid_transport.env import TransportEnv
-    from hybrid_transport.scenario import load_scenario, without_command_filters
+    from hybrid_transport.task.env import TransportEnv
+    from hybrid_transport.config.scenario import load_scenario, without_command_filters
 
     scenario_file = tmp_path / "real_robot.toml"
     scenario_file.write_text(shortened_scenario_text("real_robot.toml"))

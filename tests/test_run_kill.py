@@ -8,18 +8,18 @@ import time
 
 import pytest
 
-from learning.checkpoints import load_checkpoint
-from learning.experiment import load_experiment
-from learning.stages import run_experiment
-from learning.training_log import column, read_log
+from learning.runs.checkpoints import load_checkpoint
+from learning.runs.experiment import load_experiment
+from learning.dereco.stages import run_experiment
+from learning.runs.training_log import column, read_log
 
 ITERATIONS = 40  # of 2 environments x 10 steps: long enough to be killed in the middle
 
 RUN = """
 import sys, torch
 torch.set_num_threads(1)
-from learning.experiment import load_experiment
-from learning.stages import run_experiment
+from learning.runs.experiment import load_experiment
+from learning.dereco.stages import run_experiment
 run_experiment(load_experiment(sys.argv[1]), "mappo_wo_pi", 0, sys.argv[2])
 """
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from hybrid_transport.env import TransportEnv
+from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.kinematics.batch_kinematics import BatchKinematics
 from hybrid_transport.kinematics.qp import QPStatus
 from hybrid_transport.kinematics.robot_model import EE_FRAME, RobotModel
@@ -22,8 +22,8 @@ from hybrid_transport.kinematics.safety_filter import (
     SafetyFilterConfig,
 )
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from hybrid_transport.scene import HOME_QPOS
+from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.sim.scene import HOME_QPOS
 
 DT = 0.05
 U_MAX = np.array([0.22, 0.22, 0.2, 1.2, 1.5])

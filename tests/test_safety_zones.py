@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hybrid_transport.env import TransportEnv
+from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.safety_zones import (
+from hybrid_transport.deploy.safety_zones import (
     BASE_RADIUS,
     ESTOP_GRASP_DRIFT,
     ESTOP_NONE,
@@ -21,8 +21,8 @@ from hybrid_transport.safety_zones import (
     ZoneMonitor,
     parse_zones,
 )
-from hybrid_transport.scenario import load_scenario
-from hybrid_transport.scenario_schema import ScenarioError
+from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.config.schema import ScenarioError
 
 TABLE = np.array([0.35, 0.25])
 FAR_EE = np.array([[[0.0, -1.0, 1.0], [0.0, 1.0, 1.0]]])

@@ -7,7 +7,7 @@ import tomllib
 import pytest
 
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import ScenarioError, load_scenario, parse_scenario
+from hybrid_transport.config.scenario import ScenarioError, load_scenario, parse_scenario
 
 SHIPPED = ["train", "eval_seen", "eval_unseen", "quickstart", "real_robot"]
 PAPER = ["train", "eval_seen", "eval_unseen", "quickstart"]
@@ -126,7 +126,7 @@ def test_reward_weights_and_parameters_come_from_the_scenario():
 def test_a_deployment_lends_its_chain_and_sensors_checked_at_the_training_rates():
     import dataclasses
 
-    from hybrid_transport.scenario import with_deployment
+    from hybrid_transport.config.scenario import with_deployment
 
     train, real_robot = (load_scenario(scenarios_dir() / f"{name}.toml") for name in ("train", "real_robot"))
     composed = with_deployment(train, real_robot)

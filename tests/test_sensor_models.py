@@ -9,12 +9,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.env import TransportEnv
-from hybrid_transport.observations import OBS_SLICES, quat_to_matrix, ternary_force
+from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.task.observations import OBS_SLICES, quat_to_matrix, ternary_force
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import SensorsSection, load_scenario
-from hybrid_transport.scenario_schema import ScenarioError
-from hybrid_transport.sensor_models import (
+from hybrid_transport.config.scenario import SensorsSection, load_scenario
+from hybrid_transport.config.schema import ScenarioError
+from hybrid_transport.deploy.sensor_models import (
     ForceSensorConfig,
     ForceSensorModel,
     MotionCaptureConfig,

@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hybrid_transport.env import TransportEnv
+from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
+from hybrid_transport.config.scenario import load_scenario
 
 RANGES = {"servo_kp": (0.5, 2.0), "servo_kv": (0.8, 1.2), "joint_damping": (0.25, 4.0)}
 

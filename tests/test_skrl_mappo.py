@@ -11,7 +11,7 @@ pytest.importorskip("skrl", reason="the training example needs the 'skrl' extra"
 
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # noqa: E402
 
-from hybrid_transport.scenario import load_scenario  # noqa: E402
+from hybrid_transport.config.scenario import load_scenario  # noqa: E402
 from learning.skrl_mappo import SkrlMappoConfig, main, train  # noqa: E402
 
 ROLLOUTS = 32

@@ -5,13 +5,13 @@ import dataclasses
 import pytest
 import torch
 
-from hybrid_transport.env import TransportEnv
+from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from learning.experiment import Stage2Section
-from learning.methods import build_networks, get_method
-from learning.networks import FeedForwardEncoder, PrivilegedLSTMEncoder
-from learning.stage2 import (
+from hybrid_transport.config.scenario import load_scenario
+from learning.runs.experiment import Stage2Section
+from learning.dereco.methods import build_networks, get_method
+from learning.ppo.networks import FeedForwardEncoder, PrivilegedLSTMEncoder
+from learning.dereco.stage2 import (
     EncoderDataset,
     collect_encoder_dataset,
     encoder_loss,
@@ -20,7 +20,7 @@ from learning.stage2 import (
     train_adaptive_encoder,
     trivial_loss,
 )
-from learning.stage3 import stage3_actor
+from learning.dereco.stage3 import stage3_actor
 
 EPISODE_STEPS = 20
 

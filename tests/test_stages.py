@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.scenario import load_scenario
-from learning.checkpoints import load_checkpoint
-from learning.experiment import (
+from hybrid_transport.config.scenario import load_scenario
+from learning.runs.checkpoints import load_checkpoint
+from learning.runs.experiment import (
     BudgetSection,
     EvaluationSection,
     ExpertStartsSection,
@@ -19,11 +19,11 @@ from learning.experiment import (
     Stage3Section,
     load_experiment,
 )
-from learning.mappo import MAPPOTrainer
-from learning.seeds import seed_base
-from learning.stages import RunOutcome, run_experiment, train
-from learning.stage3 import BlendedEncoder
-from learning.training_log import TrainingLog, column, read_log
+from learning.ppo.mappo import MAPPOTrainer
+from learning.runs.seeds import seed_base
+from learning.dereco.stages import RunOutcome, run_experiment, train
+from learning.dereco.stage3 import BlendedEncoder
+from learning.runs.training_log import TrainingLog, column, read_log
 
 EPISODE_STEPS = 20
 STEPS_PER_ITERATION = 2 * 10
@@ -284,8 +284,8 @@ def test_a_resumed_run_must_use_the_same_settings(tiny_scenario, tmp_path):
     # the stages' settings are DeReCo's: an end-to-end run may change them, a DeReCo run may not
     restaged = experiment.replace(stage1=dataclasses.replace(experiment.stage1, delayed_priv_reveal="contact"))
     train(tiny_scenario, restaged, tmp_path, method="mappo_w_pi", seed=0, progress=False)
-    from learning.methods import get_method
-    from learning.stages import FREE_SETTINGS, free_settings
+    from learning.dereco.methods import get_method
+    from learning.dereco.stages import FREE_SETTINGS, free_settings
 
     record = json.loads((tmp_path / "run.json").read_text())
     assert free_settings(get_method("dereco"), record) == FREE_SETTINGS
@@ -309,7 +309,7 @@ def test_blend_moves_from_the_teacher_to_the_encoder(tiny_scenario, tmp_path):
 def test_recurrent_baselines_train_from_expert_starts_too(tmp_path):
     """An LSTM baseline's episodes start from expert states as the feed-forward ones do (its zero hidden state at
     such a start is a recorded start like any other); the run records their seeds."""
-    from learning.stages import expert_start_seed_range
+    from learning.dereco.stages import expert_start_seed_range
 
     scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the oracle must succeed
     experiment = tiny_experiment(budget=BudgetSection(steps=STEPS_PER_ITERATION, num_envs=2),
@@ -322,7 +322,7 @@ def test_recurrent_baselines_train_from_expert_starts_too(tmp_path):
 
 def test_expert_starts_train_stage1_only(tmp_path):
     """Stage 1 trains from expert start states (its seeds are recorded); stages 2 and 3 start every episode at home."""
-    from learning.stages import expert_start_seed_range
+    from learning.dereco.stages import expert_start_seed_range
 
     scenario = load_scenario(scenarios_dir() / "train.toml")  # full-length episodes: the oracle must succeed
     experiment = tiny_experiment(budget=BudgetSection(steps=2 * STEPS_PER_ITERATION, stage3_fraction=0.5,
@@ -387,8 +387,8 @@ def test_a_run_with_domain_randomization_trains_through_it_and_evaluates_without
                                                                                       monkeypatch):
     """DeReCo on a tiny budget with dereco_sim2real.toml's section: the training environment randomises, the held-out
     evaluations build theirs without it, and run.json, run.log and the provenance record it."""
-    from hybrid_transport.env import TransportEnv
-    from hybrid_transport.scenario import with_deployment
+    from hybrid_transport.task.env import TransportEnv
+    from hybrid_transport.config.scenario import with_deployment
 
     randomization = load_experiment(scenarios_dir() / "experiments" / "dereco_sim2real.toml").domain_randomization
     scenario = with_deployment(tiny_scenario, load_scenario(scenarios_dir() / "real_robot.toml"))
@@ -433,7 +433,7 @@ def test_a_finished_run_compacts_to_what_is_shipped_and_its_teacher_still_starts
                                                                                           tmp_path):
     import shutil
 
-    from learning.checkpoints import OPTIMIZER_STATES, compact_finished_run
+    from learning.runs.checkpoints import OPTIMIZER_STATES, compact_finished_run
 
     first_dir, _ = dereco_run
     run_dir = tmp_path / "run"

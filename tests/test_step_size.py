@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from learning import mappo
-from learning.input_norm import NORM_CLIP, RunningNorm
-from learning.mappo import KL_ADAPT_FACTOR, MAPPOConfig, MAPPOTrainer
-from learning.mappo_stage import StepSchedule
-from learning.networks import build_actor, build_critic
+from learning.ppo import mappo
+from learning.ppo.input_norm import NORM_CLIP, RunningNorm
+from learning.ppo.mappo import KL_ADAPT_FACTOR, MAPPOConfig, MAPPOTrainer
+from learning.runs.mappo_stage import StepSchedule
+from learning.ppo.networks import build_actor, build_critic
 from test_mappo import TargetEnv
 
 ADAPTIVE = MAPPOConfig(rollout_length=8, ppo_epochs=2, num_minibatches=2, actor_lr=1e-3, lr_schedule="kl_adaptive",

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from learning.sweep import (
+from learning.experiments.sweep import (
     LOCK_FILE,
     aggregate_markdown,
     aggregate_sweep,
@@ -19,7 +19,7 @@ from learning.sweep import (
     sweep_runs,
     wilson_interval,
 )
-from learning.table1 import method_diagnostics, run_diagnostics, table1_markdown, table1_summary
+from learning.experiments.table1 import method_diagnostics, run_diagnostics, table1_markdown, table1_summary
 
 
 def _document(split: str, rates: dict[str, float], trials: int = 10) -> dict:
@@ -208,7 +208,7 @@ def _evaluation_files(tmp_path) -> None:
 def _sweep_command(tmp_path, experiment) -> list[str]:
     import sys
 
-    return [sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out", str(tmp_path / "sweep"),
+    return [sys.executable, "-m", "hybrid_transport.cli.main", "sweep", str(experiment), "--out", str(tmp_path / "sweep"),
             "--seen", str(tmp_path / "seen.toml"), "--unseen", str(tmp_path / "unseen.toml"), "--trials", "2",
             "--num-cpus", "2", "--cpus-per-run", "2", "--controllers", "scripted", "--no-progress"]
 
@@ -222,7 +222,7 @@ def test_sweep_refuses_a_controller_that_is_not_model_based(tmp_path, tiny_exper
     import sys
 
     experiment = tiny_experiment("tiny", ["mappo_wo_pi"], [0], ITERATIONS)
-    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out",
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "sweep", str(experiment), "--out",
                            str(tmp_path / "sweep"), "--controllers", "scripted,policy"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and "'--controllers' names 'policy'" in done.stderr
@@ -240,7 +240,7 @@ def test_sweep_refuses_an_evaluation_whose_one_hot_is_not_the_training_one(tmp_p
     experiment = tiny_experiment("tiny", ["dereco"], [0], ITERATIONS)
     experiment.write_text(experiment.read_text().replace(str(tmp_path / "train.toml"),
                                                          str(scenarios_dir() / "train_wide.toml")))
-    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out",
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "sweep", str(experiment), "--out",
                            str(tmp_path / "sweep")], capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and "option '--seen'" in done.stderr and "short_bar" in done.stderr
     assert not (tmp_path / "sweep").exists()
@@ -252,7 +252,7 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     import subprocess
     import time
 
-    from learning.training_log import column, read_log
+    from learning.runs.training_log import column, read_log
 
     experiment = tiny_experiment("tiny", ["mappo_wo_pi", "mappo_w_pi"], [0, 1], ITERATIONS)
     _evaluation_files(tmp_path)
@@ -305,7 +305,7 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     # what the sweep recorded for a shipped policy, `hybrid-transport evaluate` reproduces episode by episode
     import sys
 
-    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate", str(run.run_dir / "policy.pt"),
+    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "evaluate", str(run.run_dir / "policy.pt"),
                                 "--scenario", str(tmp_path / "seen.toml"), "--trials", "2", "--json"],
                                capture_output=True, text=True, timeout=120)
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
@@ -323,7 +323,7 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
 
 
 def test_run_progress_reads_how_far_an_unfinished_cell_got(tmp_path):
-    from learning.checkpoints import LATEST, save_checkpoint
+    from learning.runs.checkpoints import LATEST, save_checkpoint
 
     fresh, started, running = sweep_runs(["m"], [0, 1, 2], tmp_path)
     assert run_progress(fresh) == "not started"
@@ -345,7 +345,7 @@ def test_each_run_of_a_sweep_gets_a_worker_process_of_its_own(tmp_path, monkeypa
     import os
     import sys
 
-    from learning.sweep import run_sweep
+    from learning.experiments.sweep import run_sweep
 
     (tmp_path / "pid_run.py").write_text("import os\n\ndef run(method, seed, run_dir):\n"
                                          "    return {'pid': os.getpid()}\n")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from learning.value_norm import ValueNorm
+from learning.ppo.value_norm import ValueNorm
 
 
 def test_statistics_match_numpy_over_batches_of_different_sizes():

@@ -10,9 +10,9 @@ BENCHMARKS = {
     "ik": "hybrid_transport.benchmarks.ik",
     "env": "hybrid_transport.benchmarks.env",
     "mpc": "hybrid_transport.benchmarks.mpc",
-    "train": "hybrid_transport.benchmarks.train",
+    "train": "learning.benchmarks.train",
     "noise": "hybrid_transport.benchmarks.noise",
     "filter": "hybrid_transport.benchmarks.filter",
-    "step_size": "hybrid_transport.benchmarks.step_size",
-    "encoder": "hybrid_transport.benchmarks.encoder",
+    "step_size": "learning.benchmarks.step_size",
+    "encoder": "learning.benchmarks.encoder",
 }

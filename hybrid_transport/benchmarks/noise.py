@@ -3,12 +3,12 @@
 The oracle (the scripted plan told each object's grasp points, :mod:`controllers.oracle`) is the controller that
 solves every object noise-free, so what the noise costs is the grasp's tolerance, not a wrong grasp point.
 For each configuration, it runs ``--trials`` episodes per object of the scenario (through
-:func:`hybrid_transport.evaluation.run_episodes`, as ``run`` does); every control step
+:func:`hybrid_transport.evaluation.episodes.run_episodes`, as ``run`` does); every control step
 its actions (in [-1, 1]) get independent noise N(0, sigma^2) on the named action dimensions before they are
 clipped and executed (the controller sees the noisy previous action in its next observation, as a policy does).
 Reported: success and the failure types per configuration. This is the exploration noise a Gaussian policy
 adds during training, so it says how much noise the task tolerates before grasps are shaken loose (see
-``ModelSection.init_log_std`` in :mod:`learning.experiment`).
+``ModelSection.init_log_std`` in :mod:`learning.runs.experiment`).
 """
 
 from __future__ import annotations
@@ -60,9 +60,9 @@ class NoisyController:
 
 def run(args: argparse.Namespace) -> dict:
     from controllers.oracle import OracleController
-    from hybrid_transport.evaluation import run_episodes
-    from hybrid_transport.rewards import OUTCOMES
-    from hybrid_transport.scenario import load_scenario
+    from hybrid_transport.evaluation.episodes import run_episodes
+    from hybrid_transport.task.rewards import OUTCOMES
+    from hybrid_transport.config.scenario import load_scenario
 
     if args.trials < 1 or args.sigma < 0 or args.sigma_all < 0:
         raise ValueError("--trials must be positive and the noise levels non-negative")

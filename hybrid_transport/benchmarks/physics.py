@@ -10,8 +10,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from hybrid_transport.analytic_grasp import drive, grasp_and_lift
-from hybrid_transport.scene import EpisodeParams, SceneConfig, build_scene
+from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
+from hybrid_transport.sim.scene import EpisodeParams, SceneConfig, build_scene
 
 NAME = "physics"
 REFERENCE_STEP_US = 15.0  # DESIGN.md: two-robot scene, one thread

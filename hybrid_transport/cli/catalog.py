@@ -1,0 +1,74 @@
+"""``hybrid-transport catalog``: what every object of a catalog demands of the grasp.
+
+For each object (the shipped catalog, or a scenario's catalog with its inline objects) it prints the
+friction its grasp needs over the mass range at the gripper's force and the feasible share of the
+paper's (mass, friction) box (:mod:`hybrid_transport.sim.grasp_feasibility`), with the weight each robot
+carries and the pads' contact tilt, and what the catalog's geometric grasp rules measure at each grasp
+point (:func:`~hybrid_transport.sim.object_catalog.grasp_geometry`: inside the object, width between the
+pads, height above the lowest point; a catalog or scenario whose object breaks a rule is refused when it
+loads, naming the rule). ``--json`` prints ``{"objects": {NAME: {"mu_min": ..., "feasible_share": ...,
+...}}}``. The exit status is 1 when an object's feasible share is below ``--min-share``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from hybrid_transport.sim.grasp_feasibility import HSR_MAX_GRIP_FORCE, grasp_feasibility
+from hybrid_transport.sim.object_catalog import ObjectSpec, grasp_geometry, load_catalog
+from hybrid_transport.config.schema import InputError
+from hybrid_transport.sim.scene import unit_mass_properties
+
+
+def catalog_report(catalog: dict[str, ObjectSpec], grip_force: float = HSR_MAX_GRIP_FORCE) -> dict:
+    """Per object: split, centre of mass and the grasp's feasibility (``GraspFeasibility.as_dict``)."""
+    objects = {}
+    for name, spec in catalog.items():
+        center_of_mass = unit_mass_properties(spec)[1]
+        entry = {"split": spec.split, "center_of_mass": [float(v) for v in center_of_mass]}
+        entry.update(grasp_feasibility(spec, float(center_of_mass[0]), grip_force).as_dict())
+        entry["geometry"] = [
+            {"inside": g.inside_hull and g.pinched, "width_m": g.width, "height_above_lowest_m": g.height_above_lowest}
+            for g in grasp_geometry(spec)
+        ]
+        objects[name] = entry
+    return {"grip_force_n": grip_force, "objects": objects}
+
+
+def add_catalog_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("catalog", help="grasp feasibility of every catalog object",
+                                   description=(__doc__ or "").strip())
+    parser.add_argument("--scenario", help="use this scenario's catalog (its inline objects included)")
+    parser.add_argument("--grip-force", type=float, default=HSR_MAX_GRIP_FORCE,
+                        help=f"squeeze per pad in N (default: the HSR's {HSR_MAX_GRIP_FORCE:.1f})")
+    parser.add_argument("--min-share", type=float, default=0.95, help="least acceptable feasible share")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=_cmd_catalog)
+
+
+def _cmd_catalog(args: argparse.Namespace) -> int:
+    if args.scenario:
+        from hybrid_transport.config.scenario import load_scenario
+
+        catalog = load_scenario(args.scenario).catalog
+    else:
+        catalog = load_catalog()
+    if not 0.0 < args.grip_force <= 100.0:
+        raise InputError(f"option '--grip-force' = {args.grip_force}: allowed (0, 100] N")
+    if not 0.0 <= args.min_share <= 1.0:
+        raise InputError(f"option '--min-share' = {args.min_share}: allowed [0, 1]")
+    report = catalog_report(catalog, args.grip_force)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        print(f"{'object':<14} {'split':<7} {'mu_min':>7} {'feasible':>8} {'load r0/r1':>11} {'pad tilt [deg]':>15} "
+              f"{'width [m]':>10}")
+        for name, entry in report["objects"].items():
+            tilt = max(abs(t) for pair in entry["pad_tilt_deg"] for t in pair)
+            shares = "/".join(f"{s:.2f}" for s in entry["weight_shares"])
+            width = max(g["width_m"] for g in entry["geometry"])
+            print(f"{name:<14} {entry['split']:<7} {entry['mu_min']:>7.3f} {entry['feasible_share']:>8.2f} "
+                  f"{shares:>11} {tilt:>15.1f} {width:>10.3f}")
+    short = [name for name, entry in report["objects"].items() if entry["feasible_share"] < args.min_share]
+    return 1 if short else 0

@@ -1,0 +1,1 @@
+"""Episode probes: one module per ``hybrid-transport probe-*`` command, sharing one loop over controllers and objects."""

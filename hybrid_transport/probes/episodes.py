@@ -1,0 +1,125 @@
+"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): which controllers
+to play and where to write, checked before any episode runs, and the quartiles their reports give.
+
+A probe plays named controllers (``--controllers scripted,oracle``) and trained policies (``--policy PATH``,
+repeatable, each labelled by its folder) on the first ``--episodes`` evaluation episodes of every object of a
+scenario, and writes a report and a plot into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.config.schema import InputError
+
+
+@dataclass(frozen=True)
+class EpisodeProbe:
+    """One probe subcommand: ``run(scenario, factories, episodes, progress)`` returns the report, which is written
+    to ``report_file`` and drawn by ``plot(report, path)`` into ``plot_file``; ``summarize(report)`` is printed."""
+
+    name: str
+    help: str
+    description: str
+    default_episodes: int
+    report_file: str
+    plot_file: str
+    run: Callable[[Scenario, dict[str, Callable[[], Any]], int, bool], dict[str, Any]]
+    plot: Callable[[dict[str, Any], Path], Path]
+    summarize: Callable[[dict[str, Any]], dict[str, Any]]
+
+
+def add_probe_command(subparsers: argparse._SubParsersAction, probe: EpisodeProbe) -> None:
+    """Register ``probe`` as a subcommand with the options of :func:`add_probe_arguments`."""
+    parser = subparsers.add_parser(probe.name, help=probe.help, description=probe.description.strip(),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_probe_arguments(parser, probe.default_episodes, f"{probe.report_file} and {probe.plot_file}")
+    parser.set_defaults(func=lambda args: run_probe_command(probe, args))
+
+
+def run_probe_command(probe: EpisodeProbe, args: argparse.Namespace) -> int:
+    """Check the options, run the probe, write its report and plot, print its summary as JSON."""
+    scenario, factories, out = probe_factories(args)
+    report = probe.run(scenario, factories, args.episodes, not args.no_progress)
+    (out / probe.report_file).write_text(json.dumps(report, indent=1))
+    probe.plot(report, out / probe.plot_file)
+    print(json.dumps(probe.summarize(report), indent=1))
+    print(f"wrote {out / probe.report_file} and {out / probe.plot_file}", file=sys.stderr)
+    return 0
+
+
+def add_probe_arguments(parser: argparse.ArgumentParser, default_episodes: int, writes: str) -> None:
+    """The options every episode probe takes; ``writes`` names the files ``--out`` receives."""
+    parser.add_argument("scenario", help="scenario whose objects and evaluation episodes are probed")
+    parser.add_argument("--controllers", default="", help="comma-separated controller names, e.g. scripted,oracle")
+    parser.add_argument("--policy", action="append", default=[], metavar="CHECKPOINT",
+                        help="a trained policy (.pt), labelled by its folder; repeatable")
+    parser.add_argument("--episodes", type=int, default=default_episodes,
+                        help="episodes per object and controller (default %(default)s)")
+    parser.add_argument("--out", required=True, help=f"folder for {writes}")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def probe_factories(args: argparse.Namespace) -> tuple[Scenario, dict[str, Callable[[], Any]], Path]:
+    """Check a probe's options (:func:`add_probe_arguments`) and build what it plays: the scenario, the
+    controllers' constructors by label, and the output folder, created only once everything else was accepted.
+    Raises :class:`InputError` naming the option at fault."""
+    from controllers.registry import CONTROLLERS, controller_factory
+    from hybrid_transport.machine_limits import MAX_TRIALS
+    from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
+    from hybrid_transport.config.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if not 1 <= args.episodes <= MAX_TRIALS:
+        raise InputError(f"option '--episodes' = {args.episodes}: allowed [1, {MAX_TRIALS}]")
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    for name in names:
+        if name not in CONTROLLERS or name == "policy":
+            allowed = ", ".join(n for n in CONTROLLERS if n != "policy")
+            raise InputError(f"option '--controllers' names {name!r}: allowed {allowed} (a policy: --policy PATH)")
+    if not names and not args.policy:
+        raise InputError("nothing to probe: give '--controllers' and/or '--policy'")
+    resolve_output_dir(args.out, "option '--out'")
+    factories = {name: controller_factory(name, scenario) for name in names}
+    for checkpoint in args.policy:
+        label = Path(checkpoint).parent.name or checkpoint
+        if label in factories:
+            raise InputError(f"option '--policy' = {checkpoint!r}: label {label!r} is taken; policies are labelled "
+                             "by their folder")
+        try:
+            factories[label] = controller_factory("policy", scenario, {"checkpoint": checkpoint})
+        except InputError as error:
+            raise InputError(f"option '--policy' = {checkpoint!r}: {error}") from error
+    return scenario, factories, prepare_output_dir(args.out, "option '--out'")
+
+
+def play_objects(scenario: Scenario, factories: dict[str, Callable[[], Any]], episodes: int,
+                 record: Callable[..., list[Any]], desc: str, progress: bool = True) -> dict[str, dict[str, list[Any]]]:
+    """Every controller of ``factories`` (label -> constructor) on the first ``episodes`` evaluation episodes of
+    each of ``scenario``'s objects, recorded by ``record(scenario, make, object_name, episodes, seed, bar)`` (the
+    seeds of :func:`hybrid_transport.evaluation.episodes.evaluate`); returns the records by label, then object."""
+    names = scenario.objects.names
+    played: dict[str, dict[str, list[Any]]] = {}
+    with tqdm(total=episodes * len(names) * len(factories), desc=desc, unit="episode", disable=not progress) as bar:
+        for label, make in factories.items():
+            played[label] = {name: record(scenario, make, name, episodes, scenario.evaluation.object_seed(index), bar)
+                             for index, name in enumerate(names)}
+    return played
+
+
+def quartiles(values: list[float]) -> dict[str, float] | None:
+    """The first quartile, median and third quartile of ``values`` (None where there are none)."""
+    if not values:
+        return None
+    q1, median, q3 = np.percentile(values, [25, 50, 75])
+    return {"q1": float(q1), "median": float(median), "q3": float(q3)}

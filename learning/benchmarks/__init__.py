@@ -1,0 +1,1 @@
+"""Benchmarks of the learning side, run by ``hybrid-transport bench NAME --json``."""

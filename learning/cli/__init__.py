@@ -1,0 +1,1 @@
+"""The learning side's commands of the ``hybrid-transport`` command line."""

@@ -1,0 +1,77 @@
+"""Training start states taken along a model-based controller's successful episodes.
+
+Why: the transport task rewards lifting and carrying only after both robots have reached, closed and
+squeezed at the same time; a policy exploring from the home pose rarely gets there, and when it does, its
+exploration noise shakes the grasp loose (``hybrid-transport bench noise`` measures how little executed
+noise the scripted controller's grasp tolerates). Starting part of the training episodes from states of a
+successful demonstration (Nair et al., 2018; Salimans and Chen, 2018: "learning from a single
+demonstration" by resetting to its states) lets the policy practise the later phases, lift and carry,
+from the first iteration, and the values learned there reach back to the earlier phases. Only the start
+distribution of training changes: the policy is still trained by MAPPO from its own experience, no action
+of the expert is imitated, and evaluation starts every episode from the scene's initial state.
+
+:func:`record_expert_starts` runs ``expert`` (the training pipeline uses the object-aware ``oracle``: the
+blind scripted controller cannot hold the board, so it would leave that object without start states) on
+``episodes`` episodes of
+the scenario, snapshots every environment every ``every`` control steps (:meth:`TransportEnv.snapshot`) and
+keeps the snapshots of the episodes that ended in success.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import Controller
+from hybrid_transport.task.env import EpisodeSnapshot, TransportEnv
+from hybrid_transport.evaluation.episodes import tell_object_knowledge
+from hybrid_transport.config.scenario import Scenario
+
+
+def record_expert_starts(
+    scenario: Scenario,
+    expert: Controller,
+    episodes: int,
+    seed: int,
+    *,
+    every: int = 10,
+    num_envs: int | None = None,
+) -> tuple[list[EpisodeSnapshot], dict[str, float]]:
+    """Snapshots along ``expert``'s successful episodes (module doc) and statistics: ``episodes`` run,
+    ``success`` (their success rate), ``snapshots`` kept."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if every < 1:
+        raise ValueError(f"every must be >= 1, got {every}")
+    n = min(episodes, num_envs if num_envs is not None else scenario.sim.num_envs)
+    kept: list[EpisodeSnapshot] = []
+    successes = 0
+    finished = 0
+    with TransportEnv(scenario, num_envs=n) as env:
+        output = env.reset(seed=seed)
+        expert.reset(n)
+        tell_object_knowledge(expert, env, None)
+        running: list[list[EpisodeSnapshot]] = [[] for _ in range(n)]
+        counted = np.ones(n, dtype=bool)  # episodes started beyond `episodes` are run out but not counted
+        started = n
+        elapsed = np.zeros(n, dtype=np.int64)  # control steps into each environment's episode
+        while finished < episodes:
+            output = env.step(np.asarray(expert.act(output.obs)))
+            assert output.done is not None and output.info is not None
+            elapsed += 1
+            for k in np.flatnonzero(~output.done & counted & (elapsed % every == 0)):
+                running[k].append(env.snapshot(k))
+            for k in np.flatnonzero(output.done):
+                if counted[k]:
+                    finished += 1
+                    if output.info["success"][k]:
+                        successes += 1
+                        kept.extend(running[k])
+                running[k] = []
+                elapsed[k] = 0
+                counted[k] = started < episodes
+                started += 1
+            if output.done.any():
+                expert.reset(n, output.done)
+                tell_object_knowledge(expert, env, output.done)
+    stats = {"episodes": float(episodes), "success": successes / episodes, "snapshots": float(len(kept))}
+    return kept, stats
