@@ -14,7 +14,8 @@ import numpy as np
 import pinocchio as pin
 
 from hybrid_transport.kinematics.robot_model import EE_FRAME, RobotModel
-from hybrid_transport.task.observations import OBS_SLICES, quat_to_matrix
+from hybrid_transport.sim.quaternions import quat_to_matrix
+from hybrid_transport.task.observations import OBS_SLICES
 
 #: finger opening used for the configuration the controllers reason with (the fingers are outside the QP)
 NOMINAL_FINGER = 0.03

@@ -9,9 +9,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.task.observations import OBS_SLICES, quat_to_matrix, ternary_force
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import SensorsSection, load_scenario
 from hybrid_transport.config.schema import ScenarioError
 from hybrid_transport.deploy.sensor_models import (
@@ -23,6 +20,10 @@ from hybrid_transport.deploy.sensor_models import (
     parse_sensors,
     perturb_orientation,
 )
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.sim.quaternions import quat_to_matrix
+from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.task.observations import OBS_SLICES, ternary_force
 
 DT = 0.005
 

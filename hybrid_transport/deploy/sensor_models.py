@@ -56,8 +56,8 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_transport.task.observations import quat_multiply
 from hybrid_transport.config.schema import ScenarioError, bounded, parse_table
+from hybrid_transport.sim.quaternions import quat_multiply
 
 #: the longest sensor latency a scenario may model (s), as for the command link
 MAX_SENSOR_LATENCY_S = 1.0

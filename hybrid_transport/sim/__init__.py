@@ -1,1 +1,1 @@
-"""Simulation: the MuJoCo scene, the object catalog and its grasp geometry, rendering."""
+"""Simulation: the MuJoCo scene, the object catalog and its grasp geometry, rendering, quaternion math."""

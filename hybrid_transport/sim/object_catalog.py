@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from hybrid_transport.paths import models_dir
+from hybrid_transport.sim.quaternions import euler_xyz_to_quat, quat_multiply, quat_to_matrix
 
 #: what an object is for: the paper's training shapes (``seen``), its held-out shapes (``unseen``), its real-robot
 #: objects (``real``), and shapes outside the paper that widen a training set beyond its three (``extra``; never
@@ -221,47 +222,6 @@ def geometry_violations(spec: ObjectSpec) -> list[str]:
                 f"{PAD_CLEARANCE} m, so the {2 * PAD_HALF_HEIGHT} m pads clear the table"
             )
     return violations
-
-
-def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = quat
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def euler_xyz_to_quat(euler: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) of intrinsic x-y-z Euler angles: q = q_x(rx) q_y(ry) q_z(rz)."""
-
-    def axis_quat(axis: int, angle: float) -> np.ndarray:
-        q = np.zeros(4)
-        q[0] = math.cos(angle / 2)
-        q[1 + axis] = math.sin(angle / 2)
-        return q
-
-    q = np.array([1.0, 0.0, 0.0, 0.0])
-    for axis, angle in enumerate(euler):
-        q = quat_multiply(q, axis_quat(axis, float(angle)))
-    return q
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a * b of quaternions (w, x, y, z)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
 
 
 def _extrude(section_yz: np.ndarray, length: float) -> np.ndarray:

@@ -83,26 +83,15 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.deploy.command_filters import CommandFilterChain
 from hybrid_transport.deploy.domain_randomization import DomainRandomizationSettings, DomainRandomizer
 from hybrid_transport.deploy.safety_zones import ZoneMonitor, parse_zones
 from hybrid_transport.deploy.sensor_models import MotionCaptureModel, build_sensor_models
 from hybrid_transport.deploy.servo_variation import ServoVariation
-from hybrid_transport.task.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
-from hybrid_transport.task.informative_contact import hand_probes_object, in_object_frame, information_box
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
-from hybrid_transport.task.observations import (
-    OBS_DIM,
-    quat_multiply,
-    quat_to_matrix,
-    relative_pose,
-    ternary_force,
-    yaw_quat,
-    yaw_rotate_into,
-)
-from hybrid_transport.task.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, squeezing
-from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.sim.quaternions import quat_conjugate, quat_multiply, quat_to_matrix, yaw_quat
 from hybrid_transport.sim.scene import (
     EE_SITE,
     HOME_QPOS,
@@ -112,6 +101,10 @@ from hybrid_transport.sim.scene import (
     build_scene,
     sample_episode_params,
 )
+from hybrid_transport.task.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
+from hybrid_transport.task.informative_contact import hand_probes_object, in_object_frame, information_box
+from hybrid_transport.task.observations import OBS_DIM, relative_pose, ternary_force, yaw_rotate_into
+from hybrid_transport.task.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, squeezing
 
 ACT_DIM = 6
 NUM_AGENTS = 2
@@ -560,7 +553,7 @@ class TransportEnv:
         rot = self.robot_model.frame_placement(self._ee_frame).rotation
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot).ravel())
-        reference = quat_multiply(np.array([quat[0], -quat[1], -quat[2], -quat[3]]), np.array([1.0, 0, 0, 0]))
+        reference = quat_multiply(quat_conjugate(quat), np.array([1.0, 0, 0, 0]))
         return reference / np.linalg.norm(reference)
 
     def _robot_q(self, state: np.ndarray | None = None) -> np.ndarray:

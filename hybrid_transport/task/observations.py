@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hybrid_transport.sim.quaternions import quat_conjugate, quat_multiply, quat_to_matrix
+
 OBS_DIM = 27
 OBS_SLICES = {
     "prev_action": slice(0, 6),
@@ -52,40 +54,6 @@ def ternary_force(force: np.ndarray, previous: np.ndarray, threshold: float) -> 
     return np.where(np.abs(delta) > threshold, np.sign(delta), 0.0)
 
 
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    out = np.array(q, dtype=float, copy=True)
-    out[..., 1:] *= -1
-    return out
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched Hamilton product of quaternions (w, x, y, z)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Batched rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
 def relative_pose(
     ee_pos: np.ndarray, ee_quat: np.ndarray, obj_pos: np.ndarray, obj_quat: np.ndarray, hemisphere: np.ndarray
 ) -> np.ndarray:
@@ -99,13 +67,6 @@ def relative_pose(
     quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
     quat = np.where(np.sum(quat * hemisphere, axis=-1, keepdims=True) < 0, -quat, quat)
     return np.concatenate([pos, quat], axis=-1)
-
-
-def yaw_quat(yaw: np.ndarray) -> np.ndarray:
-    """Quaternions (..., 4) of rotations by ``yaw`` about z."""
-    yaw = np.asarray(yaw, dtype=float)
-    zeros = np.zeros_like(yaw)
-    return np.stack([np.cos(yaw / 2), zeros, zeros, np.sin(yaw / 2)], axis=-1)
 
 
 def yaw_rotate_into(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
