@@ -13,12 +13,11 @@ from learning.experiments.sweep import (
     aggregate_markdown,
     aggregate_sweep,
     execute_run,
-    mean_interval,
     model_based_runs,
     run_progress,
     sweep_runs,
-    wilson_interval,
 )
+from learning.experiments.statistics import mean_interval, wilson_interval
 from learning.experiments.table1 import method_diagnostics, run_diagnostics, table1_markdown, table1_summary
 
 

@@ -24,14 +24,14 @@ Model-based controllers (``scripted``, ``mpc``, ``oracle``) have no training see
 on the same episodes as every policy.
 
 Aggregate (:func:`aggregate_sweep`): per method, per object and per split, the mean success over the seeds
-with a 95 % confidence interval, :math:`\bar x \pm t_{0.975,\,n-1}\, s / \sqrt{n}`; the paired difference of
+with a 95 % t confidence interval (:func:`~learning.experiments.statistics.mean_interval`); the paired difference of
 every method to a reference method over the seeds they share (the evaluation episodes are the same for every
 method, so a seed's difference compares the same episodes), with its interval; each run's own counts
-(``per_seed_trials``: successes, trials and their Wilson interval, below), so that the noise of one run's
+(``per_seed_trials``: successes, trials and their Wilson interval), so that the noise of one run's
 success over its trials can be set beside the spread over the seeds; written as JSON and as a Table-I-style
 Markdown table. A model-based controller's interval is over its trials instead (one evaluation,
 ``k`` successes in ``n`` episodes): the Wilson score interval
-:math:`\frac{\hat p + z^2/2n \pm z \sqrt{\hat p (1 - \hat p)/n + z^2/4n^2}}{1 + z^2/n}`, ``z = 1.96``.
+(:func:`~learning.experiments.statistics.wilson_interval`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from __future__ import annotations
 import errno
 import fcntl
 import json
-import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -47,7 +46,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
+
+from learning.experiments.statistics import interval_cell, mean_interval, pm_cell, success_rate
 
 RESULT_FILE = "sweep_result.json"
 LOCK_FILE = ".sweep.lock"
@@ -193,17 +193,6 @@ def run_sweep(
 
 # ------------------------------------------------------------------------------------------------- aggregate
 
-def mean_interval(values: Sequence[float], confidence: float = 0.95) -> dict:
-    """Mean, sample standard deviation and the half-width of the t confidence interval (None below 2 values)."""
-    x = np.asarray(values, dtype=float)
-    n = len(x)
-    if n == 0:
-        raise ValueError("no values to aggregate")
-    std = float(x.std(ddof=1)) if n > 1 else None
-    half = float(stats.t.ppf(0.5 + confidence / 2, n - 1) * std / math.sqrt(n)) if n > 1 else None
-    return {"mean": float(x.mean()), "std": std, "ci95": half, "n": n}
-
-
 def _controller_result(document: dict) -> dict:
     """The one controller's result inside an evaluation document ``{"controllers": {label: result}}``."""
     controllers = document.get("controllers", {})
@@ -256,7 +245,7 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
     per_method = {
         m: {key: mean_interval(list(success[m][key].values()))
             | {"seeds": sorted(success[m][key]), "per_seed": dict(sorted(success[m][key].items()))}
-            | ({"per_seed_trials": {seed: _rate(k, n) for seed, (k, n) in sorted(counts[m][key].items())}}
+            | ({"per_seed_trials": {seed: success_rate(k, n) for seed, (k, n) in sorted(counts[m][key].items())}}
                if key in counts[m] else {})
             for key in keys if key in success[m]}
         for m in methods
@@ -277,21 +266,6 @@ def aggregate_sweep(summaries: Sequence[dict], reference: str | None = None) -> 
             "paired_difference_to_reference": paired, "failures": failure_means, "model_based": model_based}
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score interval of a success rate ``successes / trials`` (module docstring)."""
-    if not 0 <= successes <= trials or trials < 1:
-        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes} of {trials}")
-    p = successes / trials
-    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def _rate(successes: int, trials: int) -> dict:
-    lo, hi = wilson_interval(successes, trials)
-    return {"mean": successes / trials, "successes": successes, "trials": trials, "ci95": [lo, hi]}
-
-
 def _model_based_statistics(result: dict) -> dict:
     """One model-based controller's success per object and per split average (pooled over the split's
     objects), each with its Wilson interval over the trials; and its failure rates per object."""
@@ -299,38 +273,28 @@ def _model_based_statistics(result: dict) -> dict:
     for split, document in result.items():
         for name, entry in _controller_result(document)["objects"].items():
             k, n = int(entry["successes"]), int(entry["trials"])
-            objects[name] = _rate(k, n) | {"split": entry.get("split", split)}
+            objects[name] = success_rate(k, n) | {"split": entry.get("split", split)}
             failures[name] = {kind: float(rate) for kind, rate in entry["failures"].items()}
             counts = pooled.setdefault(objects[name]["split"], [0, 0])
             counts[0] += k
             counts[1] += n
     return {"objects": objects, "failures": failures,
-            "splits": {f"{split} avg": _rate(k, n) for split, (k, n) in pooled.items()}}
-
-
-def _cell(stat: dict | None) -> str:
-    if stat is None:
-        return "-"
-    if stat["ci95"] is None:
-        return f"{stat['mean']:.2f}"
-    return f"{stat['mean']:.2f} ± {stat['ci95']:.2f}"
+            "splits": {f"{split} avg": success_rate(k, n) for split, (k, n) in pooled.items()}}
 
 
 def aggregate_markdown(aggregate: dict) -> str:
     """Table I: success (mean ± 95 % CI over seeds) per method and object, then the paired differences."""
-    from learning.experiments.table1 import interval_cell
-
     columns = aggregate["columns"]
     lines = ["| method | seeds | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 2)]
     for method, table in aggregate["success"].items():
         seeds = max((len(s["seeds"]) for s in table.values()), default=0)
-        lines.append(f"| {method} | {seeds} | " + " | ".join(_cell(table.get(c)) for c in columns) + " |")
+        lines.append(f"| {method} | {seeds} | " + " | ".join(pm_cell(table.get(c)) for c in columns) + " |")
     if aggregate["paired_difference_to_reference"]:
         reference = aggregate["reference"]
         lines += ["", f"Paired difference to {reference} (same seeds, same evaluation episodes):", "",
                   "| method | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
         for method, table in aggregate["paired_difference_to_reference"].items():
-            cells = [_cell(table.get(c)) for c in columns]
+            cells = [pm_cell(table.get(c)) for c in columns]
             lines.append(f"| {method} - {reference} | " + " | ".join(cells) + " |")
     if aggregate.get("model_based"):
         lines += ["", "Model-based controllers on the same episodes (one evaluation; Wilson 95 % interval over the "

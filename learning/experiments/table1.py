@@ -8,7 +8,7 @@
 
 METHOD is a ``train --method`` name. Each statistic is over the run seeds (one value per seed: that run's
 success rate over its evaluation trials), with the 95 % t interval ``mean -/+ t_{0.975, n-1} s / sqrt(n)``
-of :func:`learning.experiments.sweep.mean_interval`, clipped to the range the statistic can take (a success rate's to
+of :func:`learning.experiments.statistics.mean_interval`, clipped to the range the statistic can take (a success rate's to
 [0, 1]: at two seeds t_{0.975, 1} = 12.7 and the raw interval often reaches past 0 or 1; ``t_half_width`` keeps
 the unclipped half-width); with a single seed there is no interval and ``ci95`` is null;
 ``per_seed`` maps each seed to its value, so a reader can see the spread that a wide two- or three-seed t
@@ -18,7 +18,7 @@ interval over its own trials, ``trial_half_width`` their mean half-width: the no
 method also carries the paper's figures (``paper``) for the side-by-side table. The model-based controllers
 evaluated on the same episodes follow under
 ``"model_based": {NAME: {"trials": n, "seen_avg": ..., "unseen_avg": ..., "objects": ...}}``, their intervals
-the Wilson intervals over the trials (:func:`learning.experiments.sweep.wilson_interval`).
+the Wilson intervals over the trials (:func:`learning.experiments.statistics.wilson_interval`).
 
 Each method with finished runs also carries ``diagnostics``: what its training recorded on the held-out
 episodes (150 here, 50 per seen object, fixed seeds), mean [95 % t interval] over seeds, read from the run
@@ -44,6 +44,8 @@ import json
 import math
 from pathlib import Path
 from typing import Any, Sequence
+
+from learning.experiments.statistics import interval_cell, mean_interval
 
 #: (seen, unseen) success of the paper's Table I, by ``train --method`` name
 PAPER_TABLE1: dict[str, tuple[float, float]] = {
@@ -169,8 +171,6 @@ def run_diagnostics(run_dir: str | Path) -> dict[str, float]:
 
 def method_diagnostics(runs: Sequence[tuple[str, str | Path]]) -> dict[str, dict[str, Any]]:
     """``{method: {diagnostic: {"mean", "ci95": [lo, hi] | None, "seeds"}}}`` over ``(method, run_dir)`` pairs."""
-    from learning.experiments.sweep import mean_interval
-
     values: dict[str, dict[str, list[float]]] = {}
     for method, run_dir in runs:
         for key, value in run_diagnostics(run_dir).items():
@@ -208,15 +208,6 @@ def table1_summary(aggregate: dict[str, Any], diagnostics: dict[str, dict[str, A
             stat = stats_of["splits"].get(f"{split} avg")
             model_based[name][f"{split}_avg"] = None if stat is None else {"mean": stat["mean"], "ci95": stat["ci95"]}
     return {"methods": methods, "model_based": model_based}
-
-
-def interval_cell(stat: dict[str, Any] | None) -> str:
-    """``mean [lo, hi]`` (or ``mean`` without an interval, ``-`` without a statistic), two decimals."""
-    if stat is None:
-        return "-"
-    if stat["ci95"] is None:
-        return f"{stat['mean']:.2f}"
-    return f"{stat['mean']:.2f} [{stat['ci95'][0]:.2f}, {stat['ci95'][1]:.2f}]"
 
 
 def per_seed_cell(seen: dict[str, Any] | None, unseen: dict[str, Any] | None) -> str:
