@@ -12,14 +12,26 @@ identity rows of ``A``.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
 
-if TYPE_CHECKING:
-    from hybrid_transport.kinematics.qp import QuadraticProgram
+
+
+class StackedQP(Protocol):
+    """The data of ``min 1/2 x^T H x + g^T x  s.t.  lower_all <= [I; G] x <= upper_all`` that the workspace reads
+    (:class:`~hybrid_transport.kinematics.qp.QuadraticProgram` is one): ``A = [I; G]`` dense, ``lower`` and
+    ``upper`` the box part of the bounds."""
+
+    H: np.ndarray
+    g: np.ndarray
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    lower_all: np.ndarray
+    upper_all: np.ndarray
 
 #: Settings that make OSQP agree with the active-set solvers to about 1e-7 on these QPs.
 DEFAULT_SETTINGS: dict[str, float | int | bool] = {
@@ -61,7 +73,7 @@ class OSQPWorkspace:
         #: How many times the workspace was set up (1 after the first solve, and it stays 1).
         self.setup_count = 0
 
-    def solve(self, qp: QuadraticProgram) -> np.ndarray | None:
+    def solve(self, qp: StackedQP) -> np.ndarray | None:
         """Solve ``qp`` (its ``H, g, A, lower_all, upper_all``); ``None`` if OSQP did not solve it.
 
         Crossed bounds (``l > u``, which OSQP refuses as invalid data) are reported as a
