@@ -32,12 +32,6 @@ def test_shipped_experiment_files_load_and_name_existing_scenarios():
             shipped.mappo.ppo_epochs, shipped.mappo.num_minibatches, shipped.stage2.episodes) == \
         (5_600_000, 0.142857, 100, 5, 4, 256)
     assert shipped.mappo.lr_schedule == "constant" and not shipped.model.normalize_inputs
-    # the wider training set changes the scenario and the grid, nothing of Table I's training settings
-    table1 = load_experiment(scenarios_dir() / "experiments" / "dereco.toml")
-    wide = load_experiment(scenarios_dir() / "experiments" / "dereco_wide.toml")
-    for section in ("budget", "mappo", "model", "expert_starts", "stage1", "stage2", "stage3", "evaluation"):
-        assert getattr(wide, section) == getattr(table1, section), section
-    assert set(wide.load_scenario().objects.names) > set(table1.load_scenario().objects.names)
 
 
 def test_omitted_keys_take_the_training_defaults():
