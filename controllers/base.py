@@ -15,8 +15,8 @@ import abc
 
 import numpy as np
 
-NUM_AGENTS = 2
-ACT_DIM = 6
+from hybrid_transport.kinematics.robot_model import ACT_DIM
+from hybrid_transport.task.env import NUM_AGENTS
 
 
 def command_to_action(u: np.ndarray, grip: float, velocity_scale: np.ndarray) -> np.ndarray:

@@ -35,10 +35,9 @@ import numpy as np
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
 from controllers.transport_plan import WORKING_ARM_FLEX, PlanFollowingController, PlanFollowingRobot, PlanParameters
-from hybrid_transport.task.env import VELOCITY_SCALE
-from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
-from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
 from hybrid_transport.config.schema import bounded, one_of
+from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
+from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED, VELOCITY_SCALE
 
 STATE_JOINTS = ("base_x", "base_y", "arm_lift_joint", "arm_flex_joint", "wrist_flex_joint")
 

@@ -7,8 +7,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.base import ACT_DIM, NUM_AGENTS, Controller
+from controllers.base import Controller
 from hybrid_transport.config.schema import bounded
+from hybrid_transport.kinematics.robot_model import ACT_DIM
+from hybrid_transport.task.env import NUM_AGENTS
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import pinocchio as pin
 from controllers.base import RobotController, command_to_action
 from controllers.local_view import local_view
 from controllers.transport_plan import WORKING_ARM_FLEX, PlanFollowingController, PlanFollowingRobot, PlanParameters
-from hybrid_transport.task.env import VELOCITY_SCALE
+from hybrid_transport.config.schema import bounded, one_of
 from hybrid_transport.kinematics import (
     AccelerationLimit,
     BaseFrameCommand,
@@ -31,10 +31,8 @@ from hybrid_transport.kinematics import (
     RobotModel,
 )
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
-from hybrid_transport.kinematics.robot_model import EE_FRAME
-from hybrid_transport.config.schema import bounded, one_of
+from hybrid_transport.kinematics.robot_model import EE_FRAME, VELOCITY_SCALE
 from hybrid_transport.sim.scene import HOME_QPOS
-
 
 
 def hand_down_rotation(robot: RobotModel) -> np.ndarray:

@@ -34,8 +34,8 @@ import numpy as np
 
 from controllers.base import DecentralizedController, RobotController
 from controllers.local_view import LocalView
-from hybrid_transport.task.env import VELOCITY_SCALE
 from hybrid_transport.kinematics import RobotModel
+from hybrid_transport.kinematics.robot_model import VELOCITY_SCALE
 
 if TYPE_CHECKING:
     from hybrid_transport.config.scenario import Scenario

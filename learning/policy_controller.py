@@ -23,11 +23,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from controllers.base import ACT_DIM, NUM_AGENTS, Controller
+from controllers.base import Controller
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.config.schema import bounded
-from learning.runs.checkpoints import load_checkpoint, resolve_policy_path
+from hybrid_transport.kinematics.robot_model import ACT_DIM
+from hybrid_transport.task.env import NUM_AGENTS
 from learning.dereco.methods import METHODS, actor_from_spec
+from learning.runs.checkpoints import load_checkpoint, resolve_policy_path
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from hybrid_transport.config.scenario import CommandFiltersSection, load_scenario, with_deployment
+from hybrid_transport.config.schema import InputError
 from hybrid_transport.deploy.domain_randomization import (
     PARAMETERS,
     DomainRandomizationSettings,
@@ -19,10 +21,9 @@ from hybrid_transport.deploy.domain_randomization import (
     MotionCaptureRanges,
     ServoRanges,
 )
-from hybrid_transport.task.env import VELOCITY_SCALE, TransportEnv
+from hybrid_transport.kinematics.robot_model import VELOCITY_SCALE
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import CommandFiltersSection, load_scenario, with_deployment
-from hybrid_transport.config.schema import InputError
+from hybrid_transport.task.env import TransportEnv
 
 SETTINGS = DomainRandomizationSettings(
     deployment="real_robot.toml",

@@ -38,14 +38,23 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hybrid_transport.config.schema import (
+    InputError,
+    ScenarioError,
+    bounded,
+    check_table,
+    convert,
+    parse_table,
+    read_toml,
+)
 from hybrid_transport.deploy.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
 from hybrid_transport.deploy.safety_zones import BASE_RADIUS, parse_zones
 from hybrid_transport.deploy.sensor_models import SensorSettings, parse_sensors
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
+from hybrid_transport.kinematics.robot_model import VELOCITY_SCALE
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
-from hybrid_transport.sim.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
 from hybrid_transport.output_dir import resolve_output_dir
-from hybrid_transport.config.schema import InputError, ScenarioError, bounded, check_table, convert, parse_table, read_toml
+from hybrid_transport.sim.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
 
 if TYPE_CHECKING:
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
@@ -457,8 +466,6 @@ MAX_LATENCY_S = 1.0
 def _check_command_filters(chain: dict, dt: float) -> None:
     """The command-filter chain, enabled or not: its own checks, a delay plus jitter of at most MAX_LATENCY_S and a
     deadband below the velocity limit of each component (the saturation's, else the actuators')."""
-    from hybrid_transport.task.env import VELOCITY_SCALE
-
     key = "command_filters.chain"
     try:
         CommandFilterChain.from_config(chain, dt=dt)

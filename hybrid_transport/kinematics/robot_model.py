@@ -40,6 +40,13 @@ BASE_JOINTS = ("base_x", "base_y", "base_yaw")
 ARM_JOINTS = ("arm_lift_joint", "arm_flex_joint", "wrist_flex_joint")
 FINGER_JOINTS = ("hand_l_finger_joint", "hand_r_finger_joint")
 
+#: Size of one robot's action: the five base/arm velocity references (base v_x, v_y in the base frame, arm_lift,
+#: arm_flex and wrist_flex rates), each in [-1, 1] and scaled by :data:`VELOCITY_SCALE`, then the gripper command.
+ACT_DIM = 6
+#: Velocity reference scale of the five base/arm action components (m/s, m/s, m/s, rad/s, rad/s): the
+#: ``ctrlrange`` of the robot's velocity actuators in the MJCF.
+VELOCITY_SCALE = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
+
 LOCAL = pin.ReferenceFrame.LOCAL
 LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

@@ -89,7 +89,7 @@ from hybrid_transport.deploy.domain_randomization import DomainRandomizationSett
 from hybrid_transport.deploy.safety_zones import ZoneMonitor, parse_zones
 from hybrid_transport.deploy.sensor_models import MotionCaptureModel, build_sensor_models
 from hybrid_transport.deploy.servo_variation import ServoVariation
-from hybrid_transport.kinematics.robot_model import RobotModel
+from hybrid_transport.kinematics.robot_model import ACT_DIM, VELOCITY_SCALE, RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.sim.quaternions import quat_conjugate, quat_multiply, quat_to_matrix, yaw_quat
 from hybrid_transport.sim.scene import (
@@ -106,10 +106,8 @@ from hybrid_transport.task.informative_contact import hand_probes_object, in_obj
 from hybrid_transport.task.observations import OBS_DIM, relative_pose, ternary_force, yaw_rotate_into
 from hybrid_transport.task.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, squeezing
 
-ACT_DIM = 6
+#: the task's agents: the scene's two robots (:data:`~hybrid_transport.sim.scene.ROBOT_PREFIXES`)
 NUM_AGENTS = 2
-#: velocity reference scale of the five base/arm action components
-VELOCITY_SCALE = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
 #: the fallback rungs an episode counts (invalid input: INVALID_REFERENCE and INVALID_STATE together)
 FALLBACK_RUNGS = np.array(
     [FilterStatus.SOFTENED, FilterStatus.ACCELERATION_RELAXED, FilterStatus.BRAKED, FilterStatus.INVALID_REFERENCE]

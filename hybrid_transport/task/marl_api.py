@@ -55,11 +55,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from pettingzoo import ParallelEnv
 
-from hybrid_transport.task.env import ACT_DIM, NUM_AGENTS, TransportEnv
+from hybrid_transport.config.scenario import Scenario, load_scenario
+from hybrid_transport.kinematics.robot_model import ACT_DIM
+from hybrid_transport.task.env import NUM_AGENTS, TransportEnv
 from hybrid_transport.task.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput
 from hybrid_transport.task.observations import OBS_DIM, OBS_SLICES
 from hybrid_transport.task.rewards import OUTCOMES
-from hybrid_transport.config.scenario import Scenario, load_scenario
 
 AGENTS = tuple(f"robot_{i}" for i in range(NUM_AGENTS))
 RUNNING = "running"
