@@ -8,8 +8,9 @@ import math
 
 import numpy as np
 import pytest
+from reference_qp import reference_solve
 
-from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.kinematics.batch_kinematics import BatchKinematics
 from hybrid_transport.kinematics.qp import QPStatus
 from hybrid_transport.kinematics.robot_model import EE_FRAME, RobotModel
@@ -22,8 +23,8 @@ from hybrid_transport.kinematics.safety_filter import (
     SafetyFilterConfig,
 )
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.sim.scene import HOME_QPOS
+from hybrid_transport.task.env import TransportEnv
 
 DT = 0.05
 U_MAX = np.array([0.22, 0.22, 0.2, 1.2, 1.5])
@@ -62,7 +63,7 @@ def test_reference_passes_through_exactly_when_no_limit_is_active(sf: SafetyFilt
         assert result.status is FilterStatus.OK and not result.intervened
         np.testing.assert_array_equal(result.u, u_ref)
         # The reference QP (not only the pass-through test) returns the reference as well.
-        solved = sf.reference_solve(q, u_ref, u_prev, 0.0)
+        solved = reference_solve(sf, q, u_ref, u_prev, 0.0)
         assert solved.status is QPStatus.SOLVED
         np.testing.assert_allclose(solved.u, u_ref, atol=1e-9)
 
@@ -137,7 +138,7 @@ def test_a_point_pushed_below_the_table_softens_the_row_and_keeps_the_other_limi
     assert result.status is FilterStatus.SOFTENED and result.intervened
     assert np.all(np.abs(result.u - u_prev) <= sf.max_acceleration * DT + 1e-12)  # acceleration kept
     assert result.u[2] > u_prev[2]  # and the lift pulls up as fast as that allows
-    assert sf.reference_solve(q, np.zeros(5), u_prev, below).status is QPStatus.INFEASIBLE
+    assert reference_solve(sf, q, np.zeros(5), u_prev, below).status is QPStatus.INFEASIBLE
 
 
 def test_after_a_tracking_error_the_acceleration_gives_way_to_the_position_limit(robot: RobotModel, sf: SafetyFilter) -> None:
@@ -190,7 +191,7 @@ def test_batched_filter_equals_the_reference_qp_on_environment_states() -> None:
     worst = 0.0
     for q, u_ref, u_prev, offsets, targets, u, status in recorded:
         for i in np.flatnonzero(status == FilterStatus.OK):
-            reference = safety.reference_solve(q[i], u_ref[i], u_prev[i], offsets[i], position_targets=targets[i])
+            reference = reference_solve(safety, q[i], u_ref[i], u_prev[i], offsets[i], position_targets=targets[i])
             assert reference.status is QPStatus.SOLVED
             worst = max(worst, float(np.max(np.abs(reference.u - u[i]))))
             compared += 1

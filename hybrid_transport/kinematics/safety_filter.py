@@ -27,8 +27,8 @@ box-constrained optimum (the polygon is inside the circle whatever its orientati
 binds only where that optimum leaves the circle); the other rows are
 :class:`~.limits.HalfSpaceLimit` and :class:`~.limits.KeepOutLimit`. The docstrings of the
 limits give each row's viability argument: from a state the filter produced, the next QP is feasible
-under the acceleration limit. :meth:`SafetyFilter.reference_solve` composes exactly this QP
-from those generic pieces (Pinocchio kinematics, DAQP) and is the reference implementation;
+under the acceleration limit. The tests' reference implementation (``tests/reference_qp.py``)
+composes exactly this QP from those generic pieces (Pinocchio kinematics, the configured solver);
 a test holds the batched filter to it.
 
 What can touch the table is guarded: the corners of the finger pads and of the palm
@@ -94,29 +94,9 @@ import numpy.typing as npt
 
 from hybrid_transport.kinematics.batch_kinematics import BatchKinematics, BodyPoint
 from hybrid_transport.kinematics.command_space import BaseFrameCommand
-from hybrid_transport.kinematics.limits import (
-    UNBOUNDED,
-    AccelerationLimit,
-    CommandBoundsLimit,
-    HalfSpaceLimit,
-    JointPositionLimit,
-    JointVelocityLimit,
-    KeepOutLimit,
-    Limit,
-    PlanarSpeedLimit,
-    braking_speed,
-)
-from hybrid_transport.kinematics.qp import (
-    DEFAULT_SOLVER,
-    DifferentialIK,
-    IKResult,
-    QPStatus,
-    QuadraticProgram,
-    make_solver,
-    solve_or_none,
-)
+from hybrid_transport.kinematics.limits import UNBOUNDED, HalfSpaceLimit, KeepOutLimit, PlanarSpeedLimit, braking_speed
+from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, QuadraticProgram, make_solver, solve_or_none
 from hybrid_transport.kinematics.robot_model import ARM_JOINTS, BASE_FRAME, BASE_JOINTS, EE_FRAME, RobotModel
-from hybrid_transport.kinematics.tasks import ReferenceTrackingTask
 
 COMMAND_DIM = 5
 
@@ -380,9 +360,6 @@ class SafetyFilter:
 
         self._v_lower = np.concatenate([[-self.base_speed] * 2, finite(robot.v_lower[arm])])
         self._v_upper = np.concatenate([[self.base_speed] * 2, finite(robot.v_upper[arm])])
-        # The base's per-axis bound (implied by the speed circle) as a command bound for the reference QP.
-        self._v_lower_box = np.array([-self.base_speed, -self.base_speed, -UNBOUNDED, -UNBOUNDED, -UNBOUNDED])
-        self._v_upper_box = -self._v_lower_box
         margin = cfg.position_margin
         self._q_lower = robot.q_lower[arm] + margin
         self._q_upper = robot.q_upper[arm] - margin
@@ -441,7 +418,6 @@ class SafetyFilter:
         self._soft_qp.H_diagonal[COMMAND_DIM:] = 1e-6  # keeps H positive definite; negligible next to the penalty
         k = self.speed_limit.num_rows
         self._soft_qp.G[k:, COMMAND_DIM:] = -np.eye(self._n_soft)
-        self._reference: tuple[DifferentialIK, DifferentialIK] | None = None
         self._box_qp = QuadraticProgram(COMMAND_DIM, 0)
         self._box_solver = make_solver(cfg.solver, COMMAND_DIM, 0)
         self.counters = FilterCounters()
@@ -593,93 +569,7 @@ class SafetyFilter:
         out[over, :2] *= (self.base_speed / speed[over])[:, None]
         return out
 
-    def reference_solve(
-        self,
-        q: np.ndarray,
-        u_ref: np.ndarray,
-        u_prev: np.ndarray | None = None,
-        half_space_offset: float | None = None,
-        keep_out_point: np.ndarray | None = None,
-        position_targets: np.ndarray | None = None,
-    ) -> IKResult:
-        """The filter's nominal QP for one robot, composed from :mod:`.tasks` and :mod:`.limits`
-        (Pinocchio kinematics, the configured solver): the reference implementation that the
-        batched filter is tested against. Its answer is the filter's where the filter's status
-        is ``OK``."""
-        box_ik, ik = self._reference_ik()
-        r = self.scale_to_speed_limit(np.asarray(u_ref, dtype=float)[None])[0]
-        q_arr = np.asarray(q, dtype=float)
-        prev = None if u_prev is None else np.asarray(u_prev, dtype=float)
-        q_limits = None
-        if position_targets is not None and np.all(np.isfinite(position_targets)):
-            q_limits = q_arr.copy()
-            q_limits[self._arm] = position_targets
-        box_ik.tasks[0].set_reference(r)
-        box = box_ik.solve(q_arr, prev, q_limits)
-        if box.status != QPStatus.SOLVED:
-            return box
-        ik.tasks[0].set_reference(r)
-        self._reference_speed.direction = math.atan2(box.u[1], box.u[0])
-        if self._reference_half_space is not None:
-            default = self.config.half_space.offset if self.config.half_space is not None else 0.0
-            self._reference_half_space.offset = default if half_space_offset is None else float(half_space_offset)
-        if self._reference_keep_out is not None:
-            self._reference_keep_out.set_point(keep_out_point)
-        return ik.solve(q_arr, prev, q_limits)
-
     # -------------------------------------------------------------------------- internals
-    def _reference_ik(self) -> tuple[DifferentialIK, DifferentialIK]:
-        """The reference QPs: the box-constrained one (it orients the speed polygon) and the full one."""
-        if self._reference is None:
-            cfg, robot = self.config, self.robot
-            deceleration = np.full(robot.nv, np.inf)
-            for j, k in enumerate(self.command.command_of_joint):
-                if k >= 0:
-                    deceleration[j] = self.max_acceleration[k]
-            v_lower, v_upper = robot.v_lower.copy(), robot.v_upper.copy()
-            for name in BASE_JOINTS[:2]:  # the planar speed limit replaces the world-axis slide ranges
-                v_lower[robot.joint_index(name)], v_upper[robot.joint_index(name)] = -np.inf, np.inf
-            self._reference_speed = PlanarSpeedLimit(self.command, self.base_speed, cfg.base_speed_sides)
-            self._reference_half_space = None
-            self._reference_keep_out = None
-            box_limits: list[Limit] = [
-                JointPositionLimit(
-                    robot,
-                    self.command,
-                    cfg.position_gain,
-                    cfg.position_margin,
-                    max_deceleration=deceleration,
-                    return_velocity=np.minimum(robot.v_upper, -robot.v_lower),
-                ),
-                JointVelocityLimit(robot, self.command, v_lower, v_upper),
-                AccelerationLimit(self.command, self.max_acceleration),
-                CommandBoundsLimit(self.command, self._v_lower_box, self._v_upper_box),
-            ]
-            limits = [*box_limits, self._reference_speed]
-            if self.half_space is not None:
-                hs = self.half_space
-                self._reference_half_space = HalfSpaceLimit(
-                    robot, [(p.frame, p.offset) for p in self.guard_points], hs.normal, hs.offset, hs.gain, hs.max_acceleration, hs.share, self.command
-                )
-                limits.append(self._reference_half_space)
-            if self.keep_out is not None:
-                ko, kc = self.keep_out, self.config.keep_out
-                assert kc is not None
-                self._reference_keep_out = KeepOutLimit(
-                    robot, kc.frame, ko.distance, planar=kc.planar, gain=ko.gain, deceleration=ko.deceleration, share=ko.share
-                )
-                limits.append(self._reference_keep_out)
-            def tracking() -> ReferenceTrackingTask:
-                return ReferenceTrackingTask(
-                    robot, COMMAND_DIM, cfg.frame, twist_weight=cfg.twist_weight, joint_weight=cfg.joint_weight
-                )
-
-            self._reference = (
-                DifferentialIK(robot, self.command, [tracking()], box_limits, self.dt, solver=cfg.solver, damping=0.0),
-                DifferentialIK(robot, self.command, [tracking()], limits, self.dt, solver=cfg.solver, damping=0.0),
-            )
-        return self._reference
-
     def _brake(self, prev: np.ndarray) -> np.ndarray:
         """Every component towards zero at its acceleration limit; the base radially (direction kept)."""
         out = prev - np.clip(prev, -self._a_dt, self._a_dt)
