@@ -1,10 +1,16 @@
-"""Shared fixtures: the scene is compiled once per test session (it takes ~15 ms, but the catalog is parsed too)."""
+"""Shared fixtures: the scene is compiled once per test session (it takes ~15 ms, but the catalog is parsed too);
+the robot model and the shipped scenarios the test modules share are built once per module."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import pytest
 import torch
 
+from hybrid_transport.config.scenario import Scenario, load_scenario
+from hybrid_transport.kinematics.robot_model import RobotModel
+from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.sim.object_catalog import load_catalog
 from hybrid_transport.sim.scene import SceneConfig, build_scene
 
@@ -18,6 +24,25 @@ def catalog():
 def full_scene(catalog):
     """A scene holding every catalog object (one is active at a time)."""
     return build_scene(SceneConfig(objects=tuple(catalog)), catalog)
+
+
+@pytest.fixture(scope="module")
+def robot() -> RobotModel:
+    """One robot's kinematic model, one per test module."""
+    return RobotModel()
+
+
+@pytest.fixture(scope="module")
+def scenario() -> Scenario:
+    """The shipped training scenario, ``train.toml``."""
+    return load_scenario(scenarios_dir() / "train.toml")
+
+
+@pytest.fixture(scope="module")
+def seen() -> Scenario:
+    """The shipped evaluation scenario on the seen objects, ``eval_seen.toml``, with 2 environments."""
+    scenario = load_scenario(scenarios_dir() / "eval_seen.toml")
+    return scenario.replace(sim=dataclasses.replace(scenario.sim, num_envs=2))
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,6 @@ from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL, RobotModel
 from hybrid_transport.kinematics.state import KinematicState
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel()
-
-
 def test_base_frame_command_rotates_the_base_velocity_by_yaw(robot: RobotModel) -> None:
     command = BaseFrameCommand(robot)
     q = np.zeros(robot.nq)

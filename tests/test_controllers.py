@@ -6,19 +6,20 @@ import numpy as np
 import pytest
 
 from controllers.mpc import STATE_JOINTS, MPCController, TrackingMPC
+from controllers.oracle import OracleController
 from controllers.random_policy import RandomController
 from controllers.registry import controller_factory
-from controllers.oracle import OracleController
 from controllers.scripted import ScriptedController
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.evaluation.episodes import run_episodes
 from hybrid_transport.kinematics import BaseFrameCommand, RobotModel
 from hybrid_transport.kinematics.robot_model import EE_FRAME, LOCAL_WORLD_ALIGNED
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
 def seen():
+    """Overrides conftest's ``seen``: eval_seen.toml as shipped (its own number of environments, not 2)."""
     return load_scenario(scenarios_dir() / "eval_seen.toml")
 
 
@@ -41,8 +42,8 @@ def test_oracle_grips_harder_and_lifts_gentler_for_a_heavy_slippery_triangle(cat
     """Its grip follows the grasp's need (tilted flanks, weight share, friction); the blind plan's never changes."""
     from controllers.oracle import OracleOptions, OracleRobot
     from controllers.transport_plan import PlanParameters
-    from hybrid_transport.task.env_api import ObjectKnowledge
     from hybrid_transport.sim.scene import unit_mass_properties
+    from hybrid_transport.task.env_api import ObjectKnowledge
 
     spec = catalog["triangle"]
     options = OracleOptions(grip_safety=2.5, min_grip=0.6, gentle_margin=1.5, gentle_speed=0.07)

@@ -9,17 +9,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from hybrid_transport.config.scenario import ObservationSection, load_scenario
+from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.observations import OBS_SLICES
-from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import ObservationSection, load_scenario
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(scenarios_dir() / "train.toml")
 
 
 def _mujoco_data(env: TransportEnv, k: int, measured: bool = False) -> mujoco.MjData:

@@ -6,17 +6,10 @@ import numpy as np
 import pytest
 
 from controllers.oracle import OracleController
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.evaluation.episodes import tell_object_knowledge
+from hybrid_transport.task.env import TransportEnv
 from learning.dereco.expert_starts import record_expert_starts
 from learning.runs.training_log import RolloutMonitor
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(scenarios_dir() / "train.toml")
 
 
 def test_restored_snapshot_continues_the_episode_identically(scenario):

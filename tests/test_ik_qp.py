@@ -25,11 +25,6 @@ DT = 0.05
 POSTURE_WEIGHT = 1e-2
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel()
-
-
 def _pose_ik(robot: RobotModel, command, posture_target: np.ndarray, solver: str = "daqp_direct") -> DifferentialIK:
     tasks = [
         FramePoseTask(robot, EE_FRAME, position_weight=1.0, orientation_weight=1.0, gain=1.0),

@@ -27,11 +27,6 @@ from hybrid_transport.kinematics.tasks import FramePositionTask, PostureTask
 DT = 0.05
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel()
-
-
 def _joint_bounds(q: float, q_min: float, q_max: float, gain_over_dt: float, a_dt: float, scale: float):
     """braking_velocity_bounds for one joint without a return cap."""
     return braking_velocity_bounds(q, q_min, q_max, gain_over_dt, a_dt, scale)

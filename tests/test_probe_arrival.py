@@ -1,6 +1,5 @@
 """The goal-arrival probe: how close each episode's object comes to the goal and where it ends."""
 
-import dataclasses
 import json
 
 import numpy as np
@@ -9,16 +8,15 @@ import pytest
 from controllers.registry import controller_factory
 from hybrid_transport.cli.main import main
 from hybrid_transport.evaluation.episodes import EpisodeRecord, evaluate, object_scenario
-from hybrid_transport.probes.arrival import (ArrivalRecord, EpisodeTrace, holding_fit, record_arrivals, summarize_arrivals,
-                                           trace_steps)
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
-
-
-@pytest.fixture(scope="module")
-def seen():
-    scenario = load_scenario(scenarios_dir() / "eval_seen.toml")
-    return scenario.replace(sim=dataclasses.replace(scenario.sim, num_envs=2))
+from hybrid_transport.probes.arrival import (
+    ArrivalRecord,
+    EpisodeTrace,
+    holding_fit,
+    record_arrivals,
+    summarize_arrivals,
+    trace_steps,
+)
 
 
 def _episode(outcome: str, final_error: float, friction: float = 0.5) -> EpisodeRecord:

@@ -9,8 +9,9 @@ import pytest
 
 from controllers.registry import controller_factory
 from hybrid_transport.cli.main import main
-from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.evaluation.episodes import evaluate, object_scenario
+from hybrid_transport.kinematics.safety_filter import FilterStatus
+from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.probes.filter import (
     COMPONENTS,
     FilterTracker,
@@ -19,16 +20,8 @@ from hybrid_transport.probes.filter import (
     record_filter_usage,
     summarize_filter_usage,
 )
-from hybrid_transport.kinematics.safety_filter import FilterStatus
-from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.rewards import OUTCOME_CODE
-from hybrid_transport.config.scenario import load_scenario
-
-
-@pytest.fixture(scope="module")
-def seen():
-    scenario = load_scenario(scenarios_dir() / "eval_seen.toml")
-    return scenario.replace(sim=dataclasses.replace(scenario.sim, num_envs=2))
 
 
 def _output(reference, applied, previous, done, status):

@@ -8,16 +8,10 @@ import pytest
 
 from controllers.registry import controller_factory
 from hybrid_transport.cli.main import main
-from hybrid_transport.evaluation.episodes import evaluate, object_scenario
-from hybrid_transport.probes.grasp import HandRecord, probe_grasp_sites, record_hands, summarize_hands
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
-
-
-@pytest.fixture(scope="module")
-def seen():
-    scenario = load_scenario(scenarios_dir() / "eval_seen.toml")
-    return scenario.replace(sim=dataclasses.replace(scenario.sim, num_envs=2))
+from hybrid_transport.evaluation.episodes import evaluate, object_scenario
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.probes.grasp import HandRecord, probe_grasp_sites, record_hands, summarize_hands
 
 
 def test_summary_of_hand_made_records():

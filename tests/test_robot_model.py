@@ -19,11 +19,6 @@ SITES = (EE_FRAME, LEFT_FINGERTIP_FRAME, RIGHT_FINGERTIP_FRAME)
 
 
 @pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel()
-
-
-@pytest.fixture(scope="module")
 def mj(robot: RobotModel) -> tuple[mujoco.MjModel, mujoco.MjData]:
     model = mujoco.MjModel.from_xml_path(str(robot.mjcf_path))
     return model, mujoco.MjData(model)

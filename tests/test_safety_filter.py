@@ -33,11 +33,6 @@ TABLE = 0.35
 
 
 @pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel()
-
-
-@pytest.fixture(scope="module")
 def sf(robot: RobotModel) -> SafetyFilter:
     return SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(half_space=HalfSpaceConfig(offset=TABLE), position_margin=0.02))
 

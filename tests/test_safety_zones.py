@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.config.schema import ScenarioError
 from hybrid_transport.deploy.safety_zones import (
     BASE_RADIUS,
     ESTOP_GRASP_DRIFT,
@@ -21,8 +21,8 @@ from hybrid_transport.deploy.safety_zones import (
     ZoneMonitor,
     parse_zones,
 )
-from hybrid_transport.config.scenario import load_scenario
-from hybrid_transport.config.schema import ScenarioError
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 
 TABLE = np.array([0.35, 0.25])
 FAR_EE = np.array([[[0.0, -1.0, 1.0], [0.0, 1.0, 1.0]]])
@@ -114,11 +114,6 @@ def test_zone_limits_are_refused_naming_the_key(zones: dict, message: str) -> No
 def test_zone_limits_that_fit_are_accepted() -> None:
     zones = parse_zones({"table": {"slow": 0.15, "stop": 0.05}, "grasp_drift": {"slow": 0.02, "stop": 0.05}})
     assert zones["grasp_drift"] == Zone(slow=0.02, stop=0.05, slowdown_ratio=0.5)
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(scenarios_dir() / "train.toml")
 
 
 def test_environment_base_driving_at_the_table_slows_stops_short_and_reports_it(scenario) -> None:

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hybrid_transport.config.scenario import SensorsSection, load_scenario
+from hybrid_transport.config.scenario import SensorsSection
 from hybrid_transport.config.schema import ScenarioError
 from hybrid_transport.deploy.sensor_models import (
     ForceSensorConfig,
@@ -20,17 +20,11 @@ from hybrid_transport.deploy.sensor_models import (
     parse_sensors,
     perturb_orientation,
 )
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.sim.quaternions import quat_to_matrix
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.observations import OBS_SLICES, ternary_force
 
 DT = 0.005
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(scenarios_dir() / "train.toml")
 
 
 def _with_sensors(scenario, *, control_period: float | None = None, **tables):

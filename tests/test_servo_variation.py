@@ -6,18 +6,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
 
 from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
 
 RANGES = {"servo_kp": (0.5, 2.0), "servo_kv": (0.8, 1.2), "joint_damping": (0.25, 4.0)}
-
-
-@pytest.fixture(scope="module")
-def scenario():
-    return load_scenario(scenarios_dir() / "train.toml")
 
 
 def _varied(scenario, **ranges):

@@ -22,11 +22,6 @@ from hybrid_transport.kinematics.tasks import (
 DT = 0.05
 
 
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel()
-
-
 def _unconstrained(robot: RobotModel, tasks: list, command=None) -> DifferentialIK:
     command = command if command is not None else JointVelocityCommand(robot)
     return DifferentialIK(robot, command, tasks, [], DT, damping=1e-12)
