@@ -10,7 +10,7 @@ import torch
 from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
 from learning.runs.checkpoints import load_checkpoint, save_checkpoint
-from learning.cli.commands import evaluate_policy
+from learning.runs.policy_evaluation import evaluate_policy
 from learning.policy_controller import PolicyController
 from learning.runs.provenance import provenance, repo_relative
 from learning.dereco.stages import encoder_from_state

@@ -12,7 +12,7 @@ from hybrid_transport.evaluation.episodes import evaluate
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
 from learning.runs.checkpoints import save_checkpoint
-from learning.cli.commands import evaluate_policy, seed_overlap
+from learning.runs.policy_evaluation import evaluate_policy, seed_overlap
 from learning.dereco.methods import actor_from_spec
 from learning.policy_controller import PolicyController
 

@@ -6,7 +6,7 @@ import sys
 
 
 def _probe(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "probe-encoder", *args],
+    return subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-encoder", *args],
                           capture_output=True, text=True)
 
 

@@ -68,7 +68,7 @@ def test_a_privileged_actor_holds_the_mass_and_a_blind_one_does_not(tmp_path):
     for uses_priv in (True, False):
         checkpoint = policy_checkpoint(uses_priv=uses_priv, recurrent=False)
         path = save_checkpoint(tmp_path / f"priv{uses_priv}" / "policy.pt", checkpoint)
-        done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "probe-object", str(path), "--scenario",
+        done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-object", str(path), "--scenario",
                                str(tmp_path / "seen.toml"), "--episodes", "8", "--no-progress"],
                               capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr[-2000:]
@@ -83,7 +83,7 @@ def test_bad_options_are_refused_before_any_rollout(tmp_path):
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "probe-object", str(tmp_path / "none.pt"),
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-object", str(tmp_path / "none.pt"),
                            "--scenario", "scenarios/eval_seen.toml", "--episodes", "1"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and "'--episodes' = 1" in done.stderr

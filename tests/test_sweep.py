@@ -207,7 +207,7 @@ def _evaluation_files(tmp_path) -> None:
 def _sweep_command(tmp_path, experiment) -> list[str]:
     import sys
 
-    return [sys.executable, "-m", "hybrid_transport.cli.main", "sweep", str(experiment), "--out", str(tmp_path / "sweep"),
+    return [sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out", str(tmp_path / "sweep"),
             "--seen", str(tmp_path / "seen.toml"), "--unseen", str(tmp_path / "unseen.toml"), "--trials", "2",
             "--num-cpus", "2", "--cpus-per-run", "2", "--controllers", "scripted", "--no-progress"]
 
@@ -221,7 +221,7 @@ def test_sweep_refuses_a_controller_that_is_not_model_based(tmp_path, tiny_exper
     import sys
 
     experiment = tiny_experiment("tiny", ["mappo_wo_pi"], [0], ITERATIONS)
-    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "sweep", str(experiment), "--out",
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out",
                            str(tmp_path / "sweep"), "--controllers", "scripted,policy"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and "'--controllers' names 'policy'" in done.stderr
@@ -239,7 +239,7 @@ def test_sweep_refuses_an_evaluation_whose_one_hot_is_not_the_training_one(tmp_p
     experiment = tiny_experiment("tiny", ["dereco"], [0], ITERATIONS)
     experiment.write_text(experiment.read_text().replace(str(tmp_path / "train.toml"),
                                                          str(scenarios_dir() / "train_wide.toml")))
-    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "sweep", str(experiment), "--out",
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "sweep", str(experiment), "--out",
                            str(tmp_path / "sweep")], capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and "option '--seen'" in done.stderr and "short_bar" in done.stderr
     assert not (tmp_path / "sweep").exists()
@@ -304,7 +304,7 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     # what the sweep recorded for a shipped policy, `hybrid-transport evaluate` reproduces episode by episode
     import sys
 
-    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli.main", "evaluate", str(run.run_dir / "policy.pt"),
+    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate", str(run.run_dir / "policy.pt"),
                                 "--scenario", str(tmp_path / "seen.toml"), "--trials", "2", "--json"],
                                capture_output=True, text=True, timeout=120)
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]

@@ -1,18 +1,10 @@
-"""Benchmarks run on demand by ``hybrid-transport bench NAME --json``.
+"""Benchmarks of the core, run on demand by ``hybrid-transport bench NAME [--json] [options]``.
 
-Each module here defines ``NAME: str``, ``add_arguments(parser)`` and ``run(args) -> dict``;
-the CLI prints the returned dict as one JSON object. Reference figures measured on the
-project's 2-vCPU machine kind (see DESIGN.md) are reported side by side as ``reference_*`` keys.
+A benchmark is a module with a docstring (the description of ``hybrid-transport bench NAME --help``),
+``add_arguments(parser: argparse.ArgumentParser) -> None`` (its options; ``bench`` adds ``--json``) and
+``run(args: argparse.Namespace) -> dict``, the figures it measured, which ``bench`` prints as aligned lines or
+as one JSON object (:mod:`hybrid_transport.cli.bench`). Reference figures the project measured on its 2-vCPU
+machine kind are reported beside the measured ones as ``reference_*`` keys. A benchmark is found by its name in
+the entry-point group ``hybrid_transport.benchmarks`` (protocol: :mod:`hybrid_transport.cli`), where this
+package's modules are registered and other packages may register theirs.
 """
-
-BENCHMARKS = {
-    "physics": "hybrid_transport.benchmarks.physics",
-    "ik": "hybrid_transport.benchmarks.ik",
-    "env": "hybrid_transport.benchmarks.env",
-    "mpc": "hybrid_transport.benchmarks.mpc",
-    "train": "learning.benchmarks.train",
-    "noise": "hybrid_transport.benchmarks.noise",
-    "filter": "hybrid_transport.benchmarks.filter",
-    "step_size": "learning.benchmarks.step_size",
-    "encoder": "learning.benchmarks.encoder",
-}

@@ -1,1 +1,33 @@
-"""The ``hybrid-transport`` command line: one registry of commands, each a module with ``add_arguments`` and ``run``."""
+"""The ``hybrid-transport`` command line: commands and benchmarks are modules that packages register by name.
+
+A *command* is a module with
+
+* a docstring: its first line is the command's line in ``hybrid-transport --help``, the whole docstring the
+  description that ``hybrid-transport NAME --help`` prints as written (:class:`argparse.RawDescriptionHelpFormatter`);
+* ``add_arguments(parser: argparse.ArgumentParser) -> None``: declares the command's arguments;
+* ``run(args: argparse.Namespace) -> int``: runs the command on the parsed arguments and returns its exit status.
+
+A *benchmark* is a module of the same shape (its docstring the description of ``hybrid-transport bench NAME
+--help``) whose ``run`` returns a dict of figures instead: ``hybrid-transport bench NAME [--json] [options]``
+(:mod:`hybrid_transport.cli.bench`) adds ``--json`` to the benchmark's own arguments and prints the dict as one
+JSON object, or as aligned ``key: value`` lines.
+
+Registration is by Python entry points: a package names its command modules in the group
+``hybrid_transport.commands`` and its benchmark modules in ``hybrid_transport.benchmarks``, the entry point's
+name being the command's (or benchmark's) name, e.g. in its ``pyproject.toml``::
+
+    [project.entry-points."hybrid_transport.commands"]
+    probe-grasp = "hybrid_transport.probes.grasp"
+
+    [project.entry-points."hybrid_transport.benchmarks"]
+    physics = "hybrid_transport.benchmarks.physics"
+
+:func:`hybrid_transport.cli.main.build_parser` finds the commands with :func:`importlib.metadata.entry_points`
+(sorted by name; two packages registering the same name are refused) and imports every command module to build
+the parser, so a command module imports what only its run needs (torch, ray, ...) inside ``run``; ``bench``
+imports only the benchmark asked for. The entry points are the installed package's metadata: after editing them,
+reinstall (``pip install -e .``). A command refuses a bad input by raising
+:class:`~hybrid_transport.config.schema.InputError`, which :func:`~hybrid_transport.cli.main.main` prints as one
+line on stderr, with exit status 2. The command line is ``hybrid-transport`` (the console script) or
+``python -m hybrid_transport.cli``.
+"""

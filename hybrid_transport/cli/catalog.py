@@ -1,13 +1,14 @@
-"""``hybrid-transport catalog``: what every object of a catalog demands of the grasp.
+"""Grasp feasibility of every catalog object.
 
-For each object (the shipped catalog, or a scenario's catalog with its inline objects) it prints the
-friction its grasp needs over the mass range at the gripper's force and the feasible share of the
-paper's (mass, friction) box (:mod:`hybrid_transport.sim.grasp_feasibility`), with the weight each robot
-carries and the pads' contact tilt, and what the catalog's geometric grasp rules measure at each grasp
-point (:func:`~hybrid_transport.sim.object_catalog.grasp_geometry`: inside the object, width between the
-pads, height above the lowest point; a catalog or scenario whose object breaks a rule is refused when it
-loads, naming the rule). ``--json`` prints ``{"objects": {NAME: {"mu_min": ..., "feasible_share": ...,
-...}}}``. The exit status is 1 when an object's feasible share is below ``--min-share``.
+``hybrid-transport catalog`` says what every object of a catalog demands of the grasp. For each object (the
+shipped catalog, or a scenario's catalog with its inline objects) it prints the friction its grasp needs over the
+mass range at the gripper's force and the feasible share of the paper's (mass, friction) box
+(:mod:`hybrid_transport.sim.grasp_feasibility`), with the weight each robot carries and the pads' contact tilt,
+and what the catalog's geometric grasp rules measure at each grasp point
+(:func:`~hybrid_transport.sim.object_catalog.grasp_geometry`: inside the object, width between the pads, height
+above the lowest point; a catalog or scenario whose object breaks a rule is refused when it loads, naming the
+rule). ``--json`` prints ``{"objects": {NAME: {"mu_min": ..., "feasible_share": ..., ...}}}``. The exit status is
+1 when an object's feasible share is below ``--min-share``.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 
+from hybrid_transport.config.schema import InputError
 from hybrid_transport.sim.grasp_feasibility import HSR_MAX_GRIP_FORCE, grasp_feasibility
 from hybrid_transport.sim.object_catalog import ObjectSpec, grasp_geometry, load_catalog
-from hybrid_transport.config.schema import InputError
 from hybrid_transport.sim.scene import unit_mass_properties
 
 
@@ -36,18 +37,15 @@ def catalog_report(catalog: dict[str, ObjectSpec], grip_force: float = HSR_MAX_G
     return {"grip_force_n": grip_force, "objects": objects}
 
 
-def add_catalog_command(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("catalog", help="grasp feasibility of every catalog object",
-                                   description=(__doc__ or "").strip())
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", help="use this scenario's catalog (its inline objects included)")
     parser.add_argument("--grip-force", type=float, default=HSR_MAX_GRIP_FORCE,
                         help=f"squeeze per pad in N (default: the HSR's {HSR_MAX_GRIP_FORCE:.1f})")
     parser.add_argument("--min-share", type=float, default=0.95, help="least acceptable feasible share")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.set_defaults(func=_cmd_catalog)
 
 
-def _cmd_catalog(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     if args.scenario:
         from hybrid_transport.config.scenario import load_scenario
 

@@ -1,13 +1,16 @@
-"""The foundation demo: render the randomized scene, run a random-policy episode and an analytic grasp.
+"""Render the scene and run a short random-policy episode and an analytic grasp.
 
-It shows what the foundation provides before any controller exists: the composed scene
-(two robots, table, object, goal) with per-episode randomization, the robots' actuators
-(integrated-velocity servos and the gripper motor), offscreen rendering, and physics that
-can hold the object: an open-loop analytic grasp lifts it with both grippers.
+``hybrid-transport demo`` is the foundation demo: it renders the randomized scene, runs a random-policy episode
+and an analytic grasp, and writes ``scene.png``, ``random_policy.mp4``, ``analytic_grasp.mp4`` (not with
+``--no-video``) and ``summary.json`` into ``--out``. It shows what the foundation provides before any controller
+exists: the composed scene (two robots, table, object, goal) with per-episode randomization, the robots'
+actuators (integrated-velocity servos and the gripper motor), offscreen rendering, and physics that can hold the
+object: an open-loop analytic grasp lifts it with both grippers.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -15,7 +18,10 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
+from hybrid_transport.config.schema import InputError
+from hybrid_transport.output_dir import prepare_output_dir
 from hybrid_transport.sim.analytic_grasp import grasp_and_lift
+from hybrid_transport.sim.object_catalog import load_catalog
 from hybrid_transport.sim.rendering import FrameRenderer, save_png, save_video
 from hybrid_transport.sim.scene import (
     RandomizationRanges,
@@ -88,8 +94,36 @@ def run_demo(object_name: str, seed: int, seconds: float, out_dir: str | Path, v
         grasp_and_lift(scene, model, data, object_name, grip=0.75, lift_height=0.3, record=record)
         summary["analytic_grasp"] = {"object_lift_m": float(data.xpos[scene.object_body][2] - start[2])}
         if video:
-            summary["outputs"]["analytic_grasp_mp4"] = str(save_video(grasp_frames, out / "analytic_grasp.mp4", VIDEO_FPS))
+            summary["outputs"]["analytic_grasp_mp4"] = str(
+                save_video(grasp_frames, out / "analytic_grasp.mp4", VIDEO_FPS)
+            )
 
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
     return summary
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--object", default="bar", help="catalog object name")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--out", default="results/demo")
+    parser.add_argument("--no-video", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    catalog = load_catalog()
+    if args.object not in catalog:
+        raise InputError(f"option '--object' = {args.object!r} is not a catalog object: allowed {', '.join(catalog)}")
+    if not 0.0 < args.seconds <= 60.0:
+        raise InputError(f"option '--seconds' = {args.seconds}: allowed (0, 60] s")
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")
+    run_demo(
+        object_name=args.object,
+        seed=args.seed,
+        seconds=args.seconds,
+        out_dir=prepare_output_dir(args.out, "option '--out'"),
+        video=not args.no_video,
+    )
+    return 0

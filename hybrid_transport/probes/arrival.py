@@ -1,5 +1,4 @@
-r"""``hybrid-transport probe-arrival SCENARIO``: how close each episode's object comes to the goal, when, and where
-it is at the end.
+r"""How close each episode's object comes to the goal, when, and where it ends (never there, or there and left).
 
 Why: a transport failure (the object lifted, not dropped, and farther than the success radius ``r`` from the goal
 at the episode's end) can be an object that never got there or one that got there and was carried away again; the
@@ -37,8 +36,8 @@ Per episode the probe records the object's distance to the goal at every control
 Per object and controller it reports the shares of episodes that arrived and that arrived and left, the share of
 transport failures that had arrived, the quartiles of ``d_min``, ``t_min``, ``d_T`` and the departures over the
 successes and over the transport failures, and the holding fit pooled over every episode that arrived and ends
-held (``K``, ``b``, its R^2 and the mean common speed ``|w|``); the plot draws every episode's ``d_t`` (every fifth step, the records'
-``trace``) coloured by its outcome, with the success radius marked.
+held (``K``, ``b``, its R^2 and the mean common speed ``|w|``); the plot draws every episode's ``d_t`` (every fifth
+step, the records' ``trace``) coloured by its outcome, with the success radius marked.
 
 Episodes: as in every probe (:func:`hybrid_transport.probes.episodes.play_objects`), each object's first evaluation
 episodes, so the outcomes here are those an ``evaluate`` run of the same scenario records for them.
@@ -46,6 +45,7 @@ episodes, so the outcomes here are those an ``evaluate`` run of the same scenari
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -54,11 +54,17 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_transport.task.env_api import EnvOutput
-from hybrid_transport.evaluation.episodes import EpisodeRecord, run_episodes
-from hybrid_transport.task.observations import OBS_SLICES
-from hybrid_transport.probes.episodes import EpisodeProbe, play_objects, quartiles
 from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.evaluation.episodes import EpisodeRecord, run_episodes
+from hybrid_transport.probes.episodes import (
+    EpisodeProbe,
+    add_probe_arguments,
+    play_objects,
+    quartiles,
+    run_probe_command,
+)
+from hybrid_transport.task.env_api import EnvOutput
+from hybrid_transport.task.observations import OBS_SLICES
 
 REPORT_FILE = "goal_arrival.json"
 PLOT_FILE = "goal_arrival.png"
@@ -105,8 +111,9 @@ def _tuples(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
 
 def holding_fit(moments: list[HoldingMoments]) -> dict[str, Any] | None:
     r"""The fit ``w = K g + b`` pooled over the records' ``moments``: ``K`` (rows: the command's x, y), ``b``
-    (m/s), ``r2`` ``= 1 - RSS / TSS`` and the mean common speed; None without steps. With ``C = [K^T; b^T] = (X^T X)^{-1} X^T W``:
-    ``RSS = sum |w|^2 - 2 tr(C^T X^T W) + tr(C^T X^T X C)``, ``TSS = sum |w|^2 - |sum w|^2 / n``."""
+    (m/s), ``r2`` ``= 1 - RSS / TSS`` and the mean common speed; None without steps. With
+    ``C = [K^T; b^T] = (X^T X)^{-1} X^T W``: ``RSS = sum |w|^2 - 2 tr(C^T X^T W) + tr(C^T X^T X C)``,
+    ``TSS = sum |w|^2 - |sum w|^2 / n``."""
     if not moments:
         return None
     xtx = sum(np.asarray(m.xtx) for m in moments)
@@ -165,8 +172,8 @@ def trace_steps(steps: int) -> list[int]:
 
 class GoalDistanceTracker:
     """Collects every environment's ``d_t``, robot 0's goal vector and the pair's common base command from the
-    outputs of :func:`hybrid_transport.evaluation.episodes.run_episodes` (its ``observe``: the reset's output first, then
-    every step's); ``finished`` holds, in the order the episodes end (the order of ``run_episodes``' records),
+    outputs of :func:`hybrid_transport.evaluation.episodes.run_episodes` (its ``observe``: the reset's output first,
+    then every step's); ``finished`` holds, in the order the episodes end (the order of ``run_episodes``' records),
     each episode's :class:`EpisodeTrace`."""
 
     def __init__(self) -> None:
@@ -291,10 +298,13 @@ def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
             for label, per_object in report["controllers"].items()}
 
 
-PROBE = EpisodeProbe(
-    name="probe-arrival",
-    help="how close each episode's object comes to the goal, when, and where it ends (transport failures: "
-         "never there, or there and carried away)",
-    description=__doc__ or "", default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
-    run=probe_goal_arrival, plot=plot_goal_arrival, summarize=_printed_summary,
-)
+PROBE = EpisodeProbe(default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+                     compute=probe_goal_arrival, plot=plot_goal_arrival, summarize=_printed_summary)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_probe_arguments(parser, PROBE)
+
+
+def run(args: argparse.Namespace) -> int:
+    return run_probe_command(PROBE, args)

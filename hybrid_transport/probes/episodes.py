@@ -1,9 +1,12 @@
-"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): which controllers
-to play and where to write, checked before any episode runs, and the quartiles their reports give.
+"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): their arguments,
+which controllers to play and where to write, checked before any episode runs, their run, and the quartiles their
+reports give.
 
 A probe plays named controllers (``--controllers scripted,oracle``) and trained policies (``--policy PATH``,
 repeatable, each labelled by its folder) on the first ``--episodes`` evaluation episodes of every object of a
-scenario, and writes a report and a plot into ``--out``.
+scenario, and writes a report and a plot into ``--out``. A probe module says what it computes in an
+:class:`EpisodeProbe` and is a command (:mod:`hybrid_transport.cli`) whose ``add_arguments`` and ``run`` hand that
+to :func:`add_probe_arguments` and :func:`run_probe_command`.
 """
 
 from __future__ import annotations
@@ -25,32 +28,35 @@ from hybrid_transport.config.schema import InputError
 
 @dataclass(frozen=True)
 class EpisodeProbe:
-    """One probe subcommand: ``run(scenario, factories, episodes, progress)`` returns the report, which is written
-    to ``report_file`` and drawn by ``plot(report, path)`` into ``plot_file``; ``summarize(report)`` is printed."""
+    """What one probe computes: ``compute(scenario, factories, episodes, progress)`` returns the report, which is
+    written to ``report_file`` and drawn by ``plot(report, path)`` into ``plot_file``; ``summarize(report)`` is
+    printed. ``default_episodes`` is the default of ``--episodes``."""
 
-    name: str
-    help: str
-    description: str
     default_episodes: int
     report_file: str
     plot_file: str
-    run: Callable[[Scenario, dict[str, Callable[[], Any]], int, bool], dict[str, Any]]
+    compute: Callable[[Scenario, dict[str, Callable[[], Any]], int, bool], dict[str, Any]]
     plot: Callable[[dict[str, Any], Path], Path]
     summarize: Callable[[dict[str, Any]], dict[str, Any]]
 
 
-def add_probe_command(subparsers: argparse._SubParsersAction, probe: EpisodeProbe) -> None:
-    """Register ``probe`` as a subcommand with the options of :func:`add_probe_arguments`."""
-    parser = subparsers.add_parser(probe.name, help=probe.help, description=probe.description.strip(),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_probe_arguments(parser, probe.default_episodes, f"{probe.report_file} and {probe.plot_file}")
-    parser.set_defaults(func=lambda args: run_probe_command(probe, args))
+def add_probe_arguments(parser: argparse.ArgumentParser, probe: EpisodeProbe) -> None:
+    """The arguments every episode probe takes: a probe module's ``add_arguments``."""
+    parser.add_argument("scenario", help="scenario whose objects and evaluation episodes are probed")
+    parser.add_argument("--controllers", default="", help="comma-separated controller names, e.g. scripted,oracle")
+    parser.add_argument("--policy", action="append", default=[], metavar="CHECKPOINT",
+                        help="a trained policy (.pt), labelled by its folder; repeatable")
+    parser.add_argument("--episodes", type=int, default=probe.default_episodes,
+                        help="episodes per object and controller (default %(default)s)")
+    parser.add_argument("--out", required=True, help=f"folder for {probe.report_file} and {probe.plot_file}")
+    parser.add_argument("--no-progress", action="store_true")
 
 
 def run_probe_command(probe: EpisodeProbe, args: argparse.Namespace) -> int:
-    """Check the options, run the probe, write its report and plot, print its summary as JSON."""
+    """A probe module's ``run``: check the options, run the probe, write its report and plot, print its summary
+    as JSON."""
     scenario, factories, out = probe_factories(args)
-    report = probe.run(scenario, factories, args.episodes, not args.no_progress)
+    report = probe.compute(scenario, factories, args.episodes, not args.no_progress)
     (out / probe.report_file).write_text(json.dumps(report, indent=1))
     probe.plot(report, out / probe.plot_file)
     print(json.dumps(probe.summarize(report), indent=1))
@@ -58,26 +64,14 @@ def run_probe_command(probe: EpisodeProbe, args: argparse.Namespace) -> int:
     return 0
 
 
-def add_probe_arguments(parser: argparse.ArgumentParser, default_episodes: int, writes: str) -> None:
-    """The options every episode probe takes; ``writes`` names the files ``--out`` receives."""
-    parser.add_argument("scenario", help="scenario whose objects and evaluation episodes are probed")
-    parser.add_argument("--controllers", default="", help="comma-separated controller names, e.g. scripted,oracle")
-    parser.add_argument("--policy", action="append", default=[], metavar="CHECKPOINT",
-                        help="a trained policy (.pt), labelled by its folder; repeatable")
-    parser.add_argument("--episodes", type=int, default=default_episodes,
-                        help="episodes per object and controller (default %(default)s)")
-    parser.add_argument("--out", required=True, help=f"folder for {writes}")
-    parser.add_argument("--no-progress", action="store_true")
-
-
 def probe_factories(args: argparse.Namespace) -> tuple[Scenario, dict[str, Callable[[], Any]], Path]:
     """Check a probe's options (:func:`add_probe_arguments`) and build what it plays: the scenario, the
     controllers' constructors by label, and the output folder, created only once everything else was accepted.
     Raises :class:`InputError` naming the option at fault."""
     from controllers.registry import CONTROLLERS, controller_factory
+    from hybrid_transport.config.scenario import load_scenario
     from hybrid_transport.machine_limits import MAX_TRIALS
     from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
-    from hybrid_transport.config.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     if not 1 <= args.episodes <= MAX_TRIALS:

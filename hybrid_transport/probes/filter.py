@@ -1,5 +1,4 @@
-r"""``hybrid-transport probe-filter SCENARIO``: how much the safety filter rewrites each controller's commands,
-and which of its limits does it.
+r"""How much the safety filter rewrites each controller's commands, and which of its limits does it.
 
 Why: a controller that was trained with the safety filter in the loop may lean on it, sending references the
 robot cannot follow and letting the filter turn them into feasible motion. Such a controller works only with the
@@ -31,6 +30,7 @@ component, one bar per controller.
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -39,13 +39,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_transport.task.env import NUM_AGENTS
-from hybrid_transport.task.env_api import EnvOutput
+from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.evaluation.episodes import run_episodes
 from hybrid_transport.kinematics.safety_filter import COMMAND_DIM, FilterStatus
-from hybrid_transport.probes.episodes import EpisodeProbe, play_objects
+from hybrid_transport.probes.episodes import EpisodeProbe, add_probe_arguments, play_objects, run_probe_command
+from hybrid_transport.task.env import NUM_AGENTS
+from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.rewards import OUTCOMES
-from hybrid_transport.config.scenario import Scenario
 
 REPORT_FILE = "filter_usage.json"
 PLOT_FILE = "filter_usage.png"
@@ -73,8 +73,9 @@ class EpisodeFilterRecord:
 
 
 class FilterTracker:
-    """Builds :class:`EpisodeFilterRecord` s from the outputs of :func:`hybrid_transport.evaluation.episodes.run_episodes`
-    (its ``observe``: the reset's output first, then every step's), in the order the episodes end.
+    """Builds :class:`EpisodeFilterRecord` s from the outputs of
+    :func:`hybrid_transport.evaluation.episodes.run_episodes` (its ``observe``: the reset's output first, then every
+    step's), in the order the episodes end.
     ``acceleration_step`` (5,): :math:`a_k \\Delta t`, the most a component may change in one control step."""
 
     def __init__(self, object_name: str, acceleration_step: np.ndarray) -> None:
@@ -236,8 +237,13 @@ def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
             for label, s in report["controllers"].items()}
 
 
-PROBE = EpisodeProbe(
-    name="probe-filter", help="how much the safety filter rewrites each controller's commands, and which limit does it",
-    description=__doc__ or "", default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
-    run=probe_filter_usage, plot=plot_filter_usage, summarize=_printed_summary,
-)
+PROBE = EpisodeProbe(default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+                     compute=probe_filter_usage, plot=plot_filter_usage, summarize=_printed_summary)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_probe_arguments(parser, PROBE)
+
+
+def run(args: argparse.Namespace) -> int:
+    return run_probe_command(PROBE, args)

@@ -1,4 +1,4 @@
-r"""``hybrid-transport probe-grasp SCENARIO``: where each controller's hands close on the object, and how often.
+r"""Where each controller's hands close on the object, and how often (any controller or trained policy).
 
 Why: on the object-adaptive task an object is held only at some places along it (the cylinder within 0.20 m of
 its centre, the board by its handles at 0.35 m, the thick bar across 0.07 m), so success and failure types are
@@ -32,6 +32,7 @@ Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -40,11 +41,17 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_transport.task.env_api import EnvOutput
-from hybrid_transport.evaluation.episodes import run_episodes
-from hybrid_transport.probes.episodes import EpisodeProbe, play_objects, quartiles
-from hybrid_transport.task.rewards import OUTCOMES
 from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.evaluation.episodes import run_episodes
+from hybrid_transport.probes.episodes import (
+    EpisodeProbe,
+    add_probe_arguments,
+    play_objects,
+    quartiles,
+    run_probe_command,
+)
+from hybrid_transport.task.env_api import EnvOutput
+from hybrid_transport.task.rewards import OUTCOMES
 
 REPORT_FILE = "grasp_sites.json"
 PLOT_FILE = "grasp_sites.png"
@@ -110,8 +117,8 @@ class HandTracker:
 def record_hands(scenario: Scenario, make_controller: Callable[[], Any], object_name: str, episodes: int,
                  seed: int, progress: tqdm | None = None) -> list[HandRecord]:
     """Run ``episodes`` episodes of ``object_name`` with a fresh ``make_controller()`` through
-    :func:`hybrid_transport.evaluation.episodes.run_episodes` (its environments, seeds and episodes) and record both hands
-    (module doc)."""
+    :func:`hybrid_transport.evaluation.episodes.run_episodes` (its environments, seeds and episodes) and record both
+    hands (module doc)."""
     tracker = HandTracker(object_name)
     run_episodes(scenario, make_controller, object_name, episodes, seed, progress=progress, observe=tracker)
     return tracker.records[: 2 * episodes]  # the episodes run_episodes keeps: the first to end
@@ -201,9 +208,13 @@ def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
             for label, per_object in report["controllers"].items()}
 
 
-PROBE = EpisodeProbe(
-    name="probe-grasp",
-    help="where each controller's hands close on the object, and how often (any controller or trained policy)",
-    description=__doc__ or "", default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
-    run=probe_grasp_sites, plot=plot_grasp_sites, summarize=_printed_summary,
-)
+PROBE = EpisodeProbe(default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+                     compute=probe_grasp_sites, plot=plot_grasp_sites, summarize=_printed_summary)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_probe_arguments(parser, PROBE)
+
+
+def run(args: argparse.Namespace) -> int:
+    return run_probe_command(PROBE, args)

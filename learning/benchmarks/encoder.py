@@ -14,15 +14,14 @@ import time
 
 import torch
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
-from learning.runs.checkpoints import load_checkpoint
-from learning.cli.commands import TRAIN_TORCH_THREADS
-from learning.runs.experiment import STAGE2_READOUTS, Stage2Section
+from hybrid_transport.paths import data_root, scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import actor_from_spec
-from learning.runs.seeds import STAGE2_SEED_OFFSET, seed_base
 from learning.dereco.stage2 import collect_encoder_dataset, train_adaptive_encoder
+from learning.runs.checkpoints import load_checkpoint
+from learning.runs.experiment import STAGE2_READOUTS, TRAIN_TORCH_THREADS, Stage2Section
+from learning.runs.seeds import STAGE2_SEED_OFFSET, seed_base
 
 NAME = "encoder"
 

@@ -19,15 +19,14 @@ import dataclasses
 import numpy as np
 import torch
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
-from learning.runs.checkpoints import load_checkpoint
-from learning.cli.commands import TRAIN_TORCH_THREADS
-from learning.runs.experiment import TRAIN_MAPPO
-from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from hybrid_transport.paths import data_root, scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import actor_from_spec
+from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
 from learning.ppo.networks import build_critic
+from learning.runs.checkpoints import load_checkpoint
+from learning.runs.experiment import TRAIN_MAPPO, TRAIN_TORCH_THREADS
 
 NAME = "step_size"
 RULES = {

@@ -1,9 +1,10 @@
 """Training throughput: environment steps per second of MAPPO iterations, rollouts and updates included.
 
 Times ``--iterations`` iterations (after one warm-up iteration) of the training defaults
-(``learning.runs.experiment.TRAIN_MAPPO``, input normalization on, one torch thread), and beside them, in the same run and on the same
-batch, the MAPPO reference settings (rollout 200, 15 epochs, 1 minibatch) and the environment alone stepping
-smoothed random actions: the ceiling that training approaches as the update cost goes to zero.
+(``learning.runs.experiment.TRAIN_MAPPO``, input normalization on, one torch thread), and beside them, in the
+same run and on the same batch, the MAPPO reference settings (rollout 200, 15 epochs, 1 minibatch) and the
+environment alone stepping smoothed random actions: the ceiling that training approaches as the update cost goes
+to zero.
 """
 
 from __future__ import annotations
@@ -14,13 +15,12 @@ import time
 import numpy as np
 import torch
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
-from learning.cli.commands import TRAIN_TORCH_THREADS
-from learning.runs.experiment import TRAIN_MAPPO
-from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import METHODS, build_networks, get_method
+from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from learning.runs.experiment import TRAIN_MAPPO, TRAIN_TORCH_THREADS
 
 #: the settings that differ from the reference and set the cost of an iteration
 COST_SETTINGS = ("rollout_length", "ppo_epochs", "num_minibatches")

@@ -1,1 +1,2 @@
-"""The learning side's commands of the ``hybrid-transport`` command line."""
+"""The learning side's commands of the ``hybrid-transport`` command line: one module per command (protocol:
+:mod:`hybrid_transport.cli`), registered under the entry-point group ``hybrid_transport.commands``."""

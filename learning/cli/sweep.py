@@ -1,16 +1,17 @@
-"""``hybrid-transport sweep EXPERIMENT``: train and evaluate the experiment's (method x seed) grid on Ray.
+"""Train and evaluate an experiment's methods x seeds on Ray.
 
-Each run is :func:`learning.dereco.stages.run_experiment` (resumes from its checkpoints, skips when finished), then
+``hybrid-transport sweep EXPERIMENT`` trains and evaluates the experiment's (method x seed) grid. Each run is
+:func:`learning.dereco.stages.run_experiment` (resumes from its checkpoints, skips when finished), then
 :func:`learning.runs.checkpoints.compact_finished_run` (no latest or best-iterate files, no optimiser states: the
 folder is what the repository ships), then the paper's evaluation of its shipped policy on the seen and the
-unseen evaluation scenarios; :mod:`learning.experiments.sweep` runs the cells as Ray tasks and marks each finished run with its results. Before the grid, the model-based
-controllers of ``--controllers`` (default scripted, mpc, oracle) are evaluated once on the same scenarios and
-trials, so every policy and controller meets the same episodes (``<out>/model_based/<name>``). Then one
-aggregate over all finished runs goes to ``<out>/aggregate/``: ``aggregate.json``, ``table.md`` (success, mean
-and 95 % confidence interval over seeds per object and method; paired differences to ``--reference``; the
-controllers' rates), Table I's ``summary.json`` and ``table1.md``, learning curves with their spread and
-failure bars. The run folders are ``<out>/<method>_seed<seed>``, the ones ``train`` uses, so a run
-started by ``train`` is continued by the sweep and the other way round.
+unseen evaluation scenarios; :mod:`learning.experiments.sweep` runs the cells as Ray tasks and marks each finished
+run with its results. Before the grid, the model-based controllers of ``--controllers`` (default scripted, mpc,
+oracle) are evaluated once on the same scenarios and trials, so every policy and controller meets the same
+episodes (``<out>/model_based/<name>``). Then one aggregate over all finished runs goes to ``<out>/aggregate/``:
+``aggregate.json``, ``table.md`` (success, mean and 95 % confidence interval over seeds per object and method;
+paired differences to ``--reference``; the controllers' rates), Table I's ``summary.json`` and ``table1.md``,
+learning curves with their spread and failure bars. The run folders are ``<out>/<method>_seed<seed>``, the ones
+``train`` uses, so a run started by ``train`` is continued by the sweep and the other way round.
 
     hybrid-transport sweep scenarios/experiments/dereco.toml              # embedded Ray, this machine's cores
     hybrid-transport sweep scenarios/experiments/dereco.toml --address auto   # a running Ray cluster
@@ -22,9 +23,9 @@ import argparse
 import functools
 from pathlib import Path
 
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.config.schema import InputError
+from hybrid_transport.paths import scenarios_dir
 
 #: the model-based controllers a sweep can evaluate beside its policies
 MODEL_BASED = ("scripted", "mpc", "oracle")
@@ -36,11 +37,11 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     what its actor's features hold of the seen objects (``object_probe.json``, :mod:`learning.diagnostics.object`)."""
     import torch
 
-    from learning.runs.checkpoints import compact_finished_run
-    from learning.cli.commands import TRAIN_TORCH_THREADS, evaluate_policy
-    from learning.runs.experiment import load_experiment
-    from learning.diagnostics.object import probe_policy
     from learning.dereco.stages import run_experiment
+    from learning.diagnostics.object import probe_policy
+    from learning.runs.checkpoints import compact_finished_run
+    from learning.runs.experiment import TRAIN_TORCH_THREADS, load_experiment
+    from learning.runs.policy_evaluation import evaluate_policy
 
     torch.set_num_threads(TRAIN_TORCH_THREADS)
     experiment = load_experiment(experiment_file, list(overrides))
@@ -48,7 +49,8 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     if outcome.run_dir != Path(run_dir):
         raise RuntimeError(f"run folder {outcome.run_dir} is not the sweep's {run_dir}")
     compact_finished_run(run_dir)  # what the repository keeps of a finished run
-    results = {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials) for split, path in evaluations}
+    results = {split: evaluate_policy(outcome.policy, load_scenario(path), trials=trials)
+               for split, path in evaluations}
     seen = dict(evaluations).get("seen")
     if seen is not None:  # what the actor's features hold of the seen objects, for Table I's diagnostics
         probe_policy(outcome.policy, load_scenario(seen), run_dir, progress=False)
@@ -90,10 +92,7 @@ def parse_controllers(text: str) -> list[str]:
     return names
 
 
-def add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("sweep", help="train and evaluate an experiment's methods x seeds on Ray",
-                                   description=(__doc__ or "").strip(),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("experiment", help="experiment TOML file (its methods and seeds make the grid)")
     parser.add_argument("--out", help="sweep folder (default: runs/<experiment name>)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
@@ -110,12 +109,11 @@ def add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--reference", help="method the others are compared with (default: the first)")
     parser.add_argument("--aggregate-only", action="store_true", help="no training: aggregate the finished runs")
     parser.add_argument("--no-progress", action="store_true")
-    parser.set_defaults(func=_cmd_sweep)
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from learning.runs.experiment import load_experiment
+def run(args: argparse.Namespace) -> int:
     from learning.experiments.sweep import model_based_runs, run_sweep, sweep_runs, write_aggregate
+    from learning.runs.experiment import load_experiment
 
     controllers = parse_controllers(args.controllers)
     experiment = load_experiment(args.experiment, args.overrides)

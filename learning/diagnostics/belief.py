@@ -1,7 +1,8 @@
-r"""``hybrid-transport probe-belief RUN --scenario S``: which training object a DeReCo student takes an object for.
+r"""Which training object a DeReCo student's encoder takes each object for, step by step.
 
 DeReCo's stage-3 actor acts on g_t, its LSTM encoder's reading of the observation history, where its teacher
-acted on g(o_t, p) (:mod:`learning.dereco.stage3`). At the same observation, the teacher's embedding of training shape k,
+acted on g(o_t, p) (:mod:`learning.dereco.stage3`). At the same observation, the teacher's embedding of training
+shape k,
 
 .. math:: g_k(t) = g(o_t, p_k), \qquad p_k = [\text{one-hot}(k), m, \mu, \text{extents}(k)]
 
@@ -21,8 +22,8 @@ shape's catalog grasp points beside each probed object's grasp points and half-l
 whether borrowing can work (a borrowed grasp point past the object's end never holds it).
 
 Episodes: the first ``episodes`` evaluation episodes of each object (the seeds of
-:func:`hybrid_transport.evaluation.episodes.evaluate`, as ``probe-grasp`` plays them), the policy deterministic with its own
-recurrent state, as the ``policy`` controller runs it.
+:func:`hybrid_transport.evaluation.episodes.evaluate`, as ``probe-grasp`` plays them), the policy deterministic
+with its own recurrent state, as the ``policy`` controller runs it.
 """
 
 from __future__ import annotations
@@ -37,9 +38,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.config.schema import InputError
+from hybrid_transport.task.env_api import EnvOutput
 
 REPORT_FILE = "belief.json"
 PLOT_FILE = "belief.png"
@@ -158,10 +159,10 @@ def probe_beliefs(scenario: Scenario, runs: dict[str, Path], episodes: int, prog
     the first ``episodes`` evaluation episodes of each of ``scenario``'s objects: the report (module doc)."""
     from hybrid_transport.evaluation.episodes import run_episodes
     from hybrid_transport.probes.grasp import object_geometry
-    from learning.runs.checkpoints import load_checkpoint
-    from learning.runs.experiment import load_experiment
     from learning.dereco.methods import actor_from_spec
     from learning.policy_controller import PolicyController
+    from learning.runs.checkpoints import load_checkpoint
+    from learning.runs.experiment import load_experiment
 
     names = scenario.objects.names
     report: dict[str, Any] = {"scenario": scenario.name, "episodes_per_object": episodes, "early_steps": EARLY_STEPS,
@@ -228,10 +229,7 @@ def plot_beliefs(report: dict[str, Any], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-def add_belief_command(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("probe-belief", help="which training object a DeReCo student's encoder takes "
-                                                        "each object for, step by step",
-                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("runs", nargs="+", metavar="RUN",
                         help="DeReCo run folders (policy.pt, stage1.pt, experiment.toml), labelled by their name")
     parser.add_argument("--scenario", required=True, help="scenario whose objects and evaluation episodes are probed")
@@ -239,14 +237,13 @@ def add_belief_command(subparsers: argparse._SubParsersAction) -> None:
                         help="episodes per object and run (default %(default)s)")
     parser.add_argument("--out", required=True, help=f"folder for {REPORT_FILE} and {PLOT_FILE}")
     parser.add_argument("--no-progress", action="store_true")
-    parser.set_defaults(func=_cmd_probe_belief)
 
 
 def check_belief_runs(paths: Sequence[str]) -> dict[str, Path]:
     """Run folders by label; :class:`InputError` naming the folder and what it lacks, or a policy that is not a
     DeReCo student (its encoder must read the observation history alone)."""
-    from learning.runs.checkpoints import load_checkpoint
     from learning.dereco.methods import actor_from_spec
+    from learning.runs.checkpoints import load_checkpoint
 
     runs: dict[str, Path] = {}
     for text in paths:
@@ -265,11 +262,11 @@ def check_belief_runs(paths: Sequence[str]) -> dict[str, Path]:
     return runs
 
 
-def _cmd_probe_belief(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
+    from hybrid_transport.config.scenario import load_scenario
     from hybrid_transport.machine_limits import MAX_TRIALS
     from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
-    from hybrid_transport.config.scenario import load_scenario
-    from learning.cli.commands import TRAIN_TORCH_THREADS
+    from learning.runs.experiment import TRAIN_TORCH_THREADS
 
     scenario = load_scenario(args.scenario)
     if not 1 <= args.episodes <= MAX_TRIALS:

@@ -1,13 +1,15 @@
-"""``hybrid-transport probe-encoder RUN``: a finished DeReCo run's stage-2 encoder on its student's own rollouts.
+"""A DeReCo run's encoder against the trivial predictor on its student's own rollouts.
 
-The stage-2 fit reports the encoder's validation error on the data it was fitted to; when that data holds only
-the teacher's rollouts, the encoder can read p back from the teacher's own actions and states and still tell its
-student nothing (learning/dereco/stage2.py, :func:`~learning.dereco.stage2.student_rollout_losses`). Runs trained since the
-pipeline judges the encoder on the student's rollouts report it in ``stage2_report.json``; this command measures
-it for any run folder holding ``stage1.pt`` and ``stage2.pt`` (the shipped ablations included): fresh rollouts of
-the stage-1 actor with the stage-2 encoder on the run's training scenario, labelled with the teacher's g_t, and
-the encoder's and the trivial predictor's errors (p_mean: the prior E[p] of the scenario,
-:func:`~learning.dereco.delayed_privilege.prior_privileged_information`). Prints JSON, writes ``encoder_probe.json``.
+``hybrid-transport probe-encoder RUN`` measures a finished DeReCo run's stage-2 encoder on its student's own
+rollouts. The stage-2 fit reports the encoder's validation error on the data it was fitted to; when that data holds
+only the teacher's rollouts, the encoder can read p back from the teacher's own actions and states and still tell
+its student nothing (learning/dereco/stage2.py, :func:`~learning.dereco.stage2.student_rollout_losses`). Runs
+trained since the pipeline judges the encoder on the student's rollouts report it in ``stage2_report.json``; this
+command measures it for any run folder holding ``stage1.pt`` and ``stage2.pt`` (the shipped ablations included):
+fresh rollouts of the stage-1 actor with the stage-2 encoder on the run's training scenario, labelled with the
+teacher's g_t, and the encoder's and the trivial predictor's errors (p_mean: the prior E[p] of the scenario,
+:func:`~learning.dereco.delayed_privilege.prior_privileged_information`). Prints JSON, writes
+``encoder_probe.json``.
 """
 
 from __future__ import annotations
@@ -16,51 +18,47 @@ import argparse
 import json
 from pathlib import Path
 
-import torch
-
-from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.config.schema import InputError
 
 PROBE_FILE = "encoder_probe.json"
 
 
-def add_probe_command(subparsers: argparse._SubParsersAction) -> None:
-    probe = subparsers.add_parser("probe-encoder", help="a DeReCo run's encoder against the trivial predictor on "
-                                                        "its student's own rollouts")
-    probe.add_argument("run", help="run folder with stage2.pt and experiment.toml (and stage1.pt)")
-    probe.add_argument("--stage1", help="the teacher's stage1.pt (default: the one in the run folder)")
-    probe.add_argument("--episodes", type=int, default=128, help="student episodes (default 128)")
-    probe.add_argument("--early-steps", type=int, default=40, help="first steps reported apart (default 40)")
-    probe.set_defaults(func=_cmd_probe)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run", help="run folder with stage2.pt and experiment.toml (and stage1.pt)")
+    parser.add_argument("--stage1", help="the teacher's stage1.pt (default: the one in the run folder)")
+    parser.add_argument("--episodes", type=int, default=128, help="student episodes (default 128)")
+    parser.add_argument("--early-steps", type=int, default=40, help="first steps reported apart (default 40)")
 
 
-def _cmd_probe(args: argparse.Namespace) -> int:
-    from learning.runs.checkpoints import load_checkpoint
-    from learning.cli.commands import TRAIN_TORCH_THREADS
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from hybrid_transport.task.env import TransportEnv
     from learning.dereco.delayed_privilege import prior_privileged_information
-    from learning.runs.experiment import load_experiment
     from learning.dereco.methods import actor_from_spec
-    from learning.runs.seeds import ENCODER_PROBE_SEED_OFFSET, seed_base
     from learning.dereco.stage2 import student_rollout_losses
     from learning.dereco.stage3 import stage3_actor
     from learning.dereco.stages import encoder_from_state
+    from learning.runs.checkpoints import load_checkpoint
+    from learning.runs.experiment import TRAIN_TORCH_THREADS, load_experiment
+    from learning.runs.seeds import ENCODER_PROBE_SEED_OFFSET, seed_base
 
-    run = Path(args.run)
-    missing = [name for name in ("stage2.pt", "experiment.toml") if not (run / name).is_file()]
+    run_dir = Path(args.run)
+    missing = [name for name in ("stage2.pt", "experiment.toml") if not (run_dir / name).is_file()]
     if missing:
         raise InputError(f"argument 'run' = {args.run!r}: no {', '.join(missing)} in it (a DeReCo run folder)")
-    teacher_file = Path(args.stage1) if args.stage1 else run / "stage1.pt"
+    teacher_file = Path(args.stage1) if args.stage1 else run_dir / "stage1.pt"
     if not teacher_file.is_file():
         raise InputError(f"no teacher checkpoint {teacher_file}: give one with '--stage1'")
     if args.episodes < 1 or args.early_steps < 1:
         raise InputError(f"options '--episodes' = {args.episodes} and '--early-steps' = {args.early_steps} must "
                          "be at least 1")
     torch.set_num_threads(TRAIN_TORCH_THREADS)
-    stage1, stage2 = load_checkpoint(teacher_file), load_checkpoint(run / "stage2.pt")
+    stage1, stage2 = load_checkpoint(teacher_file), load_checkpoint(run_dir / "stage2.pt")
     teacher = actor_from_spec(stage1["actor_spec"])
     teacher.load_state_dict(stage1["actor"])
     encoder = encoder_from_state(stage2)
-    scenario = load_experiment(run / "experiment.toml").load_scenario()
+    scenario = load_experiment(run_dir / "experiment.toml").load_scenario()
     env = TransportEnv(scenario)
     try:
         prior = torch.as_tensor(prior_privileged_information(env))[None]
@@ -73,6 +71,6 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     report["fit_on_its_own_data"] = {key: stage2["losses"][key] for key in
                                      ("validation_loss", "trivial_loss", "loss_ratio_to_trivial",
                                       "early_loss_ratio_to_trivial")}
-    (run / PROBE_FILE).write_text(json.dumps(report, indent=2) + "\n")
+    (run_dir / PROBE_FILE).write_text(json.dumps(report, indent=2) + "\n")
     print(json.dumps(report, indent=2))
     return 0

@@ -1,4 +1,4 @@
-r"""``hybrid-transport probe-object POLICY --scenario S``: how much of the object a trained actor's features hold.
+r"""How much of the object a trained actor's features hold (a linear probe, any method).
 
 DeReCo's claim is that its actor infers the object from its local observation history. Its encoder's stage-2 error
 (``stage2_report.json``) measures that for DeReCo alone; this probe asks the same question of any trained actor,
@@ -41,10 +41,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.evaluation.episodes import controller_commands, object_scenario
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.config.schema import InputError
+from hybrid_transport.evaluation.episodes import controller_commands, object_scenario
+from hybrid_transport.task.env import TransportEnv
 
 PROBE_FILE = "object_probe.json"
 PLOT_FILE = "object_probe.png"
@@ -243,11 +243,7 @@ def plot_probe(report: dict[str, Any], path: str | Path) -> Path:
     return save_figure(figure, path, dpi=120)
 
 
-def add_object_probe_command(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("probe-object", help="how much of the object a trained actor's features hold "
-                                                        "(a linear probe, any method)",
-                                   description=(__doc__ or "").strip(),
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("checkpoint", help="policy checkpoint (.pt) or run folder")
     parser.add_argument("--scenario", required=True, help="scenario whose objects are probed, e.g. "
                                                           "scenarios/eval_seen.toml")
@@ -257,7 +253,6 @@ def add_object_probe_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the probe's episodes")
     parser.add_argument("--out", help=f"folder for {PROBE_FILE} and {PLOT_FILE} (default: the checkpoint's folder)")
     parser.add_argument("--no-progress", action="store_true")
-    parser.set_defaults(func=_cmd_probe_object)
 
 
 def probe_policy(policy_path: str | Path, scenario: Scenario, out: str | Path, *, episodes: int = DEFAULT_EPISODES,
@@ -280,10 +275,10 @@ def probe_policy(policy_path: str | Path, scenario: Scenario, out: str | Path, *
     return report
 
 
-def _cmd_probe_object(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     from hybrid_transport.config.scenario import load_scenario
     from learning.runs.checkpoints import resolve_policy_path
-    from learning.cli.commands import TRAIN_TORCH_THREADS
+    from learning.runs.experiment import TRAIN_TORCH_THREADS
 
     if args.episodes < 2 or args.early_steps < 1:
         raise InputError(f"options '--episodes' = {args.episodes} (at least 2) and '--early-steps' = "

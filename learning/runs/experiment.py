@@ -62,13 +62,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hybrid_transport.deploy.domain_randomization import TABLES, DomainRandomizationSettings, check_applies
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import Scenario, load_scenario, with_deployment
 from hybrid_transport.config.schema import InputError, bounded, one_of, read_toml
+from hybrid_transport.deploy.domain_randomization import TABLES, DomainRandomizationSettings, check_applies
+from hybrid_transport.paths import scenarios_dir
 from learning.dereco.delayed_privilege import REVEAL_RULES
-from learning.ppo.mappo import PPOSettings
 from learning.dereco.methods import METHODS, get_method
+from learning.ppo.mappo import PPOSettings
 from learning.runs.seeds import MAX_RUN_SEED
 from learning.runs.validation import ExperimentError, parse_section
 
@@ -99,6 +99,15 @@ from learning.runs.validation import ExperimentError, parse_section
 TRAIN_MAPPO = PPOSettings(rollout_length=100, ppo_epochs=5, num_minibatches=4, entropy_coef=0.0,
                           lr_schedule="kl_adaptive", kl_target=0.01, min_log_std=-2.5)
 
+#: torch intra-op threads of a training run and of the learning side's diagnostics and benchmarks (not an
+#: experiment key: it changes a run's speed, not its result). The environment's physics already runs on 2 MuJoCo
+#: threads and its safety filter in this Python thread; the networks (128 units) are small. Measured on the train
+#: scenario (32 envs) with the machine otherwise idle, 2 torch threads make an update 0.19-0.24 s instead of
+#: 0.30-0.39 s (5-10 % of an iteration) and rollouts no faster (0.94-1.26 s against 1.05-1.07 s per 3200 steps).
+#: With other jobs on the 2 cores, a second thread turns into a loss: fitting a stage-2 encoder took 2.6 s with 2
+#: threads against 1.1 s with 1, the tiny three-stage run of tests/test_stages.py 14 s against 2 s. One thread it is.
+TRAIN_TORCH_THREADS = 1
+
 
 @dataclass(frozen=True)
 class BudgetSection:
@@ -126,10 +135,10 @@ class ModelSection:
 @dataclass(frozen=True)
 class ExpertStartsSection:
     # Share of the episodes of a MAPPO stage trained from scratch (the end-to-end baselines, recurrent ones included,
-    # and DeReCo stage 1) that start from states along successful oracle episodes (learning/dereco/expert_starts.py). With
-    # 0.5, the init log-std above and the squeeze-based grasp reward, the stage-1 policy of checkpoints/dereco_seed0
-    # succeeded in 0.90 of 30 deterministic seen-object episodes after 1.7 M steps; without them, none in 6.4 M
-    # (and MAPPO w/o PI + LSTM none in 3.1 M: see learning/dereco/stages.py).
+    # and DeReCo stage 1) that start from states along successful oracle episodes (learning/dereco/expert_starts.py).
+    # With 0.5, the init log-std above and the squeeze-based grasp reward, the stage-1 policy of
+    # checkpoints/dereco_seed0 succeeded in 0.90 of 30 deterministic seen-object episodes after 1.7 M steps; without
+    # them, none in 6.4 M (and MAPPO w/o PI + LSTM none in 3.1 M: see learning/dereco/stages.py).
     fraction: float = field(default=0.5, metadata=bounded(0.0, 1.0))
     #: oracle episodes recorded for the start states
     episodes: int = field(default=64, metadata=bounded(1, 100_000))
@@ -288,7 +297,8 @@ class Experiment:
         return hashlib.sha256(json.dumps(self.content(), sort_keys=True).encode()).hexdigest()
 
     def runs(self) -> list[tuple[str, int]]:
-        """The (method, seed) grid of a sweep over this experiment, seed-major (:func:`learning.experiments.sweep.sweep_runs`)."""
+        """The (method, seed) grid of a sweep over this experiment, seed-major
+        (:func:`learning.experiments.sweep.sweep_runs`)."""
         return [(method, seed) for seed in self.seeds for method in self.methods]
 
     def stage_steps(self) -> tuple[int, int]:
@@ -309,8 +319,8 @@ def _string_list(value: Any, key: str) -> tuple[str, ...]:
 
 def parse_domain_randomization(table: Any) -> DomainRandomizationSettings:
     """The ``[domain_randomization]`` table: ``deployment`` and the range tables of
-    :data:`hybrid_transport.deploy.domain_randomization.TABLES`, each key a ``[low, high]`` list within the bounds of the
-    setting it randomises."""
+    :data:`hybrid_transport.deploy.domain_randomization.TABLES`, each key a ``[low, high]`` list within the bounds of
+    the setting it randomises."""
     path = DOMAIN_RANDOMIZATION
     if not isinstance(table, dict):
         raise ExperimentError(f"experiment key '{path}' must be a table, got {table!r}")

@@ -1,0 +1,51 @@
+"""Compare controllers (safety filter on and off) on paired trials.
+
+``hybrid-transport compare SCENARIO --controllers A,B`` evaluates several controllers on the same paired trials,
+each with the safety filter on and, unless ``--filter-on-only``, off (labelled ``NAME (filter off)``), and writes
+``results.json``, ``results.png`` and, with ``--video`` or ``output.video``, the filter-on runs' annotated MP4s
+into the scenario's results directory. It prints a per-object table, or the JSON with ``--json``. Everything the
+command reads is checked before the first episode (:mod:`hybrid_transport.cli.evaluation_options`); a bad input
+is one line naming the file and key, and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from hybrid_transport.cli.evaluation_options import (
+    add_evaluation_options,
+    controller_factories,
+    evaluate_controller,
+    load_checked_scenario,
+    prepare_results_dir,
+    report_results,
+    video_path,
+)
+from hybrid_transport.config.schema import InputError
+
+FILTER_OFF_SUFFIX = " (filter off)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario TOML file")
+    parser.add_argument("--controllers", required=True, help="comma-separated controller names, e.g. scripted,mpc")
+    parser.add_argument("--filter-on-only", action="store_true", help="skip the safety-filter-off runs")
+    add_evaluation_options(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_checked_scenario(args)
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    if not names:
+        raise InputError(
+            f"option '--controllers' = {args.controllers!r} names no controller: allowed a comma-separated list"
+        )
+    factories = controller_factories(scenario, names, "--controllers", args)
+    out = prepare_results_dir(scenario, args)
+    controllers: dict[str, dict] = {}
+    for name, make in factories.items():
+        video = video_path(scenario, args, out, name)
+        controllers[name] = evaluate_controller(scenario, name, make, args, True, video)
+        if not args.filter_on_only:
+            controllers[name + FILTER_OFF_SUFFIX] = evaluate_controller(scenario, name, make, args, False, None)
+    return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)
