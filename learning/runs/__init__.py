@@ -1,0 +1,1 @@
+"""Training runs: experiment files, checkpoints, seeds, held-out evaluation, provenance and logs."""
