@@ -28,10 +28,16 @@ import numpy as np
 from controllers.base import RobotController
 from controllers.scripted import ScriptedController, ScriptedOptions, ScriptedRobot
 from controllers.transport_plan import PlanParameters
-from hybrid_transport.task.env_api import ObjectKnowledge
-from hybrid_transport.sim.grasp_feasibility import GRAVITY, HSR_MAX_GRIP_FORCE, pad_contacts, required_grip_force, weight_shares
-from hybrid_transport.kinematics import RobotModel
 from hybrid_transport.config.schema import bounded
+from hybrid_transport.kinematics import RobotModel
+from hybrid_transport.sim.grasp_feasibility import (
+    GRAVITY,
+    HSR_MAX_GRIP_FORCE,
+    pad_contacts,
+    required_grip_force,
+    weight_shares,
+)
+from hybrid_transport.task.env_api import ObjectKnowledge
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from hybrid_transport.task.marl_api import parallel_env
 from hybrid_transport.config.scenario import Scenario, load_scenario
 from hybrid_transport.config.schema import InputError
+from hybrid_transport.task.marl_api import parallel_env
 
 EXPERIMENT = "mappo"
 

@@ -5,6 +5,7 @@ import json
 import pytest
 import torch
 
+from learning.ppo.networks import build_actor
 from learning.runs.checkpoints import (
     CHECKPOINT_FORMAT,
     check_run_settings,
@@ -12,7 +13,6 @@ from learning.runs.checkpoints import (
     resolve_policy_path,
     save_checkpoint,
 )
-from learning.ppo.networks import build_actor
 
 
 def test_round_trip_through_weights_only_load(tmp_path):

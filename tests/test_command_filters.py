@@ -11,9 +11,9 @@ from hybrid_transport.deploy.command_filters import (
     DEFAULT_ORDER,
     AccelerationLimiter,
     CommandFilterChain,
+    CommandLatency,
     CommandWatchdog,
     Deadband,
-    CommandLatency,
     LowPassFilter,
     VelocitySaturation,
 )

@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
 from learning.runs.training_log import RolloutMonitor
 

@@ -1,6 +1,6 @@
-"""Domain randomisation: per-episode draws within their ranges, per environment, seeded, written into the chain and
+"""Domain randomization: per-episode draws within their ranges, per environment, seeded, written into the chain and
 the sensor models; a drawn delay delays as that delay does; the nominal point reproduces the environment without
-randomisation; ranges of what the scenario lacks are refused naming the key."""
+randomization; ranges of what the scenario lacks are refused naming the key."""
 
 from __future__ import annotations
 
@@ -148,8 +148,8 @@ def test_a_drawn_delay_delays_the_applied_command_as_that_delay_does(train):
             np.testing.assert_allclose(applied[n, k], expected, rtol=0, atol=1e-12, err_msg=f"env {k} step {n}")
 
 
-def test_ranges_at_the_nominal_values_reproduce_the_unrandomised_environment(training, real_robot):
-    """Every range a point at real_robot.toml's value (and its servo ranges on both sides): the randomised path gives
+def test_ranges_at_the_nominal_values_reproduce_the_unrandomized_environment(training, real_robot):
+    """Every range a point at real_robot.toml's value (and its servo ranges on both sides): the randomized path gives
     the same numbers, bit for bit."""
     chain, sensors = real_robot.command_filters.chain, real_robot.sensor_settings()
     training = training.replace(randomization=real_robot.randomization)

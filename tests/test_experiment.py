@@ -1,15 +1,15 @@
 """Experiment files: the shipped ones load, malformed ones are refused naming the key, overrides are validated."""
 
 import re
-from pathlib import Path
 import tomllib
+from pathlib import Path
 
 import pytest
 
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
-from learning.runs.experiment import TRAIN_MAPPO, apply_overrides, load_experiment, parse_experiment
+from hybrid_transport.paths import scenarios_dir
 from learning.ppo.mappo import MAPPOConfig, PPOSettings
+from learning.runs.experiment import TRAIN_MAPPO, apply_overrides, load_experiment, parse_experiment
 from learning.runs.validation import ExperimentError
 
 EXPERIMENTS = sorted((scenarios_dir() / "experiments").glob("*.toml"))

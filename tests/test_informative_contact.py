@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.evaluation.episodes import controller_commands, tell_object_knowledge
-from hybrid_transport.task.informative_contact import hand_probes_object, in_object_frame, information_box
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.evaluation.episodes import controller_commands, tell_object_knowledge
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.task.informative_contact import hand_probes_object, in_object_frame, information_box
 
 
 def test_the_information_box_bounds_every_object_with_the_margin():

@@ -18,9 +18,9 @@ import pytest
 import hybrid_transport.task.env
 from controllers.registry import check_controller_section
 from hybrid_transport.cli.main import main
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.machine_limits import MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
 
 NAN = math.nan
 
@@ -306,8 +306,8 @@ def test_demo_checks_its_command_line(workdir, capsys):
 def test_a_failed_probe_leaves_no_directory_behind(workdir, monkeypatch):
     import tempfile
 
-    from hybrid_transport.output_dir import prepare_output_dir
     from hybrid_transport.config.schema import InputError
+    from hybrid_transport.output_dir import prepare_output_dir
 
     def refuse(*args, **kwargs):
         raise PermissionError(13, "Permission denied")

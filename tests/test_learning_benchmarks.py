@@ -6,7 +6,6 @@ import pytest
 
 from learning.benchmarks import encoder, step_size
 
-
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 

@@ -8,15 +8,19 @@ import warnings
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_space_limit, data_equivalence
-from gymnasium.utils.passive_env_checker import check_action_space, check_obs, check_observation_space
-from gymnasium.utils.passive_env_checker import env_reset_passive_checker
+from gymnasium.utils.passive_env_checker import (
+    check_action_space,
+    check_obs,
+    check_observation_space,
+    env_reset_passive_checker,
+)
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 from pettingzoo.test import parallel_api_test
 
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.marl_api import AGENTS, RUNNING, parallel_env, vector_env
 from hybrid_transport.task.rewards import OUTCOMES
-from hybrid_transport.config.scenario import load_scenario
 
 EPISODE_SECONDS = 0.5  # 10 control steps: short episodes reach the autoreset quickly
 

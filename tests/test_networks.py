@@ -1,4 +1,4 @@
-"""Actor/critic networks: shapes, bounds, encoder swap, LSTM resets, orthogonal initialisation."""
+"""Actor/critic networks: shapes, bounds, encoder swap, LSTM resets, orthogonal initialization."""
 
 import math
 
@@ -117,7 +117,7 @@ def test_lstm_reset_mask_equals_a_fresh_sequence():
     assert not torch.allclose(g_no_reset[5:, 1], g[5:, 1])
 
 
-def test_orthogonal_initialisation():
+def test_orthogonal_initialization():
     actor = build_actor(OBS, PRIV, ACT)
     eye = torch.eye(H)
     # Hidden layers: gain sqrt(2); rows orthonormal up to the gain (out <= in for all of these).

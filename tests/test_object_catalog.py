@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from hybrid_transport.paths import models_dir
 from hybrid_transport.sim.object_catalog import (
     GRIPPER_OPENING,
     PAD_CLEARANCE,
@@ -19,7 +20,6 @@ from hybrid_transport.sim.object_catalog import (
     parse_catalog,
     parse_object,
 )
-from hybrid_transport.paths import models_dir
 from hybrid_transport.sim.scene import EpisodeParams, RandomizationRanges, sample_episode_params
 
 PAPER_SHAPES = {

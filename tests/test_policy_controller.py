@@ -8,13 +8,13 @@ import pytest
 import torch
 
 from controllers.registry import controller_factory
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.evaluation.episodes import evaluate
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
-from learning.runs.checkpoints import save_checkpoint
-from learning.runs.policy_evaluation import evaluate_policy, seed_overlap
 from learning.dereco.methods import actor_from_spec
 from learning.policy_controller import PolicyController
+from learning.runs.checkpoints import save_checkpoint
+from learning.runs.policy_evaluation import evaluate_policy, seed_overlap
 
 OBS_DIM, PRIV_DIM, ACT_DIM, SHAPES = 27, 8, 6, ["bar", "cylinder", "board"]
 
@@ -146,8 +146,8 @@ def test_evaluation_refuses_training_seeds(tmp_path):
 
 
 def test_the_contact_reveal_teacher_sees_the_prior_until_its_episode_probes_the_object():
-    from hybrid_transport.task.env_api import EnvOutput
     from hybrid_transport.evaluation.episodes import controller_commands
+    from hybrid_transport.task.env_api import EnvOutput
     from learning.runs.held_out import ContactRevealController
 
     prior = np.full(PRIV_DIM, 0.25, dtype=np.float32)

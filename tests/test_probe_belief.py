@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from hybrid_transport.cli.main import main
-from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.config.schema import InputError
+from hybrid_transport.task.env_api import EnvOutput
 from learning.diagnostics.belief import BeliefTracker, belief_summary, check_belief_runs
 from learning.ppo.networks import Encoder, build_actor
 

@@ -60,8 +60,9 @@ def test_a_privileged_actor_holds_the_mass_and_a_blind_one_does_not(tmp_path):
     import sys
 
     from conftest import shortened_scenario_text
-    from learning.runs.checkpoints import save_checkpoint
     from test_policy_controller import policy_checkpoint
+
+    from learning.runs.checkpoints import save_checkpoint
 
     (tmp_path / "seen.toml").write_text(shortened_scenario_text("eval_seen.toml"))
     scores = {}

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hybrid_transport.task.rewards import OUTCOMES, OutcomeTracker, RewardParameters, compute_rewards, grasping, squeeze_force
+from hybrid_transport.task.rewards import (
+    OUTCOMES,
+    OutcomeTracker,
+    RewardParameters,
+    compute_rewards,
+    grasping,
+    squeeze_force,
+)
 
 PARAMS = RewardParameters()
 

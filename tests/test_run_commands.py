@@ -91,8 +91,8 @@ def test_no_command_filters_switches_the_chain_and_zones_off_and_keeps_the_senso
     filter stay, and the results say so; the file's own run keeps its chain."""
     from conftest import shortened_scenario_text
 
-    from hybrid_transport.task.env import TransportEnv
     from hybrid_transport.config.scenario import load_scenario, without_command_filters
+    from hybrid_transport.task.env import TransportEnv
 
     scenario_file = tmp_path / "real_robot.toml"
     scenario_file.write_text(shortened_scenario_text("real_robot.toml"))

@@ -8,9 +8,9 @@ import time
 
 import pytest
 
+from learning.dereco.stages import run_experiment
 from learning.runs.checkpoints import load_checkpoint
 from learning.runs.experiment import load_experiment
-from learning.dereco.stages import run_experiment
 from learning.runs.training_log import column, read_log
 
 ITERATIONS = 40  # of 2 environments x 10 steps: long enough to be killed in the middle

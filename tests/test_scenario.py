@@ -6,8 +6,8 @@ import tomllib
 
 import pytest
 
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import ScenarioError, load_scenario, parse_scenario
+from hybrid_transport.paths import scenarios_dir
 
 SHIPPED = ["train", "eval_seen", "eval_unseen", "quickstart", "real_robot"]
 PAPER = ["train", "eval_seen", "eval_unseen", "quickstart"]

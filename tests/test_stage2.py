@@ -5,12 +5,10 @@ import dataclasses
 import pytest
 import torch
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
-from learning.runs.experiment import Stage2Section
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import build_networks, get_method
-from learning.ppo.networks import FeedForwardEncoder, PrivilegedLSTMEncoder
 from learning.dereco.stage2 import (
     EncoderDataset,
     collect_encoder_dataset,
@@ -21,6 +19,8 @@ from learning.dereco.stage2 import (
     trivial_loss,
 )
 from learning.dereco.stage3 import stage3_actor
+from learning.ppo.networks import FeedForwardEncoder, PrivilegedLSTMEncoder
+from learning.runs.experiment import Stage2Section
 
 EPISODE_STEPS = 20
 

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.paths import scenarios_dir
+from learning.dereco.stage3 import BlendedEncoder
+from learning.dereco.stages import RunOutcome, run_experiment, train
+from learning.ppo.mappo import MAPPOTrainer
 from learning.runs.checkpoints import load_checkpoint
 from learning.runs.experiment import (
     BudgetSection,
@@ -19,10 +22,7 @@ from learning.runs.experiment import (
     Stage3Section,
     load_experiment,
 )
-from learning.ppo.mappo import MAPPOTrainer
 from learning.runs.seeds import seed_base
-from learning.dereco.stages import RunOutcome, run_experiment, train
-from learning.dereco.stage3 import BlendedEncoder
 from learning.runs.training_log import TrainingLog, column, read_log
 
 EPISODE_STEPS = 20
@@ -385,10 +385,10 @@ def test_a_stage1_can_start_from_another_teacher_with_the_privilege_delayed(dere
 
 def test_a_run_with_domain_randomization_trains_through_it_and_evaluates_without_it(tiny_scenario, tmp_path,
                                                                                       monkeypatch):
-    """DeReCo on a tiny budget with dereco_sim2real.toml's section: the training environment randomises, the held-out
+    """DeReCo on a tiny budget with dereco_sim2real.toml's section: the training environment randomizes, the held-out
     evaluations build theirs without it, and run.json, run.log and the provenance record it."""
-    from hybrid_transport.task.env import TransportEnv
     from hybrid_transport.config.scenario import with_deployment
+    from hybrid_transport.task.env import TransportEnv
 
     randomization = load_experiment(scenarios_dir() / "experiments" / "dereco_sim2real.toml").domain_randomization
     scenario = with_deployment(tiny_scenario, load_scenario(scenarios_dir() / "real_robot.toml"))
@@ -411,7 +411,7 @@ def test_a_run_with_domain_randomization_trains_through_it_and_evaluates_without
     assert record["domain_randomization.latency.delay"] == [0.015, 0.06]
     assert record["domain_randomization.servo.damping"] == [0.6, 1.4]
     assert policy["provenance"]["deployment"]["path"] == "scenarios/real_robot.toml"
-    assert ("domain randomisation of the training environment: latency.delay U[0.015, 0.06]"
+    assert ("domain randomization of the training environment: latency.delay U[0.015, 0.06]"
             in (tmp_path / "run.log").read_text())
 
 
@@ -442,7 +442,7 @@ def test_a_finished_run_compacts_to_what_is_shipped_and_its_teacher_still_starts
     before = {name: load_checkpoint(run_dir / name) for name in ("stage1.pt", "policy.pt")}
     assert all(key in before["stage1.pt"]["trainer"] for key in OPTIMIZER_STATES)
     done = compact_finished_run(run_dir)
-    assert "removed latest.pt" in done and "dropped the optimiser states of stage1.pt" in done
+    assert "removed latest.pt" in done and "dropped the optimizer states of stage1.pt" in done
     assert not (run_dir / "latest.pt").exists() and not list(run_dir.glob("*_best.pt"))
     stage1 = load_checkpoint(run_dir / "stage1.pt")
     assert not any(key in stage1["trainer"] for key in OPTIMIZER_STATES) and "critic" in stage1["trainer"]

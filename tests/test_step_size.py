@@ -5,13 +5,13 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from test_mappo import TargetEnv
 
 from learning.ppo import mappo
 from learning.ppo.input_norm import NORM_CLIP, RunningNorm
 from learning.ppo.mappo import KL_ADAPT_FACTOR, MAPPOConfig, MAPPOTrainer
-from learning.runs.mappo_stage import StepSchedule
 from learning.ppo.networks import build_actor, build_critic
-from test_mappo import TargetEnv
+from learning.runs.mappo_stage import StepSchedule
 
 ADAPTIVE = MAPPOConfig(rollout_length=8, ppo_epochs=2, num_minibatches=2, actor_lr=1e-3, lr_schedule="kl_adaptive",
                        kl_target=0.01, min_lr=1e-5, max_lr=1e-2)

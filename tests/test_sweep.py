@@ -8,6 +8,7 @@ import math
 
 import pytest
 
+from learning.experiments.statistics import mean_interval, wilson_interval
 from learning.experiments.sweep import (
     LOCK_FILE,
     aggregate_markdown,
@@ -17,7 +18,6 @@ from learning.experiments.sweep import (
     run_progress,
     sweep_runs,
 )
-from learning.experiments.statistics import mean_interval, wilson_interval
 from learning.experiments.table1 import method_diagnostics, run_diagnostics, table1_markdown, table1_summary
 
 

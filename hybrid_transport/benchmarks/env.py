@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.task.env import TransportEnv
 
 NAME = "env"
 

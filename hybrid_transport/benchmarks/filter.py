@@ -18,11 +18,11 @@ import argparse
 
 import numpy as np
 
-from hybrid_transport.task.env import NUM_AGENTS, VELOCITY_SCALE, TransportEnv
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.evaluation.episodes import controller_commands, object_scenario, tell_object_knowledge
 from hybrid_transport.kinematics.safety_filter import TOLERANCE, FilterStatus
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.task.env import NUM_AGENTS, VELOCITY_SCALE, TransportEnv
 
 NAME = "filter"
 

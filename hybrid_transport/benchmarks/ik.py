@@ -36,12 +36,12 @@ import mink
 import mujoco
 import numpy as np
 
-from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import BASE_JOINTS, FINGER_JOINTS, RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
 from hybrid_transport.paths import scenarios_dir
-from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.task.env import TransportEnv
 
 NAME = "ik"
 REFERENCE_MINK_US = 87.0

@@ -60,9 +60,9 @@ class NoisyController:
 
 def run(args: argparse.Namespace) -> dict:
     from controllers.oracle import OracleController
+    from hybrid_transport.config.scenario import load_scenario
     from hybrid_transport.evaluation.episodes import run_episodes
     from hybrid_transport.task.rewards import OUTCOMES
-    from hybrid_transport.config.scenario import load_scenario
 
     if args.trials < 1 or args.sigma < 0 or args.sigma_all < 0:
         raise ValueError("--trials must be positive and the noise levels non-negative")

@@ -298,7 +298,7 @@ class Scenario:
     def object_specs(self) -> dict[str, ObjectSpec]:
         return {name: self.catalog[name] for name in self.objects.names}
 
-    def reward_parameters(self) -> "RewardParameters":
+    def reward_parameters(self) -> RewardParameters:
         """The reward's weights and parameters; the lift height is the task's."""
         from hybrid_transport.task.rewards import REWARD_WEIGHTS, RewardParameters
 
@@ -311,7 +311,7 @@ class Scenario:
             lift_steps=section.lift_steps, drop_steps=section.drop_steps,
         )
 
-    def safety_filter_config(self) -> "SafetyFilterConfig":
+    def safety_filter_config(self) -> SafetyFilterConfig:
         """The kinematic layer's configuration for this scenario's safety filter."""
         from hybrid_transport.kinematics.safety_filter import HalfSpaceConfig, KeepOutConfig, SafetyFilterConfig
 
@@ -330,7 +330,7 @@ class Scenario:
         """The checked sensor models of ``[sensors]``."""
         return parse_sensors(self.sensors.force, self.sensors.motion_capture, self.sim.timestep)
 
-    def replace(self, **sections: Any) -> "Scenario":
+    def replace(self, **sections: Any) -> Scenario:
         """A copy with some sections (or top-level fields) replaced, e.g. ``replace(sim=...)``."""
         return dataclasses.replace(self, **sections)
 

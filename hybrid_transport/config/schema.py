@@ -19,13 +19,12 @@ and what is allowed. A new key is one annotated field.
 
 from __future__ import annotations
 
-import tomllib
-from pathlib import Path
-
 import dataclasses
 import math
+import tomllib
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 
@@ -191,7 +190,7 @@ def parse_table(cls: type, table: Any, path: str) -> Any:
     return cls(**check_table(cls, table, path))
 
 
-def read_toml(path: "str | Path", error: type[InputError], kind: str) -> dict:
+def read_toml(path: str | Path, error: type[InputError], kind: str) -> dict:
     """The TOML document in ``path``; ``error`` names the file when it is missing (``'<kind> file ... does not
     exist'``) or not valid TOML (``'<path>: not valid TOML: ...'``)."""
     path = Path(path)

@@ -1,4 +1,4 @@
-"""Domain randomisation for training: per-episode, per-environment draws of the command link's, the low-pass's and
+"""Domain randomization for training: per-episode, per-environment draws of the command link's, the low-pass's and
 the sensor models' parameters, and the servo ranges a training run uses.
 
 Where this sits
@@ -32,7 +32,7 @@ noise``
 =================================  ==============================================================  ======
 
 A parameter without a range keeps the scenario's value. The bounds of each range are those of the setting it
-randomises (a sensor's noise range those of ``[sensors.force] noise``...), and a range's low must not exceed its
+randomizes (a sensor's noise range those of ``[sensors.force] noise``...), and a range's low must not exceed its
 high. A range of a filter or sensor the training scenario lacks (a ``lowpass`` range on a chain without a low-pass,
 a ``force`` range with the force sensors off) is refused naming the key (:func:`check_applies`), as is a
 ``delay + jitter`` that could exceed the longest latency a chain may model.
@@ -58,9 +58,9 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_transport.deploy.command_filters import CommandFilterChain, CommandLatency, LowPassFilter
 from hybrid_transport.config.scenario import MAX_LATENCY_S, RandomizationSection, Scenario
 from hybrid_transport.config.schema import InputError, bounded
+from hybrid_transport.deploy.command_filters import CommandFilterChain, CommandLatency, LowPassFilter
 from hybrid_transport.deploy.sensor_models import (
     ForceSensorConfig,
     ForceSensorModel,
@@ -200,7 +200,7 @@ def check_applies(settings: DomainRandomizationSettings, scenario: Scenario,
         table = name.split(".")[0]
         if not present[table]:
             raise InputError(f"'{path}.{name}' = {list(value)}: the training scenario '{scenario.name}' has no "
-                             f"{what[table]} to randomise")
+                             f"{what[table]} to randomize")
     longest = _effective_high(settings, chain, "delay") + _effective_high(settings, chain, "jitter")
     if longest > MAX_LATENCY_S:
         raise InputError(f"'{path}.latency': delay + jitter may reach {longest:g} s: allowed at most "

@@ -1,4 +1,4 @@
-"""Servo gain and joint damping variation: per-episode multiplicative randomisation of the robots' actuators.
+"""Servo gain and joint damping variation: per-episode multiplicative randomization of the robots' actuators.
 
 The base and arm joints of the HSR-like robot are driven by MuJoCo integrated-velocity servos
 (``models/hsr/hsr.xml``): the command ``u`` is integrated into the activation ``a`` (the position setpoint) and

@@ -21,11 +21,11 @@ from typing import Protocol
 import numpy as np
 from tqdm import tqdm
 
+from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.sim.object_catalog import SPLITS
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.env_api import EnvOutput
-from hybrid_transport.sim.object_catalog import SPLITS
 from hybrid_transport.task.rewards import OUTCOMES
-from hybrid_transport.config.scenario import Scenario
 
 FAILURES = OUTCOMES[1:]
 

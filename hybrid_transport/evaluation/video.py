@@ -18,11 +18,18 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from hybrid_transport.sim.rendering import (
+    VIDEO_HEIGHT,
+    VIDEO_WIDTH,
+    FrameRenderer,
+    VideoWriter,
+    draw_overlay,
+    framing_camera,
+)
+from hybrid_transport.sim.scene import EpisodeParams
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.env_api import FINAL_STATE_KEY, EnvOutput
-from hybrid_transport.sim.rendering import VIDEO_HEIGHT, VIDEO_WIDTH, FrameRenderer, VideoWriter, draw_overlay, framing_camera
 from hybrid_transport.task.rewards import OUTCOMES
-from hybrid_transport.sim.scene import EpisodeParams
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 HOLD_SECONDS = 1.0

@@ -1,11 +1,12 @@
 """The kinematic layer: Pinocchio robot model, differential-IK QP (tasks, limits, solvers), safety filter.
 
-``qdot = S(q) u``: every QP here optimises a command ``u`` of a command space
+``qdot = S(q) u``: every QP here optimizes a command ``u`` of a command space
 (:mod:`.command_space`); tasks (:mod:`.tasks`) add cost terms, limits (:mod:`.limits`) add
 bounds and inequality rows, :mod:`.qp` assembles and solves them by solver name, and
 :mod:`.safety_filter` is the QP that sits between controllers and actuators.
 """
 
+from hybrid_transport.kinematics.batch_kinematics import BatchKinematics, BodyPoint
 from hybrid_transport.kinematics.command_space import BaseFrameCommand, CommandSpace, JointVelocityCommand
 from hybrid_transport.kinematics.limits import (
     UNBOUNDED,
@@ -21,7 +22,6 @@ from hybrid_transport.kinematics.limits import (
     braking_velocity_bounds,
     point_jacobian,
 )
-from hybrid_transport.kinematics.batch_kinematics import BatchKinematics, BodyPoint
 from hybrid_transport.kinematics.osqp_workspace import OSQPWorkspace
 from hybrid_transport.kinematics.qp import (
     DEFAULT_SOLVER,
@@ -42,6 +42,7 @@ from hybrid_transport.kinematics.robot_model import (
     RobotModel,
 )
 from hybrid_transport.kinematics.safety_filter import (
+    TOLERANCE,
     BatchFilterResult,
     FilterCounters,
     FilterResult,
@@ -50,7 +51,6 @@ from hybrid_transport.kinematics.safety_filter import (
     KeepOutConfig,
     SafetyFilter,
     SafetyFilterConfig,
-    TOLERANCE,
     guard_points,
     solve_box_qp,
 )

@@ -1,7 +1,7 @@
 """The QP's decision variable ``u`` and its map to joint velocities, ``qdot = S(q) u``.
 
 Every task and limit of this package is written in terms of a command space: the
-differential-IK QP optimises ``u`` (``dim`` entries), the robot moves with
+differential-IK QP optimizes ``u`` (``dim`` entries), the robot moves with
 ``qdot = S(q) u`` (``nv`` entries), and a frame Jacobian in command space is
 ``J_u(q) = J(q) S(q)``.
 

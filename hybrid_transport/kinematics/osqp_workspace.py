@@ -19,7 +19,6 @@ import osqp
 import scipy.sparse as sp
 
 
-
 class StackedQP(Protocol):
     """The data of ``min 1/2 x^T H x + g^T x  s.t.  lower_all <= [I; G] x <= upper_all`` that the workspace reads
     (:class:`~hybrid_transport.kinematics.qp.QuadraticProgram` is one): ``A = [I; G]`` dense, ``lower`` and

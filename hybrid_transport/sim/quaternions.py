@@ -57,7 +57,7 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
         \end{pmatrix}
 
     so that :math:`R(q) v` is :math:`q \otimes (0, v) \otimes q^*`; the columns are the rotated frame's axes.
-    The quaternion is not normalised here: give unit quaternions.
+    The quaternion is not normalized here: give unit quaternions.
     """
     w, x, y, z = np.moveaxis(q, -1, 0)
     return np.stack(

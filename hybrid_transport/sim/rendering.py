@@ -80,7 +80,7 @@ class FrameRenderer:
     def close(self) -> None:
         self._renderer.close()
 
-    def __enter__(self) -> "FrameRenderer":
+    def __enter__(self) -> FrameRenderer:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from hybrid_transport.sim.object_catalog import ObjectSpec, load_catalog
 from hybrid_transport.paths import robot_mjcf_path
+from hybrid_transport.sim.object_catalog import ObjectSpec, load_catalog
 
 ROBOT_PREFIXES = ("r0/", "r1/")
 ARM_JOINTS = ("arm_lift_joint", "arm_flex_joint", "wrist_flex_joint")

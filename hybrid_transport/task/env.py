@@ -53,7 +53,7 @@ object-aware controller keep reading the simulator's state. Servo variation (``r
 environment's model at the reset (:mod:`hybrid_transport.deploy.servo_variation`), from per-environment generators
 apart from the episodes' (turning it on changes no episode's object, mass, friction or table height).
 
-Domain randomisation (``domain_randomization=``, training only, off by default): a
+Domain randomization (``domain_randomization=``, training only, off by default): a
 :class:`~hybrid_transport.deploy.domain_randomization.DomainRandomizationSettings` makes every reset draw each
 environment's link, low-pass and sensor parameters anew (:mod:`hybrid_transport.deploy.domain_randomization`), from a
 generator of its own, and its servo ranges replace the scenario's. Without it no randomizer exists and nothing
@@ -114,7 +114,7 @@ FALLBACK_RUNGS = np.array(
 )
 MAX_JOINT_SPEED = 50.0  # |qvel| beyond this (m/s or rad/s) means the simulation diverged
 #: the random streams apart from the episodes' ([seed, env index]): servo factors [seed, env index, 1], the
-#: force sensors', the motion capture's and the domain randomisation's draws [seed, num_envs, 2], [seed, num_envs, 3]
+#: force sensors', the motion capture's and the domain randomization's draws [seed, num_envs, 2], [seed, num_envs, 3]
 #: and [seed, num_envs, 4]
 _SERVO_STREAM, _FORCE_STREAM, _MOTION_CAPTURE_STREAM, _DOMAIN_STREAM = 1, 2, 3, 4
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -482,7 +482,7 @@ class TransportEnv:
     def close(self) -> None:
         self._rollout.close()
 
-    def __enter__(self) -> "TransportEnv":
+    def __enter__(self) -> TransportEnv:
         return self
 
     def __exit__(self, *exc: object) -> None:

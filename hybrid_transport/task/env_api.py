@@ -55,7 +55,7 @@ class ObjectKnowledge:
     Learned policies never see it; they get the privileged vector ``priv`` at most.
     """
 
-    spec: "ObjectSpec"
+    spec: ObjectSpec
     grasp_points_view: np.ndarray
     center_of_mass: np.ndarray
     mass: float

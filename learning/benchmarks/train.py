@@ -41,7 +41,7 @@ def _iterations_per_s(env: TransportEnv, method: str, config: MAPPOConfig, itera
     torch.manual_seed(0)
     actor, critic, _ = build_networks(get_method(method), env, normalize_inputs=normalize_inputs)
     trainer = MAPPOTrainer(env, actor, critic, config)
-    trainer.train_iteration()  # warm-up: first reset, allocator, lazy initialisation
+    trainer.train_iteration()  # warm-up: first reset, allocator, lazy initialization
     rollout = update = 0.0
     begin = time.perf_counter()
     for _ in range(iterations):

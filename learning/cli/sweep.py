@@ -2,7 +2,7 @@
 
 ``hybrid-transport sweep EXPERIMENT`` trains and evaluates the experiment's (method x seed) grid. Each run is
 :func:`learning.dereco.stages.run_experiment` (resumes from its checkpoints, skips when finished), then
-:func:`learning.runs.checkpoints.compact_finished_run` (no latest or best-iterate files, no optimiser states: the
+:func:`learning.runs.checkpoints.compact_finished_run` (no latest or best-iterate files, no optimizer states: the
 folder is what the repository ships), then the paper's evaluation of its shipped policy on the seen and the
 unseen evaluation scenarios; :mod:`learning.experiments.sweep` runs the cells as Ray tasks and marks each finished
 run with its results. Before the grid, the model-based controllers of ``--controllers`` (default scripted, mpc,

@@ -50,7 +50,6 @@ import numpy as np
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.env_api import EnvOutput
 
-
 #: how the reveal step is drawn (module doc)
 REVEAL_RULES = ("random", "contact")
 

@@ -22,9 +22,9 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.base import Controller
-from hybrid_transport.task.env import EpisodeSnapshot, TransportEnv
-from hybrid_transport.evaluation.episodes import tell_object_knowledge
 from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.evaluation.episodes import tell_object_knowledge
+from hybrid_transport.task.env import EpisodeSnapshot, TransportEnv
 
 
 def record_expert_starts(

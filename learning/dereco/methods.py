@@ -77,7 +77,7 @@ def actor_spec(env: MultiAgentVecEnv, *, uses_priv: bool, recurrent: bool, norma
 
 
 def actor_from_spec(spec: dict[str, Any], *, init_log_std: float = 0.0) -> Actor:
-    """A freshly initialised actor of the architecture ``spec`` describes (load weights into it afterwards)."""
+    """A freshly initialized actor of the architecture ``spec`` describes (load weights into it afterwards)."""
     from learning.ppo.networks import build_actor
 
     missing = {"obs_dim", "priv_dim", "act_dim", "uses_priv", "recurrent"} - set(spec)

@@ -44,9 +44,9 @@ import torch
 from tqdm import tqdm
 
 from learning.ppo.env_protocol import MultiAgentVecEnv
-from learning.runs.experiment import Stage2Section
 from learning.ppo.input_norm import NORM_EPS
 from learning.ppo.networks import HIDDEN_SIZE, Actor, Encoder, FeedForwardEncoder, LSTMEncoder, PrivilegedLSTMEncoder
+from learning.runs.experiment import Stage2Section
 from learning.runs.training_log import TrainingLog
 
 ENCODER_MAX_GRAD_NORM = 1.0

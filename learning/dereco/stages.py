@@ -11,7 +11,7 @@ DeReCo, one call of :func:`train` with ``method = "dereco"``:
    steps (:mod:`learning.runs.mappo_stage`: held-out evaluation, best iterate kept); ``expert_starts.fraction`` of its
    episodes start from expert states (:mod:`learning.dereco.expert_starts`); ``stage1.delayed_priv_fraction`` of them
    hide p from the actor at first (:mod:`learning.dereco.delayed_privilege`); ``stage1.init_from`` continues another
-   stage-1 checkpoint instead of a fresh initialisation.
+   stage-1 checkpoint instead of a fresh initialization.
 2. **Stage 2, adaptive encoder** (:mod:`learning.dereco.stage2`): data from the kept stage-1 policy, the encoder fitted
    to its representations (``stage2.dagger_rounds`` rounds of relabelled student rollouts added) and judged
    against the trivial predictor, on the fitted data and on fresh rollouts of its student. With evaluation on,
@@ -35,13 +35,13 @@ what a zero state says. Table I's budget needs them: MAPPO w/o PI + LSTM seed 0 
 (``checkpoints/ablations/mappo_wo_pi_lstm_seed0_home_starts``) never succeeded on a held-out check in 3.1 M steps,
 its tracking reward flat at 0.06, where MAPPO w/o PI, with them, first succeeded at 1.8 M.
 
-Domain randomisation (the experiment's ``[domain_randomization]``, :mod:`hybrid_transport.deploy.domain_randomization`):
+Domain randomization (the experiment's ``[domain_randomization]``, :mod:`hybrid_transport.deploy.domain_randomization`):
 the training environment, and so every stage's rollouts (stage 2's collection included), draws its link, low-pass and
 sensor parameters per episode and environment and uses the section's servo ranges; the held-out evaluations build
 their environments from the scenario as given, without it. The ranges are in run.json (``domain_randomization.*``)
 and run.log, the deployment scenario's file and hash in the provenance.
 
-Seeds: :mod:`learning.runs.seeds`. Network initialisation uses ``torch.manual_seed(seed)``.
+Seeds: :mod:`learning.runs.seeds`. Network initialization uses ``torch.manual_seed(seed)``.
 """
 
 from __future__ import annotations
@@ -56,9 +56,21 @@ from typing import Any
 
 import torch
 
-from hybrid_transport.task.env import TransportEnv
-from hybrid_transport.paths import data_root
 from hybrid_transport.config.scenario import DEPLOYMENT_SECTIONS, Scenario, load_scenario
+from hybrid_transport.paths import data_root
+from hybrid_transport.task.env import TransportEnv
+from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
+from learning.dereco.methods import MethodSpec, actor_from_spec, actor_spec, build_networks, get_method
+from learning.dereco.stage2 import (
+    STAGE2_LOG_COLUMNS,
+    collect_encoder_dataset,
+    mean_raw_priv,
+    student_rollout_losses,
+    train_adaptive_encoder,
+)
+from learning.dereco.stage3 import blended_actor, deployable, set_blend, stage3_actor
+from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from learning.ppo.networks import Actor, Encoder, build_critic
 from learning.runs.checkpoints import (
     EXPERIMENT_COPY,
     POLICY,
@@ -71,13 +83,9 @@ from learning.runs.checkpoints import (
     without_trainer,
     write_json,
 )
-from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
 from learning.runs.experiment import Experiment, default_settings
 from learning.runs.held_out import evaluate_held_out
-from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
 from learning.runs.mappo_stage import run_mappo_stage
-from learning.dereco.methods import MethodSpec, actor_from_spec, actor_spec, build_networks, get_method
-from learning.ppo.networks import Actor, Encoder, build_critic
 from learning.runs.provenance import provenance, repo_relative
 from learning.runs.run_context import RunContext
 from learning.runs.seeds import (
@@ -88,14 +96,6 @@ from learning.runs.seeds import (
     STAGE3_SEED_OFFSET,
     held_out_seed,
 )
-from learning.dereco.stage2 import (
-    STAGE2_LOG_COLUMNS,
-    collect_encoder_dataset,
-    mean_raw_priv,
-    student_rollout_losses,
-    train_adaptive_encoder,
-)
-from learning.dereco.stage3 import blended_actor, deployable, set_blend, stage3_actor
 from learning.runs.tensorboard_log import ScalarLog
 from learning.runs.training_log import RolloutMonitor, TrainingLog
 
@@ -179,7 +179,7 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     try:
         context = RunContext(run_dir, scenario, experiment, method, seed, env, progress, origin)
         if randomization is not None:
-            context.log(f"domain randomisation of the training environment: {randomization.describe()}")
+            context.log(f"domain randomization of the training environment: {randomization.describe()}")
         final = _train_dereco(context) if spec.staged else _train_end_to_end(context, spec)
     finally:
         env.close()

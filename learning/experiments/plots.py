@@ -28,8 +28,8 @@ import numpy as np  # noqa: E402
 
 from hybrid_transport.evaluation.plots import save_figure  # noqa: E402
 from hybrid_transport.task.rewards import OUTCOMES  # noqa: E402
-from learning.runs.checkpoints import RUN_SETTINGS  # noqa: E402
 from learning.dereco.methods import METHODS  # noqa: E402
+from learning.runs.checkpoints import RUN_SETTINGS  # noqa: E402
 from learning.runs.training_log import column, read_log  # noqa: E402
 
 FAILURE_LABELS = {"grasp_lift": "grasp-and-lift", "drop": "post-lift drop", "transport": "transport"}

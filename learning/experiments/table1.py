@@ -42,8 +42,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from learning.experiments.statistics import interval_cell, mean_interval
 
@@ -140,9 +141,9 @@ def _read_json(path: Path) -> Any:
 
 def run_diagnostics(run_dir: str | Path) -> dict[str, float]:
     """One run's training diagnostics (module doc) that its folder holds; absent files give absent keys."""
-    from learning.runs.checkpoints import selection_name
-    from learning.diagnostics.object import PROBE_FILE
     from learning.dereco.stages import STAGE2_REPORT
+    from learning.diagnostics.object import PROBE_FILE
+    from learning.runs.checkpoints import selection_name
 
     run_dir = Path(run_dir)
     found: dict[str, float] = {}

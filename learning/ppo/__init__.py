@@ -1,1 +1,1 @@
-"""The MAPPO core: networks, PPO losses, returns, the rollout buffer, normalisation and the trainer."""
+"""The MAPPO core: networks, PPO losses, returns, the rollout buffer, normalization and the trainer."""

@@ -65,7 +65,7 @@ import numpy as np
 import torch
 
 from hybrid_transport.config.schema import bounded, one_of
-
+from learning.ppo.buffer import Minibatch, RolloutBuffer, shuffled_minibatches
 from learning.ppo.env_protocol import (
     FINAL_CRITIC_OBS_KEY,
     EnvOutput,
@@ -73,12 +73,11 @@ from learning.ppo.env_protocol import (
     critic_obs_dim,
     validate_env_output,
 )
-from learning.ppo.networks import Actor, Critic
 from learning.ppo.losses import clipped_surrogate_loss, clipped_value_loss, policy_update_diagnostics
+from learning.ppo.networks import Actor, Critic
 from learning.ppo.returns import compute_gae
-from learning.runs.validation import ExperimentError, check_fields
-from learning.ppo.buffer import Minibatch, RolloutBuffer, shuffled_minibatches
 from learning.ppo.value_norm import ValueNorm
+from learning.runs.validation import ExperimentError, check_fields
 
 _ADVANTAGE_EPS = 1e-8
 

@@ -41,7 +41,7 @@ Configurations used by the experiments (see :func:`build_actor`, :func:`build_cr
     MAPPO w/o AE + LSTM    LSTMEncoder(o history)          with PI
     stage 3 (DeReCo)       stage-1 actor, encoder replaced by the frozen stage-2 LSTMEncoder; stage-1 critic
 
-Initialisation is orthogonal with zero biases: gain sqrt(2) for hidden (ReLU) layers, 0.01 for the actor's mean
+Initialization is orthogonal with zero biases: gain sqrt(2) for hidden (ReLU) layers, 0.01 for the actor's mean
 layer, 1 for the critic's output and for the LSTM and the read-out.
 
 Shapes: sequence inputs are time-major, (L, B, ...); a single step is L = 1. A recurrent state is one tensor of

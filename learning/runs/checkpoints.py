@@ -171,12 +171,12 @@ def without_trainer(state: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in state.items() if key not in ("trainer", "format")}
 
 
-#: the trainer's optimiser states: what a resume needs and a finished run does not
+#: the trainer's optimizer states: what a resume needs and a finished run does not
 OPTIMIZER_STATES = ("actor_optimizer", "critic_optimizer")
 
 
 def without_optimizer_states(state: dict[str, Any]) -> dict[str, Any]:
-    """``state`` with its trainer's optimiser states dropped; the critic and the value normaliser stay, so a
+    """``state`` with its trainer's optimizer states dropped; the critic and the value normalizer stay, so a
     finished teacher can still start another stage 1 (``stage1.init_from``)."""
     if "trainer" not in state:
         return state
@@ -187,7 +187,7 @@ def without_optimizer_states(state: dict[str, Any]) -> dict[str, Any]:
 def compact_finished_run(run_dir: str | Path) -> list[str]:
     """Shrink a finished run folder to what is shipped (committed): drop ``latest.pt`` and the
     ``<stage>_best.pt`` files (the kept iterates are ``stage1.pt`` and ``policy.pt``, their choice recorded in
-    the selections) and the optimiser states inside the remaining checkpoints. Returns what it did, one line
+    the selections) and the optimizer states inside the remaining checkpoints. Returns what it did, one line
     per file; ValueError if the run has no ``policy.pt`` (an unfinished run keeps what its resume needs)."""
     run_dir = Path(run_dir)
     if not (run_dir / POLICY).is_file():
@@ -201,7 +201,7 @@ def compact_finished_run(run_dir: str | Path) -> list[str]:
         state = load_checkpoint(path)
         if any(key in state.get("trainer", {}) for key in OPTIMIZER_STATES):
             save_checkpoint(path, without_optimizer_states(state))
-            done.append(f"dropped the optimiser states of {path.name}")
+            done.append(f"dropped the optimizer states of {path.name}")
     return done
 
 

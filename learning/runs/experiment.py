@@ -33,7 +33,7 @@ Example (``scenarios/experiments/dereco.toml`` is a complete file)::
     actor_lr = 1e-4
     warmup_iterations = 5
 
-Domain randomisation (``[domain_randomization]``, :mod:`hybrid_transport.deploy.domain_randomization`; absent: none, and
+Domain randomization (``[domain_randomization]``, :mod:`hybrid_transport.deploy.domain_randomization`; absent: none, and
 the run is exactly what it was before the section existed, its digest and run.json included)::
 
     [domain_randomization]
@@ -158,7 +158,7 @@ class Stage1Section:
     #: the withheld stretch's longest draw under reveal = "random" (control steps)
     delayed_priv_max_steps: int = field(default=120, metadata=bounded(1, 100_000))
     #: a stage-1 checkpoint (stage1.pt or stage1_best.pt; repository-relative or absolute) whose actor, critic and
-    #: value normalizer start this stage 1 instead of a fresh initialisation (optimizers start afresh); "": none
+    #: value normalizer start this stage 1 instead of a fresh initialization (optimizers start afresh); "": none
     init_from: str = ""
 
 
@@ -256,7 +256,7 @@ class Experiment:
     stage2: Stage2Section = field(default_factory=Stage2Section)
     stage3: Stage3Section = field(default_factory=Stage3Section)
     evaluation: EvaluationSection = field(default_factory=EvaluationSection)
-    #: the training environment's domain randomisation; None: none
+    #: the training environment's domain randomization; None: none
     domain_randomization: DomainRandomizationSettings | None = None
     source: str = field(default="", compare=False)  # the file it was read from
 
@@ -320,7 +320,7 @@ def _string_list(value: Any, key: str) -> tuple[str, ...]:
 def parse_domain_randomization(table: Any) -> DomainRandomizationSettings:
     """The ``[domain_randomization]`` table: ``deployment`` and the range tables of
     :data:`hybrid_transport.deploy.domain_randomization.TABLES`, each key a ``[low, high]`` list within the bounds of
-    the setting it randomises."""
+    the setting it randomizes."""
     path = DOMAIN_RANDOMIZATION
     if not isinstance(table, dict):
         raise ExperimentError(f"experiment key '{path}' must be a table, got {table!r}")
@@ -337,7 +337,7 @@ def parse_domain_randomization(table: Any) -> DomainRandomizationSettings:
     settings = DomainRandomizationSettings(deployment=deployment, **ranges)
     if not settings.deployment and not settings.ranges():
         raise ExperimentError(f"experiment key '{path}' names neither a deployment nor a range: leave the section "
-                              "out to train without domain randomisation")
+                              "out to train without domain randomization")
     return settings
 
 
@@ -430,7 +430,7 @@ def load_experiment(path: str | Path, overrides: list[str] | tuple[str, ...] = (
 
 
 def _check_domain_randomization(experiment: Experiment) -> None:
-    """The deployment file exists and every range randomises something the training scenario has."""
+    """The deployment file exists and every range randomizes something the training scenario has."""
     deployment = experiment.deployment_path
     if deployment is not None and not deployment.is_file():
         raise ExperimentError(f"experiment key '{DOMAIN_RANDOMIZATION}.deployment' = "

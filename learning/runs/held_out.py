@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_transport.evaluation.episodes import evaluate
 from hybrid_transport.config.scenario import Scenario
+from hybrid_transport.evaluation.episodes import evaluate
 from learning.policy_controller import PolicyController
 from learning.runs.seeds import max_objects_per_evaluation
 

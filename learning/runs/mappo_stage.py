@@ -35,6 +35,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from learning.ppo.networks import Actor, Critic
 from learning.runs.checkpoints import (
     LATEST,
     best_name,
@@ -46,8 +48,6 @@ from learning.runs.checkpoints import (
     write_json,
 )
 from learning.runs.held_out import better, evaluate_held_out
-from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
-from learning.ppo.networks import Actor, Critic
 from learning.runs.run_context import RunContext
 from learning.runs.seeds import FINAL_EVAL_SEED_OFFSET, SELECTION_SEED_OFFSET, held_out_seed, stage_seed_budget
 from learning.runs.tensorboard_log import ScalarLog

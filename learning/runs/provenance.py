@@ -8,7 +8,7 @@
      "experiment": {"path": "scenarios/experiments/dereco.toml", "sha256": "...", "digest": "..."},
      "deployment": {"path": "scenarios/real_robot.toml", "sha256": "..."}}
 
-``deployment`` is the scenario whose chain and sensors a domain-randomised training run took (the experiment's
+``deployment`` is the scenario whose chain and sensors a domain-randomized training run took (the experiment's
 ``domain_randomization.deployment``), only where there is one.
 
 Paths are relative to the repository (the folder holding ``models/`` and ``scenarios/``, see

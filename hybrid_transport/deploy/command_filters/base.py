@@ -13,7 +13,7 @@ NaN-emitting controller to a safe stop is the caller's job, before the chain.
 
 Per-row parameters
 ------------------
-Domain randomisation (:mod:`hybrid_transport.deploy.domain_randomization`): the latency's ``delay``,
+Domain randomization (:mod:`hybrid_transport.deploy.domain_randomization`): the latency's ``delay``,
 ``jitter`` and ``drop_probability`` and the low-pass's time constant may differ between rows. A full reset (or the
 first call) gives every row the configured value; ``set_rows(m, ...)`` then replaces the values of the rows where
 ``m`` is True (one value per selected row, broadcast over the rest of the batch, e.g. both robots of an

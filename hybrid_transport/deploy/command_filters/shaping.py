@@ -13,7 +13,7 @@ The filters (``dt`` is the control period)
                 ``y_{k-1}`` the command the robot applied (in the environment: the safety filter's output),
                 ``"open_loop"`` (default) the limiter's own last output.
 ``lowpass``     ``y_k = y_{k-1} + alpha (x_k - y_{k-1})``, ``alpha = 1 - exp(-dt / tau)``: the exact
-                zero-order-hold discretisation of ``tau y' + y = x``, so a unit step gives
+                zero-order-hold discretization of ``tau y' + y = x``, so a unit step gives
                 ``y_k = 1 - exp(-k dt / tau)``. ``tau`` is ``time_constant`` or ``1 / (2 pi cutoff_hz)``.
 ``deadband``    ``y = 0`` where ``|x| < deadband``, else ``x`` (nav2 ``deadband_velocity``).
 """
@@ -201,7 +201,7 @@ class AccelerationLimiter(CommandFilter):
 
 
 class LowPassFilter(CommandFilter):
-    """First-order low-pass ``tau y' + y = x``, discretised exactly for a zero-order-hold input.
+    """First-order low-pass ``tau y' + y = x``, discretized exactly for a zero-order-hold input.
 
     Over one period the ODE solution gives ``y_k = y_{k-1} + alpha (x_k - y_{k-1})`` with
     ``alpha = 1 - exp(-dt / tau)`` (computed as ``-expm1(-dt / tau)``), so from ``y_0 = 0`` a unit step
