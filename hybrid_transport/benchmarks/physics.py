@@ -14,7 +14,7 @@ from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
 from hybrid_transport.sim.scene import EpisodeParams, SceneConfig, build_scene
 
 NAME = "physics"
-REFERENCE_STEP_US = 15.0  # DESIGN.md: two-robot scene, one thread
+REFERENCE_STEP_US = 15.0  # measured on a 2-vCPU machine: two-robot scene, one thread
 REFERENCE_STEPS_PER_S_2_THREADS = 100_000.0
 
 
