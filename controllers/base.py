@@ -40,8 +40,12 @@ class Controller(abc.ABC):
     name: str = "controller"
     uses_previous_command: bool = False
 
-    def set_previous_command(self, command: np.ndarray) -> None:
-        """Receive the applied previous command (N, 2, 5) (only called where ``uses_previous_command``)."""
+    def set_previous_command(self, command: np.ndarray) -> None:  # noqa: B027 - optional hook, no-op by default
+        """Receive the applied previous command (N, 2, 5) (only called where ``uses_previous_command``).
+
+        An optional hook: the default does nothing, so a controller that does not use the previous
+        command need not override it.
+        """
 
     @abc.abstractmethod
     def reset(self, num_envs: int, mask: np.ndarray | None = None) -> None:

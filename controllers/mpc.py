@@ -66,10 +66,14 @@ class MPCOptions:
     solver: str = field(default="daqp", metadata=one_of("daqp", "osqp", "qpoases", "proxqp"))
 
 
+#: the default options (frozen, so one shared instance is safe)
+DEFAULT_MPC_OPTIONS = MPCOptions()
+
+
 class TrackingMPC:
     """The horizon QP above as a CasADi function of (x0, p0, J, u_prev, references)."""
 
-    def __init__(self, robot: RobotModel, dt: float, options: MPCOptions = MPCOptions()) -> None:
+    def __init__(self, robot: RobotModel, dt: float, options: MPCOptions = DEFAULT_MPC_OPTIONS) -> None:
         horizon = options.horizon
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")

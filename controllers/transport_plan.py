@@ -169,7 +169,9 @@ class PlanFollowingRobot(RobotController):
     the applied command, see the issue-10 notes in the README).
     """
 
-    def __init__(self, robot: RobotModel, plan: PlanParameters, dt: float, rate_limit_from_applied: bool = True) -> None:
+    def __init__(
+        self, robot: RobotModel, plan: PlanParameters, dt: float, rate_limit_from_applied: bool = True
+    ) -> None:
         self.robot = robot
         self.rate_limit_from_applied = rate_limit_from_applied
         self.dt = dt

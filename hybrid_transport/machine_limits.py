@@ -3,8 +3,8 @@
 The bounds are derived, not guessed:
 
 * threads: at most the CPUs this process may run on (``os.sched_getaffinity``); more threads only contend.
-* parallel environments: at most :data:`ENVS_PER_CPU` per CPU (and :data:`MAX_ENVS`). Measured on the 2-core development machine
-  (``train`` scenario, safety filter on, zero actions), the batch steps about 5,100 environment-steps per
+* parallel environments: at most :data:`ENVS_PER_CPU` per CPU (and :data:`MAX_ENVS`). Measured on the 2-core development
+  machine (``train`` scenario, safety filter on, zero actions), the batch steps about 5,100 environment-steps per
   second, about 2,500 per core, while one environment holds only 0.14 MB; so time, not memory, is the limit.
   64 environments per core keep one batched control step near 25 ms, half the 50 ms control period;
   the shipped scenarios use at most 32 on 2 cores. 4,096 environments on 2 cores would take 0.8 s a step.

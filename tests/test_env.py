@@ -63,7 +63,9 @@ def test_observation_slices_match_mujoco_state(scenario):
             c, s = np.cos(base_yaw), np.sin(base_yaw)
             goal = np.array(scenario.task.goal) - obj_pos
             np.testing.assert_allclose(
-                o[OBS_SLICES["goal_vector"]], [c * goal[0] + s * goal[1], -s * goal[0] + c * goal[1], goal[2]], atol=1e-5
+                o[OBS_SLICES["goal_vector"]],
+                [c * goal[0] + s * goal[1], -s * goal[0] + c * goal[1], goal[2]],
+                atol=1e-5,
             )
     # The critic input is (o_i, o_j, p) for each agent.
     np.testing.assert_array_equal(out.critic_obs[:, 0, :27], out.obs[:, 0])
@@ -209,8 +211,13 @@ def test_command_filters_run_before_the_safety_filter(scenario):
     """
     import dataclasses
 
-    chain = {"latency": {"delay": scenario.sim.control_period}, "saturation": {"max_velocity": [0.22, 0.22, 0.1, 1.2, 1.5]}}
-    filtered = scenario.replace(command_filters=dataclasses.replace(scenario.command_filters, enabled=True, chain=chain))
+    chain = {
+        "latency": {"delay": scenario.sim.control_period},
+        "saturation": {"max_velocity": [0.22, 0.22, 0.1, 1.2, 1.5]},
+    }
+    filtered = scenario.replace(
+        command_filters=dataclasses.replace(scenario.command_filters, enabled=True, chain=chain)
+    )
     env = TransportEnv(filtered, num_envs=1)
     env.reset(seed=0)
     lift = env._velocity_actuators[0][3]

@@ -50,7 +50,9 @@ def _object(split: str, success: float, drop: float) -> dict:
 def test_seen_and_unseen_results_merge_into_one_table(tmp_path):
     seen = tmp_path / "seen.json"
     unseen = tmp_path / "unseen.json"
-    seen.write_text(json.dumps(_results("DeReCo", {"bar": _object("seen", 0.9, 0.1), "board": _object("seen", 0.7, 0.1)})))
+    seen.write_text(
+        json.dumps(_results("DeReCo", {"bar": _object("seen", 0.9, 0.1), "board": _object("seen", 0.7, 0.1)}))
+    )
     unseen.write_text(json.dumps(_results("DeReCo", {"hexagon": _object("unseen", 0.5, 0.2)})))
     results = load_results([unseen, seen])
     assert results["controllers"]["DeReCo"]["seen_avg"] == pytest.approx(0.8)

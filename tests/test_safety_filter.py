@@ -4,6 +4,7 @@ ladder, the batched filter held to the reference QP, and the guarded hand agains
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -34,7 +35,9 @@ TABLE = 0.35
 
 @pytest.fixture(scope="module")
 def sf(robot: RobotModel) -> SafetyFilter:
-    return SafetyFilter(robot, dt=DT, config=SafetyFilterConfig(half_space=HalfSpaceConfig(offset=TABLE), position_margin=0.02))
+    return SafetyFilter(
+        robot, dt=DT, config=SafetyFilterConfig(half_space=HalfSpaceConfig(offset=TABLE), position_margin=0.02)
+    )
 
 
 def _guard_heights(sf: SafetyFilter, q: np.ndarray) -> np.ndarray:
@@ -104,7 +107,9 @@ def test_property_viable_under_the_acceleration_limit(robot: RobotModel, sf: Saf
         heights.append(_guard_heights(sf, q).min(axis=1))
         arm.append(q[:, ARM].copy())
     statuses, arm = np.array(statuses), np.array(arm)
-    assert np.all(statuses == FilterStatus.OK), {FilterStatus(s).name: int(n) for s, n in zip(*np.unique(statuses, return_counts=True))}
+    assert np.all(statuses == FilterStatus.OK), {
+        FilterStatus(s).name: int(n) for s, n in zip(*np.unique(statuses, return_counts=True))
+    }
     assert np.all(np.array(steps_taken) <= sf.max_acceleration * DT + 1e-12)
     assert np.all(np.array(speeds) <= sf.base_speed + 1e-12)
     assert np.all(arm >= robot.q_lower[ARM] - 1e-9) and np.all(arm <= robot.q_upper[ARM] + 1e-9)
@@ -125,7 +130,9 @@ def test_the_planar_speed_limit_keeps_the_direction(robot: RobotModel) -> None:
     np.testing.assert_allclose(sf.filter(_mid_configuration(yaw=-2.0), u_ref, u_prev).u, result.u, atol=1e-12)
 
 
-def test_a_point_pushed_below_the_table_softens_the_row_and_keeps_the_other_limits(robot: RobotModel, sf: SafetyFilter) -> None:
+def test_a_point_pushed_below_the_table_softens_the_row_and_keeps_the_other_limits(
+    robot: RobotModel, sf: SafetyFilter
+) -> None:
     q = _mid_configuration()
     below = _guard_heights(sf, q[None]).min() + 0.02  # the plane 2 cm above the lowest point
     u_prev = np.array([0.05, 0.0, -0.1, 0.2, 0.0])
@@ -136,7 +143,9 @@ def test_a_point_pushed_below_the_table_softens_the_row_and_keeps_the_other_limi
     assert reference_solve(sf, q, np.zeros(5), u_prev, below).status is QPStatus.INFEASIBLE
 
 
-def test_after_a_tracking_error_the_acceleration_gives_way_to_the_position_limit(robot: RobotModel, sf: SafetyFilter) -> None:
+def test_after_a_tracking_error_the_acceleration_gives_way_to_the_position_limit(
+    robot: RobotModel, sf: SafetyFilter
+) -> None:
     q = _mid_configuration()
     q[4] = robot.q_upper[4] - 0.005  # arm_flex inside the 0.02 margin, still moving up fast
     u_prev = np.array([0.0, 0.0, 0.0, 1.0, 0.0])
@@ -144,7 +153,8 @@ def test_after_a_tracking_error_the_acceleration_gives_way_to_the_position_limit
     assert result.status is FilterStatus.ACCELERATION_RELAXED
     # the least acceleration the position limit allows: the joint returns towards the margin, no faster
     assert result.u[3] <= 0.0 and result.u[3] >= -0.95 * 0.015 / DT - 1e-12
-    assert np.all(np.abs(result.u[[0, 1, 2, 4]] - u_prev[[0, 1, 2, 4]]) <= sf.max_acceleration[[0, 1, 2, 4]] * DT + 1e-12)
+    others = [0, 1, 2, 4]
+    assert np.all(np.abs(result.u[others] - u_prev[others]) <= sf.max_acceleration[others] * DT + 1e-12)
 
 
 def test_batched_filter_equals_the_reference_qp_on_environment_states() -> None:
@@ -155,20 +165,19 @@ def test_batched_filter_equals_the_reference_qp_on_environment_states() -> None:
 
     scenario = load_scenario(scenarios_dir() / "train.toml")
     recorded: list[tuple[np.ndarray, ...]] = []
+
+    def record(original, q, u_ref, u_prev=None, **kwargs):
+        result = original(q, u_ref, u_prev, **kwargs)
+        recorded.append(
+            (q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(),
+             kwargs["position_targets"].copy(), result.u, result.status)
+        )
+        return result
+
     for driver in ("random", "scripted"):
         env = TransportEnv(scenario, num_envs=8)
         safety = env.safety
-        original = safety.filter_batch
-
-        def record(q, u_ref, u_prev=None, **kwargs):
-            result = original(q, u_ref, u_prev, **kwargs)
-            recorded.append(
-                (q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(), kwargs["position_targets"].copy(),
-                 result.u, result.status)
-            )
-            return result
-
-        safety.filter_batch = record
+        safety.filter_batch = functools.partial(record, safety.filter_batch)
         out = env.reset(seed=3)
         rng = np.random.default_rng(3)
         action = np.zeros((8, 2, 6))
@@ -235,7 +244,9 @@ def test_batch_isolates_bad_rows_and_brakes_them(robot: RobotModel, sf: SafetyFi
     u_ref[1, 2] = np.nan
     q[2, 4] = np.inf
     batch = sf.filter_batch(q, u_ref, u_prev, half_space_offsets=np.full(4, TABLE))
-    assert list(batch.status) == [FilterStatus.OK, FilterStatus.INVALID_REFERENCE, FilterStatus.INVALID_STATE, FilterStatus.OK]
+    assert list(batch.status) == [
+        FilterStatus.OK, FilterStatus.INVALID_REFERENCE, FilterStatus.INVALID_STATE, FilterStatus.OK
+    ]
     np.testing.assert_array_equal(batch.u[0], u_ref[0])
     for i in (1, 2):  # braking: towards zero within the acceleration limit, the base radially
         assert np.all(np.abs(batch.u[i] - u_prev[i]) <= sf.max_acceleration * DT + 1e-12)

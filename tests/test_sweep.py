@@ -286,7 +286,8 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
         assert not list(run.run_dir.glob("*_best.pt"))
         assert json.loads((run.run_dir / "object_probe.json").read_text())["scenario"] == "eval_seen"
     aggregate = json.loads((tmp_path / "sweep" / "aggregate" / "aggregate.json").read_text())
-    assert aggregate["success"]["mappo_wo_pi"]["bar"]["n"] == 2 and "mappo_w_pi" in aggregate["paired_difference_to_reference"]
+    assert aggregate["success"]["mappo_wo_pi"]["bar"]["n"] == 2
+    assert "mappo_w_pi" in aggregate["paired_difference_to_reference"]
     assert (tmp_path / "sweep" / "aggregate" / "table.md").read_text().startswith("| method | seeds |")
     summary = json.loads((tmp_path / "sweep" / "aggregate" / "summary.json").read_text())["methods"]
     assert summary["mappo_wo_pi"]["seeds"] == 2 and summary["mappo_wo_pi"]["paper"] == {"seen_avg": 0.70,
@@ -304,7 +305,8 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     # what the sweep recorded for a shipped policy, `hybrid-transport evaluate` reproduces episode by episode
     import sys
 
-    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate", str(run.run_dir / "policy.pt"),
+    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate",
+                                str(run.run_dir / "policy.pt"),
                                 "--scenario", str(tmp_path / "seen.toml"), "--trials", "2", "--json"],
                                capture_output=True, text=True, timeout=120)
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]

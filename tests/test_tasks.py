@@ -70,7 +70,8 @@ def test_base_pose_task_wraps_yaw(robot: RobotModel) -> None:
     q[:3] = [0.1, -0.2, 3.0]
     target = np.array([0.15, -0.2, 3.0 + 0.1 - 2.0 * math.pi])  # 0.1 rad ahead, written one turn back
     task = BasePoseTask(robot, gain=1.0, target=target)
-    u = _unconstrained(robot, [task, PostureTask(robot, weight=np.r_[0, 0, 0, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3], target=q)]).solve(q).u
+    posture = PostureTask(robot, weight=np.r_[0, 0, 0, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3], target=q)
+    u = _unconstrained(robot, [task, posture]).solve(q).u
     np.testing.assert_allclose(u[:3], [0.05 / DT, 0.0, 0.1 / DT], atol=1e-6)
 
 

@@ -63,7 +63,8 @@ def _environment_states(scenario, envs: int, steps: int, seed: int) -> tuple[np.
 
     def record(q, u_ref, u_prev=None, **kwargs):
         recorded.append(
-            (q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(), kwargs["position_targets"].copy())
+            (q.copy(), u_ref.copy(), u_prev.copy(), kwargs["half_space_offsets"].copy(),
+             kwargs["position_targets"].copy())
         )
         return original(q, u_ref, u_prev, **kwargs)
 

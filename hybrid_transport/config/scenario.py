@@ -403,7 +403,8 @@ def _resolve(scenario: Scenario) -> Scenario:
     scenario.sensor_settings()
     if scenario.safety_filter.solver not in SAFETY_SOLVERS:
         raise ScenarioError(
-            f"scenario key 'safety_filter.solver' = {scenario.safety_filter.solver!r}; allowed: {', '.join(SAFETY_SOLVERS)}"
+            f"scenario key 'safety_filter.solver' = {scenario.safety_filter.solver!r}; "
+            f"allowed: {', '.join(SAFETY_SOLVERS)}"
         )
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
 

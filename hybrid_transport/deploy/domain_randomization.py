@@ -3,8 +3,8 @@ the sensor models' parameters, and the servo ranges a training run uses.
 
 Where this sits
 ---------------
-An experiment's ``[domain_randomization]`` section (:mod:`learning.runs.experiment`) makes the environment a training run
-steps (:func:`learning.dereco.stages.train`; never the evaluation's) draw, at every episode's reset and for every
+An experiment's ``[domain_randomization]`` section (:mod:`learning.runs.experiment`) makes the environment a training
+run steps (:func:`learning.dereco.stages.train`; never the evaluation's) draw, at every episode's reset and for every
 environment on its own, parameters that a scenario otherwise fixes::
 
     theta_{k,e} ~ U[low_theta, high_theta],   independently per parameter theta, environment k and episode e
@@ -43,8 +43,8 @@ rewards and budget through ``real_robot.toml``'s link, watchdog, limits, zones a
 scenario's own.
 
 Draws (:class:`DomainRandomizer`): one generator for the environment batch, seeded at ``env.reset(seed)`` from
-``(seed, num_envs, 4)`` like the sensor models' (:mod:`hybrid_transport.task.env`). At a reset of M environments it draws
-one (M, P) uniform array, rows in environment order, columns in :data:`PARAMETERS` order (only the parameters with
+``(seed, num_envs, 4)`` like the sensor models' (:mod:`hybrid_transport.task.env`). At a reset of M environments it
+draws one (M, P) uniform array, rows in environment order, columns in :data:`PARAMETERS` order (only the parameters with
 a range), and writes the columns into the per-row parameters of the filters and sensor models (their docstrings,
 "per row") before those reset the rows. The step never looks at it: a run without the section builds no randomizer
 and its environment is the one it was before this module existed.

@@ -39,8 +39,8 @@ Reset. An environment's reset makes one sample of the reset state its held value
 episode (the scene at rest, as the sensor saw it before the episode started); its episode constants (the force
 sensors' biases) are drawn anew.
 
-Per environment (domain randomization, :mod:`hybrid_transport.deploy.domain_randomization`): every model holds its noise,
-bias and latency as arrays over the environments, the configured value in each until ``set_rows`` changes some
+Per environment (domain randomization, :mod:`hybrid_transport.deploy.domain_randomization`): every model holds its
+noise, bias and latency as arrays over the environments, the configured value in each until ``set_rows`` changes some
 (at an episode's reset, before the model's own ``reset`` of those rows); the measurement of a sample of environment
 ``k`` then uses ``k``'s values, with the same draws and arithmetic as one configuration. Latencies beyond the
 configured one need the history sized first: ``reserve(longest)``.

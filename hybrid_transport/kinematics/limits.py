@@ -20,7 +20,6 @@ when joint ``j`` is *direct* (``S_j = e_k^T``), and two rows :math:`\pm S_j(q) u
 
 from __future__ import annotations
 
-import abc
 import math
 from collections.abc import Sequence
 
@@ -91,8 +90,13 @@ def braking_velocity_bounds(
     return -lower, upper
 
 
-class Limit(abc.ABC):
-    """A constraint on ``u``: command bounds, ``num_rows`` general rows, or both."""
+class Limit:
+    """A constraint on ``u``: command bounds, ``num_rows`` general rows, or both.
+
+    A base class, not an abstract one: both hooks default to doing nothing, and a subclass
+    overrides the one(s) it needs (a bounds-only limit leaves ``compute_qp_inequalities`` alone,
+    a rows-only limit ``compute_qp_bounds``).
+    """
 
     #: Number of rows this limit writes in ``G u <= h``.
     num_rows: int = 0
@@ -123,7 +127,9 @@ class _JointSpaceBox:
         self.num_rows = 2 * len(self.mixed_joints)
         self._mixed_index = _as_index(self.mixed_joints)
 
-    def write_rows(self, S: np.ndarray, lower_mixed: np.ndarray, upper_mixed: np.ndarray, G: np.ndarray, h: np.ndarray) -> None:
+    def write_rows(
+        self, S: np.ndarray, lower_mixed: np.ndarray, upper_mixed: np.ndarray, G: np.ndarray, h: np.ndarray
+    ) -> None:
         r = len(self.mixed_joints)
         rows = S[self._mixed_index]
         G[:r] = rows
@@ -415,7 +421,9 @@ class HalfSpaceLimit(Limit):
             raise ValueError(f"max_acceleration must be > 0, got {max_acceleration!r}")
         if len(points) == 0:
             raise ValueError("HalfSpaceLimit needs at least one point")
-        self.points = [(robot.frame_id(frame), np.asarray(offset_, dtype=float).reshape(3)) for frame, offset_ in points]
+        self.points = [
+            (robot.frame_id(frame), np.asarray(offset_, dtype=float).reshape(3)) for frame, offset_ in points
+        ]
         self.num_rows = len(self.points)
         self.normal = n / np.linalg.norm(n)
         self.offset = float(offset)
@@ -424,7 +432,9 @@ class HalfSpaceLimit(Limit):
         self.max_acceleration = None if max_acceleration is None else np.asarray(max_acceleration, dtype=float)
         if self.max_acceleration is not None:
             if command is None or self.max_acceleration.shape != (command.dim,):
-                raise ValueError("a braking-aware HalfSpaceLimit needs the command space and one max_acceleration per command")
+                raise ValueError(
+                    "a braking-aware HalfSpaceLimit needs the command space and one max_acceleration per command"
+                )
             # Per command: its direct joint's position limits and full-speed stopping distance.
             self.limited_joint = np.full(command.dim, -1, dtype=np.intp)
             self.q_lower = np.full(command.dim, -np.inf)
@@ -547,8 +557,14 @@ class CommandBoundsLimit(Limit):
     def __init__(self, command: CommandSpace, lower: npt.ArrayLike, upper: npt.ArrayLike) -> None:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
-        if self.lower.shape != (command.dim,) or self.upper.shape != (command.dim,) or np.any(~(self.lower <= self.upper)):
-            raise ValueError(f"command bounds must be ({command.dim},) each with lower <= upper, got {lower!r}, {upper!r}")
+        if (
+            self.lower.shape != (command.dim,)
+            or self.upper.shape != (command.dim,)
+            or np.any(~(self.lower <= self.upper))
+        ):
+            raise ValueError(
+                f"command bounds must be ({command.dim},) each with lower <= upper, got {lower!r}, {upper!r}"
+            )
 
     def compute_qp_bounds(self, state: KinematicState, lower: np.ndarray, upper: np.ndarray) -> None:
         np.maximum(lower, self.lower, out=lower)

@@ -284,7 +284,8 @@ class DifferentialIK:
     def build_constraints(
         self, q: np.ndarray, u_prev: np.ndarray | None = None, q_limits: np.ndarray | None = None
     ) -> None:
-        """Point the state at ``q`` / ``u_prev`` / ``q_limits`` (:class:`~.state.KinematicState`) and rebuild bounds and rows."""
+        """Point the state at ``q`` / ``u_prev`` / ``q_limits`` (:class:`~.state.KinematicState`) and rebuild
+        bounds and rows."""
         self.state.update(q, u_prev, q_limits)
         qp = self.qp
         qp.reset_bounds()

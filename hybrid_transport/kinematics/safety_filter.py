@@ -144,7 +144,8 @@ def guard_points(robot: RobotModel, geoms: tuple[str, ...] = GUARD_GEOMS) -> lis
         mujoco.mju_quat2Mat(rot, mj.geom_quat[gid])
         rot = rot.reshape(3, 3)
         size = mj.geom_size[gid]
-        corners = [rot @ (size * np.array(signs)) for signs in np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)]
+        signs_of_corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).T.reshape(-1, 3)
+        corners = [rot @ (size * np.array(signs)) for signs in signs_of_corners]
         far = max(c[2] for c in corners)
         for corner in corners:
             if corner[2] >= far - 1e-12:
@@ -244,7 +245,8 @@ class FilterResult:
 
 @dataclass
 class BatchFilterResult:
-    """A batch of filtered commands: ``u`` ``(M, 5)``, ``status`` ``(M,)`` (:class:`FilterStatus` values), ``intervened`` ``(M,)``."""
+    """A batch of filtered commands: ``u`` ``(M, 5)``, ``status`` ``(M,)`` (:class:`FilterStatus` values),
+    ``intervened`` ``(M,)``."""
 
     u: np.ndarray
     status: np.ndarray
@@ -343,7 +345,9 @@ class SafetyFilter:
         arm = [robot.joint_index(name) for name in ARM_JOINTS]
         self._i_yaw = base[2]
         self._arm = arm
-        v_base = float(min(robot.v_upper[base[0]], -robot.v_lower[base[0]], robot.v_upper[base[1]], -robot.v_lower[base[1]]))
+        v_base = float(
+            min(robot.v_upper[base[0]], -robot.v_lower[base[0]], robot.v_upper[base[1]], -robot.v_lower[base[1]])
+        )
         self.base_speed = float(cfg.base_speed) if cfg.base_speed is not None else v_base
         if not math.isfinite(self.base_speed):
             raise ValueError("base_speed must be given when the base slides have no velocity limit")
@@ -351,8 +355,9 @@ class SafetyFilter:
         slack = self.base_speed - self.speed_limit.inradius
         if min(self._a_dt[0], self._a_dt[1]) < slack:
             raise ValueError(
-                f"base acceleration {min(self.max_acceleration[:2])} m/s^2 cannot reach the {cfg.base_speed_sides}-sided "
-                f"speed polygon in one step (needs >= {slack / self.dt:.3f}); raise base_speed_sides"
+                f"base acceleration {min(self.max_acceleration[:2])} m/s^2 cannot reach the "
+                f"{cfg.base_speed_sides}-sided speed polygon in one step (needs >= {slack / self.dt:.3f}); "
+                "raise base_speed_sides"
             )
 
         def finite(x: np.ndarray) -> np.ndarray:
@@ -402,7 +407,9 @@ class SafetyFilter:
             )
             points.append(BodyPoint(ko.frame))
         self._kinematics = BatchKinematics(robot, points)
-        self._columns = [robot.model.joints[robot.model.getJointId(name)].idx_v for name in (*BASE_JOINTS[:2], *ARM_JOINTS)]
+        self._columns = [
+            robot.model.joints[robot.model.getJointId(name)].idx_v for name in (*BASE_JOINTS[:2], *ARM_JOINTS)
+        ]
         self._n_guard = len(self.guard_points)
         self._n_soft = self._n_guard + (1 if self.keep_out is not None else 0)
         self._n_rows = self.speed_limit.num_rows + self._n_soft
@@ -535,10 +542,11 @@ class SafetyFilter:
         rows = np.flatnonzero(~invalid)
         if len(rows):
             sub = slice(None) if len(rows) == M else rows
+            default_offset = self.half_space.offset if self.half_space is not None else 0.0
             if offsets is None:
-                row_offsets = np.full(len(rows), self.half_space.offset if self.half_space is not None else 0.0)
+                row_offsets = np.full(len(rows), default_offset)
             else:
-                row_offsets = np.nan_to_num(offsets[sub], nan=self.half_space.offset if self.half_space is not None else 0.0)
+                row_offsets = np.nan_to_num(offsets[sub], nan=default_offset)
             u[sub], status[sub] = self._filter_rows(
                 q_arr[sub],
                 ref[sub],
@@ -649,7 +657,8 @@ class SafetyFilter:
         for k in np.flatnonzero(general[solved]).tolist():
             i = solved[k]
             u[i], status[i] = self._ladder(
-                H[i], r[i], lower[i], upper[i], lower0[i], upper0[i], None if prev is None else prev[i], G[k], h[k], crossed[i]
+                H[i], r[i], lower[i], upper[i], lower0[i], upper0[i], None if prev is None else prev[i], G[k], h[k],
+                crossed[i],
             )
         return u, status
 

@@ -84,6 +84,10 @@ class SceneConfig:
     catalog_path: str | None = None
 
 
+#: the default scene (frozen, so one shared instance is safe)
+DEFAULT_SCENE_CONFIG = SceneConfig()
+
+
 @dataclass(frozen=True)
 class EpisodeParams:
     """What one episode randomizes."""
@@ -337,7 +341,7 @@ def _look_at_quat(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return quat
 
 
-def build_scene(config: SceneConfig = SceneConfig(), catalog: dict[str, ObjectSpec] | None = None) -> Scene:
+def build_scene(config: SceneConfig = DEFAULT_SCENE_CONFIG, catalog: dict[str, ObjectSpec] | None = None) -> Scene:
     """Compose and compile the two-robot transport scene."""
     catalog = catalog if catalog is not None else load_catalog(config.catalog_path)
     missing = [name for name in config.objects if name not in catalog]

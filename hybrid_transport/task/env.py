@@ -299,7 +299,8 @@ class TransportEnv:
         actions = np.asarray(actions, dtype=float)
         if actions.shape != (self.num_envs, NUM_AGENTS, ACT_DIM):
             raise ValueError(
-                f"actions must have shape (num_envs, 2, 6) = {(self.num_envs, NUM_AGENTS, ACT_DIM)}, got {actions.shape}"
+                f"actions must have shape (num_envs, 2, 6) = {(self.num_envs, NUM_AGENTS, ACT_DIM)}, "
+                f"got {actions.shape}"
             )
         if not self._seeded:
             raise RuntimeError("call reset() before step()")
@@ -561,7 +562,8 @@ class TransportEnv:
 
     def _zone_info(self) -> dict[str, np.ndarray]:
         """``zone`` (N, 2): 0 free, 1 slowed, 2 stopped; ``estop`` (N,) latched; ``estop_reason`` (N,) its code
-        (text in :data:`~hybrid_transport.deploy.safety_zones.ESTOP_REASONS`, numbers in ``zone_monitor.estop_message``)."""
+        (text in :data:`~hybrid_transport.deploy.safety_zones.ESTOP_REASONS`, numbers in
+        ``zone_monitor.estop_message``)."""
         monitor = self.zone_monitor
         if monitor is None:
             n = self.num_envs

@@ -25,8 +25,8 @@ DeReCo, one call of :func:`train` with ``method = "dereco"``:
 
 Each stage writes its result atomically when it finishes (``stage1.pt``, ``stage2.pt``, ``policy.pt``), and
 the MAPPO stages write ``latest.pt`` while they run. Rerunning skips the finished stages and continues the
-unfinished one from ``latest.pt`` (stage 2 is redone from its start). The five baselines (:mod:`learning.dereco.methods`)
-are one MAPPO stage each.
+unfinished one from ``latest.pt`` (stage 2 is redone from its start). The five baselines
+(:mod:`learning.dereco.methods`) are one MAPPO stage each.
 
 Expert starts apply to every MAPPO stage trained from scratch: the five baselines, recurrent ones included, and
 DeReCo's stage 1; stages 2 and 3 always start at home. A recurrent actor begins an episode restored from an

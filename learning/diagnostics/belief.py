@@ -189,8 +189,8 @@ def probe_beliefs(scenario: Scenario, runs: dict[str, Path], episodes: int, prog
                 controller = PolicyController(policy_state, name=label)
                 tracker = BeliefTracker(controller.actor, teacher, shape_priv, mass_friction_column)
                 try:
-                    run_episodes(scenario, lambda: controller, name, episodes, scenario.evaluation.object_seed(index),
-                                 progress=bar, observe=tracker.observe)
+                    run_episodes(scenario, lambda controller=controller: controller, name, episodes,
+                                 scenario.evaluation.object_seed(index), progress=bar, observe=tracker.observe)
                 finally:
                     tracker.close()
                 kept = set(tracker.ended[:episodes])  # the episodes run_episodes keeps: the first to end

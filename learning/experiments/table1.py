@@ -8,8 +8,8 @@
 
 METHOD is a ``train --method`` name. Each statistic is over the run seeds (one value per seed: that run's
 success rate over its evaluation trials), with the 95 % t interval ``mean -/+ t_{0.975, n-1} s / sqrt(n)``
-of :func:`learning.experiments.statistics.mean_interval`, clipped to the range the statistic can take (a success rate's to
-[0, 1]: at two seeds t_{0.975, 1} = 12.7 and the raw interval often reaches past 0 or 1; ``t_half_width`` keeps
+of :func:`learning.experiments.statistics.mean_interval`, clipped to the range the statistic can take (a success rate's
+to [0, 1]: at two seeds t_{0.975, 1} = 12.7 and the raw interval often reaches past 0 or 1; ``t_half_width`` keeps
 the unclipped half-width); with a single seed there is no interval and ``ci95`` is null;
 ``per_seed`` maps each seed to its value, so a reader can see the spread that a wide two- or three-seed t
 interval summarises, ``std`` is the spread's standard deviation, and ``per_seed_ci95`` each run's Wilson
@@ -26,13 +26,14 @@ folders by :func:`run_diagnostics`. For every method, ``held_out_success`` of th
 also the pipeline (``stage2_report.json``): ``teacher_true_p`` and ``teacher_mean_p`` (the stage-1 teacher given
 the true privileged information p and the stage-2 data's mean p; their difference ``privileged_worth`` is what
 knowing the object is worth to it; ``teacher_contact_p``, given the prior until a hand probes the object and
-the true p after, is the most its student could know, recorded by runs since that evaluation exists), the encoder's MSE on its student's rollouts as a fraction of the trivial
-predictor g(o_t, mean p) over whole episodes (``encoder_loss_ratio``) and over their first 40 control steps
-(``encoder_early_loss_ratio``), and the student's success before stage 3 (``student_before_stage3``). Where
-a run folder holds ``object_probe.json`` (the sweep writes it; by hand ``hybrid-transport probe-object RUN
---scenario scenarios/eval_seen.toml``), any method also gets what a linear probe reads of the object from its actor's features
-(:mod:`learning.diagnostics.object`, probe MSE over trivial MSE, 1 = nothing): ``probe_identity_early`` (first 40
-control steps), ``probe_identity_late``, ``probe_mass_late``, ``probe_friction_late``.
+the true p after, is the most its student could know, recorded by runs since that evaluation exists), the encoder's MSE
+on its student's rollouts as a fraction of the trivial predictor g(o_t, mean p) over whole episodes
+(``encoder_loss_ratio``) and over their first 40 control steps (``encoder_early_loss_ratio``), and the student's success
+before stage 3 (``student_before_stage3``). Where a run folder holds ``object_probe.json`` (the sweep writes it; by hand
+``hybrid-transport probe-object RUN --scenario scenarios/eval_seen.toml``), any method also gets what a linear probe
+reads of the object from its actor's features (:mod:`learning.diagnostics.object`, probe MSE over trivial MSE,
+1 = nothing): ``probe_identity_early`` (first 40 control steps), ``probe_identity_late``, ``probe_mass_late``,
+``probe_friction_late``.
 
 The paper's Table I (success rate, five seeds, 1,000 trials per policy): DeReCo 0.91 seen / 0.80 unseen; MAPPO
 w/o PI 0.70 / 0.58; w/o PI + LSTM 0.42 / 0.36; w/o AE 0.82 / 0.68; w/o AE + LSTM 0.55 / 0.40; w PI 0.91 / 0.45.
@@ -227,25 +228,29 @@ def per_seed_cell(seen: dict[str, Any] | None, unseen: dict[str, Any] | None) ->
 
 def table1_markdown(summary: dict[str, Any]) -> str:
     """Seen and unseen averages per method (mean [95 % interval] over seeds) beside the paper's."""
-    lines = ["| method | seeds | seen (measured) | seen (paper) | unseen (measured) | unseen (paper) | seen / unseen per seed |",
+    lines = ["| method | seeds | seen (measured) | seen (paper) | unseen (measured) | unseen (paper) "
+             "| seen / unseen per seed |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for method, entry in summary["methods"].items():
         paper = entry.get("paper", {})
-        lines.append(f"| {method} | {entry['seeds']} | {interval_cell(entry['seen_avg'])} | {paper.get('seen_avg', '-')} | "
+        lines.append(f"| {method} | {entry['seeds']} | {interval_cell(entry['seen_avg'])} | "
+                     f"{paper.get('seen_avg', '-')} | "
                      f"{interval_cell(entry['unseen_avg'])} | {paper.get('unseen_avg', '-')} | "
                      f"{per_seed_cell(entry['seen_avg'], entry['unseen_avg'])} |")
     for name, entry in summary.get("model_based", {}).items():
-        lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | {interval_cell(entry['seen_avg'])} | - | "
+        lines.append(f"| {name} (model-based, {entry['trials']} trials per object) | - | "
+                     f"{interval_cell(entry['seen_avg'])} | - | "
                      f"{interval_cell(entry['unseen_avg'])} | - | - |")
     if summary.get("model_based"):
-        lines += ["", "Learned methods: mean [95 % t interval, clipped to [0, 1]] over the run seeds. Model-based controllers: one "
+        lines += ["", "Learned methods: mean [95 % t interval, clipped to [0, 1]] over the run seeds. "
+                  "Model-based controllers: one "
                   "evaluation on the same episodes, [Wilson 95 % interval] over its trials."]
     lines += noise_markdown(summary)
     diagnosed = {m: e["diagnostics"] for m, e in summary["methods"].items() if e.get("diagnostics")}
     if diagnosed:
         columns = list(dict.fromkeys(key for table in diagnosed.values() for key in table))
-        lines += ["", "What training recorded on its held-out episodes (mean [95 % t interval, clipped to the values each can "
-                  "take] over seeds; "
+        lines += ["", "What training recorded on its held-out episodes (mean [95 % t interval, clipped to the "
+                  "values each can take] over seeds; "
                   "`learning.experiments.table1` defines each column):", "",
                   "| method | " + " | ".join(columns) + " |", "|" + " --- |" * (len(columns) + 1)]
         for method, table in diagnosed.items():

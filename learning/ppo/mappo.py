@@ -23,16 +23,18 @@ iteration the actor is replayed on the whole rollout, giving the KL the update a
 each step and so reads low). With ``kl_adaptive`` the actor's learning rate eta follows it, once per iteration
 (the rule of rsl_rl, which Isaac Lab uses, applied to the update's KL instead of each minibatch's):
 
-    eta <- max(eta / 1.5, min_lr)   if update_kl > 2 kl_target,     eta <- min(1.5 eta, max_lr)   if update_kl < kl_target / 2.
+    eta <- max(eta / 1.5, min_lr)   if update_kl > 2 kl_target,
+    eta <- min(1.5 eta, max_lr)     if update_kl < kl_target / 2.
 
 Why not per minibatch, as rsl_rl does: the first minibatch of every iteration sees KL = 0 (the policy has not
 moved yet), so that rule raises eta at least once per iteration whatever the update did; measured on the train
 scenario (MAPPO w PI from scratch, 16 iterations), it drove eta from 5e-4 to 3.9e-3 and one iteration's
 minibatch KL to 0.115, where the constant rate stayed below 0.013; continuing a trained policy it swung eta
-between 6.6e-5 and 2.2e-4 from one iteration to the next (figures for this rule: learning/runs/experiment.py). eta persists across iterations (it is in the
-checkpoint). ``kl_stop`` (off at 0) ends an iteration's epochs once one epoch's mean minibatch KL exceeds it. The
-stage runner multiplies the rates by a factor per iteration (:meth:`MAPPOTrainer.set_lr_factors`: the linear
-schedule, stage 3's warm-up). After every actor step the log-std is clamped to at least ``min_log_std``.
+between 6.6e-5 and 2.2e-4 from one iteration to the next (figures for this rule: learning/runs/experiment.py). eta
+persists across iterations (it is in the checkpoint). ``kl_stop`` (off at 0) ends an iteration's epochs once one epoch's
+mean minibatch KL exceeds it. The stage runner multiplies the rates by a factor per iteration
+(:meth:`MAPPOTrainer.set_lr_factors`: the linear schedule, stage 3's warm-up). After every actor step the log-std is
+clamped to at least ``min_log_std``.
 
 Input normalization: after the epochs of an iteration the actor's and the critic's running input statistics
 (:mod:`learning.ppo.input_norm`) absorb the rollout's inputs; the actor's do not with ``freeze_actor_encoder``.

@@ -3,8 +3,8 @@
 Every numeric entry of a stage's per-iteration statistics is written as the scalar ``<group>/<name>`` at
 global step = the stage's environment steps (``train/`` for rollout statistics: rewards, success, failure
 types; ``loss/`` for the policy and value losses and the entropy; ``ppo/`` for the approximate KL (per minibatch and of
-the whole update), the clip fraction, the learning rates, gradient norms and the log-std; ``speed/`` for env-steps/s and timings;
-``held_out/`` for the evaluations during training). Stage 2 writes its epochs at global step = epoch.
+the whole update), the clip fraction, the learning rates, gradient norms and the log-std; ``speed/`` for env-steps/s and
+timings; ``held_out/`` for the evaluations during training). Stage 2 writes its epochs at global step = epoch.
 
 Resuming: a writer opened with ``purge_after=S`` makes TensorBoard drop the events of steps > S written
 before the kill (``purge_step``), so that every step appears once, as in the CSV log. Each stage has its own
@@ -25,8 +25,8 @@ _GROUPS = {
     "train": ("mean_reward", "tracking_reward", "success", "fail_grasp_lift", "fail_drop", "fail_transport",
               "episodes", "episode_return_mean", "snapshot_episodes", "snapshot_success"),
     "loss": ("policy_loss", "value_loss", "entropy", "train_loss", "validation_loss"),
-    "ppo": ("approx_kl", "clip_fraction", "update_kl", "update_clip_fraction", "actor_lr", "critic_lr", "actor_grad_norm", "critic_grad_norm",
-            "log_std_mean", "ppo_epochs_run", "blend_weight"),
+    "ppo": ("approx_kl", "clip_fraction", "update_kl", "update_clip_fraction", "actor_lr", "critic_lr",
+            "actor_grad_norm", "critic_grad_norm", "log_std_mean", "ppo_epochs_run", "blend_weight"),
     "speed": ("env_steps_per_s", "rollout_env_steps_per_s", "update_time_s", "rollout_time_s", "wall_time_s",
               "held_out_time_s"),
 }
