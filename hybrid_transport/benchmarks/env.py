@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import time
 
-import mujoco
 import numpy as np
-from mujoco import rollout
 
+from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
@@ -21,29 +20,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch", type=int, default=None, help="parallel envs (default: the scenario's)")
     parser.add_argument("--steps", type=int, default=100, help="control steps timed")
     parser.add_argument("--no-safety-filter", action="store_true")
-
-
-def _raw_rollout_steps_per_s(env: TransportEnv, steps: int) -> float:
-    """mujoco.rollout alone: same models, batch, substeps and threads, zero controls."""
-    model = env.scene.model
-    control = np.zeros((env.num_envs, env.substeps, model.nu))
-    state = np.zeros((env.num_envs, env.substeps, env._nstate))
-    sensors = np.zeros((env.num_envs, env.substeps, model.nsensordata))
-    initial = env._state.copy()
-    datas = [mujoco.MjData(model) for _ in range(len(env._thread_data))]
-    with rollout.Rollout(nthread=len(datas)) as runner:
-        def once(start):
-            runner.rollout(env.models, datas, start, control, nstep=env.substeps,
-                           control_spec=mujoco.mjtState.mjSTATE_CTRL, skip_checks=True,
-                           state=state, sensordata=sensors)
-            return state[:, -1].copy()
-
-        current = once(initial)
-        begin = time.perf_counter()
-        for _ in range(steps):
-            current = once(current)
-        elapsed = time.perf_counter() - begin
-    return env.num_envs * steps / elapsed
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -77,7 +53,7 @@ def run(args: argparse.Namespace) -> dict:
     elapsed = time.perf_counter() - begin
     env.safety.filter_batch = batched
     env_rate = env.num_envs * args.steps / elapsed
-    raw_rate = _raw_rollout_steps_per_s(env, args.steps)
+    raw_rate = raw_rollout_steps_per_s(env, args.steps)
     result = {
         "benchmark": NAME,
         "scenario": scenario.name,
