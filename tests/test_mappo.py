@@ -2,6 +2,7 @@
 
 import dataclasses
 import io
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import torch
 
 from learning.ppo.env_protocol import EnvOutput, MultiAgentVecEnv
 from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
-from learning.ppo.networks import LSTMEncoder, build_actor, build_critic
+from learning.ppo.networks import LSTMEncoder, PrivilegedLSTMEncoder, build_actor, build_critic
 
 TARGET_HALF_RANGE = 0.6
 TARGET_VARIANCE = 2 * (2 * TARGET_HALF_RANGE) ** 2 / 12  # summed over the two action dimensions: 0.24
@@ -272,3 +273,60 @@ def test_bad_environment_output_and_configuration_raise():
     env = TargetEnv(num_envs=2)
     with pytest.raises(ValueError, match="critic input"):
         MAPPOTrainer(env, build_actor(3, 2, 2), build_critic(3, 4), FAST)
+
+
+# ------------------------------------------------------------------------ the update's arithmetic, pinned
+
+REFERENCE_PATH = Path(__file__).parent / "data" / "mappo_reference.npz"
+REFERENCE_CASES = ("feedforward", "recurrent", "frozen_encoder")
+REFERENCE_ITERATIONS = 3
+REFERENCE_HIDDEN = 32  # the methods' layers at a quarter of their width keep the stored file small
+
+
+def _reference_trainer(case: str) -> MAPPOTrainer:
+    """A small trainer of each kind the methods build: feed-forward with PI, an LSTM actor, stage 3's frozen
+    privileged-read-out LSTM; input and value normalization on, the KL-adaptive rate and a log-std floor."""
+    config = dataclasses.replace(FAST, rollout_length=20, chunk_length=5, lr_schedule="kl_adaptive",
+                                 min_log_std=-0.6, entropy_coef=0.0, seed=7,
+                                 freeze_actor_encoder=case == "frozen_encoder")
+    env = TargetEnv(num_envs=6) if case == "feedforward" else MemoryEnv(num_envs=6, horizon=7)
+    torch.manual_seed(3)
+    actor = build_actor(env.obs_dim, env.priv_dim, env.act_dim, uses_priv=case != "recurrent",
+                        recurrent=case == "recurrent", init_log_std=-0.5, normalize_inputs=True,
+                        hidden_size=REFERENCE_HIDDEN)
+    if case == "frozen_encoder":
+        actor.replace_encoder(PrivilegedLSTMEncoder.from_teacher(actor.encoder, REFERENCE_HIDDEN))
+    critic = build_critic(env.obs_dim, env.priv_dim, normalize_inputs=True, hidden_size=REFERENCE_HIDDEN)
+    return MAPPOTrainer(env, actor, critic, config)
+
+
+def _reference_state(case: str) -> dict[str, np.ndarray]:
+    """Every parameter and buffer of both networks, the value normalizer's statistics and the actor's learning
+    rate after ``REFERENCE_ITERATIONS`` iterations of :func:`_reference_trainer`."""
+    trainer = _reference_trainer(case)
+    for _ in range(REFERENCE_ITERATIONS):
+        trainer.train_iteration()
+    state = {f"actor.{k}": v for k, v in trainer.actor.state_dict().items()}
+    state.update({f"critic.{k}": v for k, v in trainer.critic.state_dict().items()})
+    state.update({f"value_norm.{k}": v for k, v in trainer.value_norm.state_dict().items()})
+    state["actor_lr"] = torch.tensor(trainer.actor_lr)
+    return {f"{case}/{k}": v.detach().numpy() for k, v in state.items()}
+
+
+def record_reference(path: Path = REFERENCE_PATH) -> None:
+    """Store :func:`_reference_state` of every case (run once, with the implementation to be kept equal to:
+    ``python -c "from tests.test_mappo import record_reference; record_reference()"``)."""
+    with torch.random.fork_rng():
+        torch.set_num_threads(1)
+        np.savez_compressed(path, **{k: v for case in REFERENCE_CASES for k, v in _reference_state(case).items()})
+
+
+@pytest.mark.parametrize("case", REFERENCE_CASES)
+def test_training_arithmetic_equals_the_recorded_reference(case):
+    """Three iterations end where the implementation recorded in tests/data/mappo_reference.npz ended: the
+    speed-ups of the update (learning/ppo/mappo.py, "Cost") change how it is computed, not what it learns."""
+    recorded = np.load(REFERENCE_PATH)
+    state = _reference_state(case)
+    assert set(state) == {k for k in recorded.files if k.startswith(f"{case}/")}
+    for key, value in state.items():
+        np.testing.assert_allclose(value, recorded[key], rtol=1e-5, atol=1e-6, err_msg=key)
