@@ -1,4 +1,10 @@
-"""Physics step time of the two-robot scene through mujoco.rollout, contacts and slip during a grasp."""
+"""Physics step time of the two-robot scene through mujoco.rollout, contacts and slip during a grasp.
+
+Besides the step time it reports the collision work of the grasped state: the geom pairs past MuJoCo's static
+filters (``contact_pairs_tested``), those the scene's ``<exclude>`` entries remove (``contact_pairs_excluded``)
+and those that also pass the bounding-sphere test there, i.e. run a narrowphase test at that physics step unless
+the broadphase drops them (``contact_pairs_sphere_passed``), see :mod:`hybrid_transport.sim.contact_pairs`.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ import numpy as np
 from mujoco import rollout
 
 from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
+from hybrid_transport.sim.contact_pairs import candidate_geom_pairs, excluded_geom_pairs, sphere_filtered_pairs
 from hybrid_transport.sim.scene import EpisodeParams, SceneConfig, build_scene
 
 NAME = "physics"
@@ -75,6 +82,9 @@ def run(args: argparse.Namespace) -> dict:
         "batch": args.batch,
         "nstep": args.nstep,
         "contacts_during_grasp": int(data.ncon),
+        "contact_pairs_tested": len(candidate_geom_pairs(model)),
+        "contact_pairs_excluded": len(excluded_geom_pairs(model)),
+        "contact_pairs_sphere_passed": len(sphere_filtered_pairs(model, data, candidate_geom_pairs(model))),
     }
     for threads in (1, 2):
         per_step = _step_time_us(model, data, args.batch, args.nstep, threads, args.repeats)

@@ -32,6 +32,15 @@ by centimetres over seconds; the elliptic cone with a large impratio makes the f
 constraint stiff relative to the normal one, which keeps the creep to a few millimetres.
 ``condim = 4`` adds torsional friction so a bar held at its ends does not pivot in the
 fingers.
+
+Contact pairs (:mod:`hybrid_transport.sim.contact_pairs` lists what MuJoCo tests): the robots' geoms
+(``contype = 2``, ``conaffinity = 1``) touch the floor, the table and the object, never each other. The floor
+is excluded from the links listed in :data:`FLOOR_EXCLUDED_LINKS`, which cannot reach it: the base is planar
+(slides in x and y, a hinge about z), so its cylinder keeps its bottom at ``0.14 - 0.12 = 0.02`` m and its mast
+at ``0.51 - 0.25 = 0.26`` m, and the lift carriage's bottom is at ``0.34 + q_lift - 0.05 >= 0.19`` m for any lift
+setpoint (``q_lift >= -0.1``). The floor-base cylinder pair would otherwise pass the bounding-sphere test (its
+centre is 0.14 m above the floor, its bounding radius 0.25 m) and run a narrowphase test at every physics step.
+``tests/test_contact_pairs.py`` checks that no contact recorded over real episodes and joint sweeps is lost.
 """
 
 from __future__ import annotations
@@ -67,6 +76,8 @@ _OBJECT_CONTACT_BIT = 1  # objects, table and floor collide with everything on b
 #: half the side of the square floor the robots drive on (m)
 FLOOR_HALF_SIZE = 4.0
 _HIDDEN_GROUP = 4
+#: robot links whose geoms can never reach the floor (module doc), excluded from floor contacts
+FLOOR_EXCLUDED_LINKS = ("base_link", "arm_lift_link")
 
 
 @dataclass(frozen=True)
@@ -367,6 +378,9 @@ def build_scene(config: SceneConfig = DEFAULT_SCENE_CONFIG, catalog: dict[str, O
         frame.quat = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         spec.attach(robot_spec, prefix=prefix, frame=frame)
         placements.append((pos, yaw))
+        for link in FLOOR_EXCLUDED_LINKS:  # the floor is a geom of the world body
+            exclude = spec.add_exclude()
+            exclude.bodyname1, exclude.bodyname2 = "world", prefix + link
 
     object_body = spec.worldbody.add_body()
     object_body.name = "object"
