@@ -1,4 +1,10 @@
-"""MPC solve time: the CasADi tracking QP of controllers.mpc at random states and references."""
+"""MPC solve time: the tracking QP of controllers.mpc at random states and references.
+
+The figures are read beside ``calibration_qp_us``
+(:func:`hybrid_transport.benchmarks.calibration.reference_qp_solve_us`: the median DAQP solve of a fixed 20 x 40
+QP, measured in the same run before the timed solves); ``median_over_calibration`` is ``median_ms`` in units of
+that solve, the figure to compare across runs on a machine whose speed varies.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +18,7 @@ TARGET_MEDIAN_MS = 5.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--solver", default="daqp", help="CasADi conic solver (daqp, osqp, qpoases, proxqp)")
+    parser.add_argument("--solver", default="daqp", help="QP solver (daqp; osqp, qpoases, proxqp via casadi.conic)")
     parser.add_argument("--horizon", type=int, default=10)
     parser.add_argument("--solves", type=int, default=500)
     parser.add_argument("--all-solvers", action="store_true", help="also time osqp, qpoases and proxqp")
@@ -53,6 +59,8 @@ def _time_solver(solver: str, horizon: int, solves: int) -> dict:
     return {
         "median_ms": float(np.median(ms)),
         "p99_ms": float(np.percentile(ms, 99)),
+        # solves whose hard-limit QP was infeasible or bound by a limit harder than the exact penalty (DAQP only)
+        "softened_solves": mpc.softened_solves,
         # hard bounds: velocity and acceleration (should be ~0, solver tolerance)
         "max_rate_bound_violation": float(max(0.0, max(rate_violations))),
         # soft bound: joint limits (with margin) may be overshot when a random start cannot brake in time
@@ -61,8 +69,13 @@ def _time_solver(solver: str, horizon: int, solves: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
+    from hybrid_transport.benchmarks.calibration import reference_qp_solve_us
+
+    calibration_us = reference_qp_solve_us()
     main = _time_solver(args.solver, args.horizon, args.solves)
     result = {"benchmark": NAME, "solver": args.solver, "horizon": args.horizon, "solves": args.solves, **main,
+              "calibration_qp_us": calibration_us,
+              "median_over_calibration": main["median_ms"] * 1e3 / calibration_us,
               "target_median_ms": TARGET_MEDIAN_MS}
     if args.all_solvers:
         for other in ("osqp", "qpoases", "proxqp"):
