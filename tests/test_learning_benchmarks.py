@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from learning.benchmarks import encoder, step_size
+from learning.benchmarks import encoder, step_size, train
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -29,3 +29,14 @@ def test_encoder_bench_reports_both_read_outs_against_the_trivial_predictor():
         assert {"validation_loss", "trivial_loss", "early_validation_loss", "early_trivial_loss",
                 "loss_ratio_to_trivial"} <= set(result[readout])
     assert result["embedding"]["trivial_loss"] == result["privileged"]["trivial_loss"]  # the same split
+
+
+def test_train_bench_splits_the_iteration_into_parts_that_sum_to_it():
+    result = train.run(_args(train, "--num-envs", "2", "--iterations", "1", "--no-reference"))
+    split, shares = result["split_s_per_iteration"], result["split_shares"]
+    assert list(split) == list(train.SPLIT) and all(value > 0.0 for value in split.values()), split
+    assert sum(split.values()) == pytest.approx(result["iteration_s"])
+    assert sum(shares.values()) == pytest.approx(1.0)
+    assert result["settings"] == {"rollout_length": 100, "ppo_epochs": 5, "num_minibatches": 4}  # dereco.toml's
+    assert result["update_actor_steps_s"] > 0.0 and result["update_critic_steps_s"] > 0.0
+    assert set(result["calibration"]) == {"raw_rollout_steps_per_s", "reference_qp_solve_us"}

@@ -45,6 +45,25 @@ zero when its episode starts (the encoder does this from the ``episode_starts`` 
 Stage 3: ``freeze_actor_encoder`` sets requires_grad False on the actor's encoder before the optimizer is built,
 so the encoder is excluded from the optimizer and stays bit-identical while the rest of the actor trains.
 
+Cost. An update of the training defaults (3,200 steps x 2 agents, 5 epochs of 4 minibatches of 1,600 rows) is
+mostly the two networks' forward and backward passes (about 80 % of its single-thread CPU time, torch.profiler:
+matrix products at the one-core MKL rate; Adam, gradient clipping, losses and minibatch gathering the rest). Three
+things make it cheaper while computing exactly the same numbers (bit-identical parameters, pinned by
+tests/test_mappo.py against tests/data/mappo_reference.npz):
+
+- the actor's and the critic's step of a minibatch share nothing (separate parameters, losses, clipping and
+  optimizers; neither draws random numbers), so the critic's runs on a second Python thread while the actor's
+  runs on the calling one; torch releases the GIL in its kernels, and the physics' threads are idle during the
+  update, so the two use both cores. Each thread computes what it computed in sequence. (A second torch intra-op
+  thread would also use the core but splits the matrix products' sums and so changes the LSTM's results.)
+- Adam runs its foreach kernels (the same arithmetic as the per-tensor loop, in fewer calls);
+- minibatches are gathered with ``index_select`` (:meth:`learning.ppo.buffer.Minibatch.select`).
+
+Measured on one recorded rollout of the train scenario (dereco.toml settings; machine shared with other jobs, DAQP
+calibration 18-30 us per solve): MAPPO w PI 0.65-0.70 s per update before, 0.43-0.47 s with a core free (unchanged,
+0.75 s, while other jobs hold both cores); MAPPO w/o PI + LSTM 1.02 s -> 0.77 s; stage 3's frozen LSTM actor
+0.86 s -> 0.56 s (the LSTM actor's step is the longer one, so the critic's thread hides less of it).
+
 Checkpoints: :meth:`MAPPOTrainer.state_dict` holds only tensors, dicts, lists, numbers and strings, so
 ``torch.save`` / ``torch.load(weights_only=True)`` round-trip it. The in-flight rollout (environment state,
 recurrent states) is not part of it: after loading, the next rollout starts with
@@ -60,6 +79,7 @@ import copy
 import dataclasses
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -169,8 +189,10 @@ class MAPPOTrainer:
         self.config = config
         if config.freeze_actor_encoder:
             actor.freeze_encoder()
-        self.actor_optimizer = torch.optim.Adam(actor.trainable_parameters(), lr=config.actor_lr, eps=config.adam_eps)
-        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, eps=config.adam_eps)
+        self.actor_optimizer = torch.optim.Adam(actor.trainable_parameters(), lr=config.actor_lr, eps=config.adam_eps,
+                                                foreach=True)
+        self.critic_optimizer = torch.optim.Adam(critic.parameters(), lr=config.critic_lr, eps=config.adam_eps,
+                                                 foreach=True)
         self.value_norm = ValueNorm() if config.use_value_norm else None
         self.actor_lr = config.actor_lr  # adapted by the KL rule with lr_schedule "kl_adaptive"
         self.actor_lr_factor = 1.0
@@ -326,6 +348,35 @@ class MAPPOTrainer:
         mean, _ = self.actor(batch.obs, batch.priv, batch.actor_states, batch.episode_starts)
         return self.actor.log_prob(batch.actions, mean)
 
+    def _actor_step(self, batch: Minibatch) -> dict[str, float]:
+        """One Adam step of the actor on the clipped surrogate (minus the entropy bonus) of ``batch``; the log-std
+        is clamped to its floor afterwards. Returns the step's losses and diagnostics."""
+        config = self.config
+        log_probs = self.policy_log_probs(batch)
+        approx_kl, clip_fraction = policy_update_diagnostics(log_probs.detach(), batch.old_log_probs, config.clip_eps)
+        policy_loss = clipped_surrogate_loss(log_probs, batch.old_log_probs, batch.advantages, config.clip_eps)
+        entropy = self.actor.entropy()
+        self.actor_optimizer.zero_grad()
+        (policy_loss - config.entropy_coef * entropy).backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.trainable_parameters(), config.max_grad_norm)
+        self.actor_optimizer.step()
+        with torch.no_grad():
+            self.actor.log_std.clamp_(min=config.min_log_std)
+        return {"policy_loss": policy_loss.item(), "entropy": entropy.item(), "approx_kl": approx_kl,
+                "clip_fraction": clip_fraction, "actor_grad_norm": grad_norm.item()}
+
+    def _critic_step(self, batch: Minibatch, value_clip: float | None, huber_delta: float | None) -> dict[str, float]:
+        """One Adam step of the critic on the clipped value loss of ``batch`` against normalize(R)."""
+        config = self.config
+        outputs = self.critic(batch.critic_obs)
+        targets = self.value_norm.normalize(batch.returns) if self.value_norm is not None else batch.returns
+        value_loss = clipped_value_loss(outputs, batch.old_value_outputs, targets, value_clip, huber_delta)
+        self.critic_optimizer.zero_grad()
+        (config.value_loss_coef * value_loss).backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.critic.parameters(), config.max_grad_norm)
+        self.critic_optimizer.step()
+        return {"value_loss": value_loss.item(), "critic_grad_norm": grad_norm.item()}
+
     def update(self) -> dict[str, float]:
         """PPO epochs over the collected rollout; returns the mean losses and diagnostics over all minibatches."""
         config = self.config
@@ -347,43 +398,21 @@ class MAPPOTrainer:
         for optimizer, lr in ((self.actor_optimizer, actor_lr), (self.critic_optimizer, critic_lr)):
             for group in optimizer.param_groups:
                 group["lr"] = lr
-        for _ in range(config.ppo_epochs):
-            epoch_kl, epoch_updates = 0.0, 0
-            for batch in shuffled_minibatches(data, config.num_minibatches, self.generator):
-                log_probs = self.policy_log_probs(batch)
-                approx_kl, clip_fraction = policy_update_diagnostics(log_probs.detach(), batch.old_log_probs,
-                                                                     config.clip_eps)
-                policy_loss = clipped_surrogate_loss(log_probs, batch.old_log_probs, batch.advantages, config.clip_eps)
-                entropy = self.actor.entropy()
-                self.actor_optimizer.zero_grad()
-                (policy_loss - config.entropy_coef * entropy).backward()
-                actor_grad_norm = torch.nn.utils.clip_grad_norm_(self.actor.trainable_parameters(),
-                                                                 config.max_grad_norm)
-                self.actor_optimizer.step()
-                with torch.no_grad():
-                    self.actor.log_std.clamp_(min=config.min_log_std)
-
-                outputs = self.critic(batch.critic_obs)
-                targets = self.value_norm.normalize(batch.returns) if self.value_norm is not None else batch.returns
-                value_loss = clipped_value_loss(outputs, batch.old_value_outputs, targets, value_clip, huber_delta)
-                self.critic_optimizer.zero_grad()
-                (config.value_loss_coef * value_loss).backward()
-                critic_grad_norm = torch.nn.utils.clip_grad_norm_(self.critic.parameters(), config.max_grad_norm)
-                self.critic_optimizer.step()
-
-                totals["policy_loss"] += policy_loss.item()
-                totals["value_loss"] += value_loss.item()
-                totals["entropy"] += entropy.item()
-                totals["approx_kl"] += approx_kl
-                totals["clip_fraction"] += clip_fraction
-                totals["actor_grad_norm"] += actor_grad_norm.item()
-                totals["critic_grad_norm"] += critic_grad_norm.item()
-                updates += 1
-                epoch_kl += approx_kl
-                epoch_updates += 1
-            epochs_run += 1
-            if config.kl_stop > 0.0 and epoch_kl / epoch_updates > config.kl_stop:
-                break
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="critic-step") as critic_thread:
+            for _ in range(config.ppo_epochs):
+                epoch_kl, epoch_updates = 0.0, 0
+                for batch in shuffled_minibatches(data, config.num_minibatches, self.generator):
+                    critic_step = critic_thread.submit(self._critic_step, batch, value_clip, huber_delta)
+                    actor_stats = self._actor_step(batch)
+                    step_stats = {**actor_stats, **critic_step.result()}
+                    for key, value in step_stats.items():
+                        totals[key] += value
+                    updates += 1
+                    epoch_kl += actor_stats["approx_kl"]
+                    epoch_updates += 1
+                epochs_run += 1
+                if config.kl_stop > 0.0 and epoch_kl / epoch_updates > config.kl_stop:
+                    break
         update_kl, update_clip_fraction = self.update_kl(data)
         self.adapt_actor_lr(update_kl)
         self._update_input_norms()
