@@ -79,10 +79,14 @@ def _adversarial_references(rng: np.random.Generator, steps: int, robots: int) -
     return refs
 
 
-def test_property_viable_under_the_acceleration_limit(robot: RobotModel, sf: SafetyFilter) -> None:
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_property_viable_under_the_acceleration_limit(robot: RobotModel, sf: SafetyFilter, backend: str) -> None:
     """16 robots x 640 steps (10,240 robot-steps) of adversarial references, each state integrated
     from the filtered command: the QP is never infeasible, no limit is crossed, and the
-    acceleration limit holds at every step."""
+    acceleration limit holds at every step; for either backend, and the compiled one gives the numpy
+    path's statuses and commands (to 1e-9) at every step."""
+    reference = SafetyFilter(robot, dt=DT, config=dataclasses.replace(sf.config, backend="numpy"))
+    sf = SafetyFilter(robot, dt=DT, config=dataclasses.replace(sf.config, backend=backend))
     rng = np.random.default_rng(7)
     robots, steps = 16, 640
     starts = []
@@ -98,6 +102,10 @@ def test_property_viable_under_the_acceleration_limit(robot: RobotModel, sf: Saf
     statuses, heights, speeds, steps_taken, arm = [], [], [], [], []
     for k in range(steps):
         result = sf.filter_batch(q, refs[k], u_prev, half_space_offsets=offsets)
+        if backend != "numpy":
+            expected = reference.filter_batch(q, refs[k], u_prev, half_space_offsets=offsets)
+            np.testing.assert_array_equal(result.status, expected.status)
+            np.testing.assert_allclose(result.u, expected.u, rtol=0.0, atol=1e-9)
         statuses.append(result.status)
         steps_taken.append(np.abs(result.u - u_prev))
         speeds.append(np.hypot(result.u[:, 0], result.u[:, 1]))

@@ -12,7 +12,12 @@ assembly, pass-through test, QP where needed); ``batch_per_robot_us`` is the env
 call, ``filter_batch`` over ``--batch-size`` robots (the whole batch in one evaluation), divided
 by that number (median over batches). ``speedup_vs_mink`` and ``speedup_batched_vs_mink`` divide
 mink's median by those. ``solver_median_us`` times the single-robot call per solver of the
-general QP (which only the rows that the batched path does not settle reach).
+general QP (which only the rows that the batched path does not settle reach). These are the
+scenario's backend (``config.backend``, the compiled kernels by default);
+``batch_per_robot_us_numpy`` is the batched call by the numpy reference backend on the same
+states. ``single_over_batched`` is ``median_us / batch_per_robot_us``. ``calibration_qp_us`` is
+:func:`~hybrid_transport.benchmarks.calibration.reference_qp_solve_us` measured in the same run
+(this machine's speed now: read the figures as ratios to it).
 
 mink solves the same task on the same states: the MuJoCo model of the same MJCF, decision
 variable the 8-D joint velocity with base yaw and fingers frozen (equality constraints), a
@@ -36,6 +41,7 @@ import mink
 import mujoco
 import numpy as np
 
+from hybrid_transport.benchmarks.calibration import reference_qp_solve_us
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import BASE_JOINTS, FINGER_JOINTS, RobotModel
@@ -256,16 +262,21 @@ def run(args: argparse.Namespace) -> dict:
 
     # The environment's call: filter_batch over M robots; per-robot time = batch time / M.
     M = args.batch_size
-    per_robot = []
+    numpy_filter = SafetyFilter(robot, dt=dt, config=dataclasses.replace(config, backend="numpy"))
+    per_robot: dict[str, list[float]] = {"default": [], "numpy": []}
     for _ in range(3):
         for start in range(0, n - M + 1, M):
             rows = slice(start, start + M)
-            t0 = clock()
-            default.filter_batch(
-                qs[rows], refs[rows], prevs[rows], half_space_offsets=offsets[rows], position_targets=targets[rows]
-            )
-            per_robot.append((clock() - t0) / M)
-    batch_per_robot_us = _percentiles_us(np.array(per_robot))[0] if per_robot else None
+            for name, sf in (("default", default), ("numpy", numpy_filter)):
+                t0 = clock()
+                sf.filter_batch(
+                    qs[rows], refs[rows], prevs[rows], half_space_offsets=offsets[rows], position_targets=targets[rows]
+                )
+                per_robot[name].append((clock() - t0) / M)
+    batch_per_robot_us, batch_per_robot_us_numpy = (
+        _percentiles_us(np.array(per_robot[name]))[0] if per_robot[name] else None for name in ("default", "numpy")
+    )
+    calibration_qp_us = reference_qp_solve_us()
     return {
         "config": {
             "scenario": scenario.name,
@@ -274,6 +285,7 @@ def run(args: argparse.Namespace) -> dict:
             "table_clearance": scenario.safety_filter.table_clearance,
             "position_margin": config.position_margin,
             "solver": config.solver,
+            "backend": config.backend,
             "dt": dt,
         },
         "states": n,
@@ -283,6 +295,8 @@ def run(args: argparse.Namespace) -> dict:
         "status_counts": {s.name: int(np.count_nonzero(statuses == s)) for s in FilterStatus},
         "batch_size": M,
         "batch_per_robot_us": batch_per_robot_us,
+        "batch_per_robot_us_numpy": batch_per_robot_us_numpy,
+        "single_over_batched": median_us / batch_per_robot_us if batch_per_robot_us else None,
         "solver_median_us": {name: _percentiles_us(times[name])[0] for name in SOLVERS},
         "mink_median_us": mink_median_us,
         "mink_p99_us": mink_p99_us,
@@ -290,4 +304,5 @@ def run(args: argparse.Namespace) -> dict:
         "speedup_vs_mink": mink_median_us / median_us,
         "speedup_batched_vs_mink": mink_median_us / batch_per_robot_us if batch_per_robot_us else None,
         "reference_mink_us": REFERENCE_MINK_US,
+        "calibration_qp_us": calibration_qp_us,
     }

@@ -1,4 +1,4 @@
-r"""Forward kinematics and point Jacobians of many configurations at once (numpy, no per-robot loop).
+r"""Forward kinematics and point Jacobians of many configurations at once (no per-robot Python loop).
 
 The safety filter runs for every robot of every environment at every control step; calling
 Pinocchio once per robot costs a Python round trip each. This module evaluates the same
@@ -22,6 +22,11 @@ Jacobian (world axes, Pinocchio's ``LOCAL_WORLD_ALIGNED``) has, for each joint `
 path from the root, the column :math:`w_k \times (p - t_k)` (revolute) or :math:`w_k`
 (prismatic), with :math:`w_k = R_k a_k` the joint's world axis; the angular rows are
 :math:`w_k` for revolute joints and zero otherwise.
+
+Two evaluations of these formulas (:meth:`BatchKinematics.compute`'s ``backend``): ``"numpy"``,
+array arithmetic over the batch, joint by joint; ``"compiled"``, the numba kernel
+:func:`.kernels.batch_point_kinematics`, configuration by configuration, on the tree packed from
+``BatchKinematics.tree_fields``. They agree to rounding (a test holds both to Pinocchio).
 """
 
 from __future__ import annotations
@@ -31,7 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from hybrid_transport.kinematics import kernels
 from hybrid_transport.kinematics.robot_model import RobotModel
+
+BACKENDS = ("numpy", "compiled")
 
 
 @dataclass(frozen=True)
@@ -112,15 +120,37 @@ class BatchKinematics:
             (j, np.flatnonzero(self._owner == j), self._offset[self._owner == j].T.copy())
             for j in sorted(set(owner))
         ]
+        # R_j is the identity for a chain of prismatic joints from the root with identity placements.
+        r_identity: list[bool] = []
+        for j, p in enumerate(self._parents):
+            r_identity.append((p < 0 or r_identity[p]) and self._R0_identity[j] and not self._revolute[j])
+        self.tree_fields = (
+            [self._R0, self._t0, self._axis, self._offset],
+            [self._parents, self._revolute, self._R0_identity, self._t0_nonzero, r_identity, self._v_index,
+             self._owner, self._support],
+        )
+        """The tree and the points as the kernels' ``TREE_*`` fields: ``(float fields, int fields)`` in order."""
+        self._packed = kernels.pack(*self.tree_fields)
+
+    def column_joints(self, columns: npt.ArrayLike) -> np.ndarray:
+        """The joint (index into the tree) of each velocity index of ``columns``."""
+        return np.array([self._joint_of_v[int(v)] for v in np.asarray(columns).tolist()], dtype=np.int64)
 
     def compute(
-        self, q: npt.ArrayLike, columns: npt.ArrayLike, angular_of: npt.ArrayLike = ()
+        self, q: npt.ArrayLike, columns: npt.ArrayLike, angular_of: npt.ArrayLike = (), backend: str = "numpy"
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions ``(M, P, 3)`` of the points at the configurations ``q`` ``(M, nq)``, and the
         Jacobian columns of the velocity indices ``columns`` ``(C,)``: linear ``(M, P, 3, C)`` for
         every point and angular ``(M, A, 3, C)`` for the points ``angular_of`` ``(A,)`` (world axes,
-        Pinocchio's ``LOCAL_WORLD_ALIGNED``)."""
+        Pinocchio's ``LOCAL_WORLD_ALIGNED``), evaluated by ``backend`` (:data:`BACKENDS`)."""
         q = np.asarray(q, dtype=float)
+        if backend == "compiled":
+            return kernels.batch_point_kinematics(
+                np.ascontiguousarray(q), *self._packed, self.column_joints(columns),
+                np.asarray(angular_of, dtype=np.int64).reshape(-1),
+            )
+        if backend != "numpy":
+            raise ValueError(f"unknown backend {backend!r}; choose from {BACKENDS}")
         columns = np.asarray(columns, dtype=np.intp)
         M = q.shape[0]
         t: list[np.ndarray] = []

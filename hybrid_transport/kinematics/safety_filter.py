@@ -65,6 +65,13 @@ array arithmetic (:mod:`.batch_kinematics` for the positions and Jacobians), the
 A rung is used only when the ones above it have no solution, so no fallback breaks a limit
 that a gentler rung would have kept.
 
+**Two backends** (``SafetyFilterConfig.backend``) evaluate steps 1 and 2 and the assembly:
+``"compiled"`` (the default), the numba kernel :func:`.kernels.filter_rows`, one compiled call
+for the whole batch (the single-robot :meth:`SafetyFilter.filter` calls it directly, without
+the batch path's array bookkeeping), and ``"numpy"``, the array arithmetic of this module,
+kept as the reference the tests hold the kernel to (same statuses, commands equal to 1e-9;
+they differ by rounding only). Step 3 is the same Python code (DAQP) for both.
+
 **One tolerance.** :data:`TOLERANCE` (in m/s and rad/s): a reference whose excess over any
 constraint is below it is clipped (box) or accepted (rows), not solved, and not counted as an
 intervention; above it, it is solved and counted.
@@ -92,13 +99,17 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from hybrid_transport.kinematics.batch_kinematics import BatchKinematics, BodyPoint
+from hybrid_transport.kinematics import kernels
+from hybrid_transport.kinematics.batch_kinematics import BACKENDS, BatchKinematics, BodyPoint
 from hybrid_transport.kinematics.command_space import BaseFrameCommand
 from hybrid_transport.kinematics.limits import UNBOUNDED, HalfSpaceLimit, KeepOutLimit, PlanarSpeedLimit, braking_speed
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, QuadraticProgram, make_solver, solve_or_none
 from hybrid_transport.kinematics.robot_model import ARM_JOINTS, BASE_FRAME, BASE_JOINTS, EE_FRAME, RobotModel
 
 COMMAND_DIM = 5
+
+#: Iteration cap of the batched box QP's pivoting (:func:`solve_box_qp`).
+BOX_QP_ITERATIONS = 12
 
 #: The filter's one tolerance (m/s, rad/s): see the module docstring.
 TOLERANCE = 1e-9
@@ -116,6 +127,11 @@ class FilterStatus(enum.IntEnum):
     BRAKED = 3
     INVALID_REFERENCE = 4  # batch only: non-finite u_ref or u_prev (braking command)
     INVALID_STATE = 5  # batch only: non-finite q (braking command)
+
+
+_STATUSES = tuple(FilterStatus)  # by value
+# Stand-ins for an argument not given, for the kernel (zero rows).
+_NO_ROWS, _NO_ROWS_3, _NO_ROWS_5 = np.zeros(0), np.zeros((0, 3)), np.zeros((0, COMMAND_DIM))
 
 
 def guard_points(robot: RobotModel, geoms: tuple[str, ...] = GUARD_GEOMS) -> list[BodyPoint]:
@@ -204,6 +220,7 @@ class SafetyFilterConfig:
         solver: solver of the general QP (:data:`~.qp.SOLVERS`).
         half_space: optional table half-space for the guard points.
         keep_out: optional keep-out distance from a point given per call.
+        backend: ``"compiled"`` (numba kernels) or ``"numpy"`` (the reference array path), module docstring.
     """
 
     frame: str = EE_FRAME
@@ -218,8 +235,11 @@ class SafetyFilterConfig:
     solver: str = DEFAULT_SOLVER
     half_space: HalfSpaceConfig | None = None
     keep_out: KeepOutConfig | None = None
+    backend: str = "compiled"
 
     def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if np.any(np.asarray(self.joint_weight, dtype=float) <= 0.0):
             raise ValueError(f"joint_weight must be > 0, got {self.joint_weight!r}")
         if len(self.max_acceleration) != COMMAND_DIM:
@@ -263,7 +283,7 @@ class FilterCounters:
 
 
 def solve_box_qp(
-    H: np.ndarray, r: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iterations: int = 12
+    H: np.ndarray, r: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iterations: int = BOX_QP_ITERATIONS
 ) -> tuple[np.ndarray, np.ndarray]:
     r"""Batched :math:`\min_u \tfrac12 (u - r)^T H (u - r)` s.t. ``lower <= u <= upper``
     (``H`` ``(M, n, n)`` positive definite; ``r``, ``lower``, ``upper`` ``(M, n)``).
@@ -428,6 +448,9 @@ class SafetyFilter:
         self._box_qp = QuadraticProgram(COMMAND_DIM, 0)
         self._box_solver = make_solver(cfg.solver, COMMAND_DIM, 0)
         self.counters = FilterCounters()
+        self._compiled = cfg.backend == "compiled"
+        self._constants = self._pack_constants()
+        self._scratch: dict[int, np.ndarray] = {}
 
     # ------------------------------------------------------------------------ public API
     def filter(
@@ -455,6 +478,45 @@ class SafetyFilter:
             ValueError: wrong shape or non-finite ``q``, ``u_ref``, ``u_prev``, ``keep_out_point``
                 or ``position_targets``.
         """
+        if self._compiled:
+            contiguous = np.ascontiguousarray  # the kernel's arguments (any shape here: checked next)
+            q_a, ref_a = contiguous(q, dtype=float), contiguous(u_ref, dtype=float)
+            prev_a = _NO_ROWS if u_prev is None else contiguous(u_prev, dtype=float)
+            targets_a = _NO_ROWS if position_targets is None else contiguous(position_targets, dtype=float)
+            point_a = _NO_ROWS if keep_out_point is None else contiguous(keep_out_point, dtype=float)
+            shapes_fit = (
+                q_a.shape == (self.robot.nq,) and ref_a.shape == (COMMAND_DIM,)
+                and (u_prev is None or prev_a.shape == (COMMAND_DIM,))
+                and (position_targets is None or targets_a.shape == (len(ARM_JOINTS),))
+                and (keep_out_point is None or point_a.shape == (3,))
+            )
+            offset = math.nan if half_space_offset is None else float(half_space_offset)
+            if shapes_fit and (half_space_offset is None or math.isfinite(offset)):
+                u = np.empty(COMMAND_DIM)
+                code, intervened = kernels.filter_one(
+                    q_a, ref_a, prev_a, offset, point_a, targets_a, *self._constants, u
+                )
+                if 0 <= code < kernels.STATUS_INVALID_REFERENCE:
+                    counters = self.counters
+                    counters.calls += 1
+                    counters.interventions += intervened
+                    status = _STATUSES[code]
+                    counters.by_status[status] += 1
+                    return FilterResult(u, status, intervened)
+                # else: a non-finite argument (the checks below raise) or a row for the general QP (the batch call)
+        self._validate_single(q, u_ref, u_prev, half_space_offset, keep_out_point, position_targets)
+        batch = self.filter_batch(
+            np.asarray(q, dtype=float)[None],
+            np.asarray(u_ref, dtype=float)[None],
+            None if u_prev is None else np.asarray(u_prev, dtype=float)[None],
+            half_space_offsets=None if half_space_offset is None else np.array([half_space_offset]),
+            keep_out_points=None if keep_out_point is None else np.asarray(keep_out_point, dtype=float)[None],
+            position_targets=None if position_targets is None else np.asarray(position_targets, dtype=float)[None],
+        )
+        return FilterResult(batch.u[0], FilterStatus(int(batch.status[0])), bool(batch.intervened[0]))
+
+    def _validate_single(self, q, u_ref, u_prev, half_space_offset, keep_out_point, position_targets) -> None:
+        """:meth:`filter`'s argument checks, in its documented order (raises ``ValueError``)."""
         arrays = {"q": (q, self.robot.nq), "u_ref": (u_ref, COMMAND_DIM), "u_prev": (u_prev, COMMAND_DIM)}
         if position_targets is not None:
             arrays["position_targets"] = (position_targets, len(ARM_JOINTS))
@@ -470,15 +532,6 @@ class SafetyFilter:
                 raise ValueError(f"{name} must be finite, got {a}")
         if half_space_offset is not None and not math.isfinite(half_space_offset):
             raise ValueError(f"half_space_offset must be finite, got {half_space_offset}")
-        batch = self.filter_batch(
-            np.asarray(q, dtype=float)[None],
-            np.asarray(u_ref, dtype=float)[None],
-            None if u_prev is None else np.asarray(u_prev, dtype=float)[None],
-            half_space_offsets=None if half_space_offset is None else np.array([half_space_offset]),
-            keep_out_points=None if keep_out_point is None else np.asarray(keep_out_point, dtype=float)[None],
-            position_targets=None if position_targets is None else np.asarray(position_targets, dtype=float)[None],
-        )
-        return FilterResult(batch.u[0], FilterStatus(int(batch.status[0])), bool(batch.intervened[0]))
 
     def filter_batch(
         self,
@@ -527,6 +580,51 @@ class SafetyFilter:
         if targets is not None and targets.shape != (M, len(ARM_JOINTS)):
             raise ValueError(f"position_targets must have shape ({M}, {len(ARM_JOINTS)}), got {targets.shape}")
 
+        if self._compiled:
+            u, status, intervened = self._compiled_rows(q_arr, ref, prev, offsets, points, targets)
+        else:
+            u, status, intervened = self._numpy_rows(q_arr, ref, prev, offsets, points, targets)
+        self.counters.calls += M
+        self.counters.interventions += int(np.count_nonzero(intervened))
+        for s, n in enumerate(np.bincount(status, minlength=len(FilterStatus)).tolist()):
+            if n:
+                self.counters.by_status[FilterStatus(s)] += n
+        return BatchFilterResult(u, status, intervened)
+
+    def reset_counters(self) -> None:
+        """Zero the running totals."""
+        self.counters = FilterCounters()
+
+    def scale_to_speed_limit(self, u: np.ndarray) -> np.ndarray:
+        """``u`` ``(M, 5)`` with each base velocity scaled into the speed circle (direction kept)."""
+        out = np.array(u, dtype=float)
+        speed = np.hypot(out[:, 0], out[:, 1])
+        over = speed > self.base_speed
+        out[over, :2] *= (self.base_speed / speed[over])[:, None]
+        return out
+
+    # -------------------------------------------------------------------------- internals
+    def _brake(self, prev: np.ndarray) -> np.ndarray:
+        """Every component towards zero at its acceleration limit; the base radially (direction kept)."""
+        out = prev - np.clip(prev, -self._a_dt, self._a_dt)
+        speed = np.hypot(prev[:, 0], prev[:, 1])
+        a_b = min(self._a_dt[0], self._a_dt[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            factor = np.where(speed > a_b, 1.0 - a_b / speed, 0.0)
+        out[:, :2] = prev[:, :2] * factor[:, None]
+        return out
+
+    def _numpy_rows(
+        self,
+        q_arr: np.ndarray,
+        ref: np.ndarray,
+        prev: np.ndarray | None,
+        offsets: np.ndarray | None,
+        points: np.ndarray | None,
+        targets: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The batch by the numpy backend: ``(u, status, intervened)``."""
+        M = q_arr.shape[0]
         u = np.zeros((M, COMMAND_DIM))
         status = np.full(M, FilterStatus.OK, dtype=np.int8)
         valid_state = np.all(np.isfinite(q_arr), axis=1)
@@ -558,35 +656,124 @@ class SafetyFilter:
         with np.errstate(invalid="ignore"):
             intervened = ~(np.max(np.abs(u - ref), axis=1) <= TOLERANCE)
         intervened |= status != FilterStatus.OK
-        self.counters.calls += M
-        self.counters.interventions += int(np.count_nonzero(intervened))
-        for s, n in enumerate(np.bincount(status, minlength=len(FilterStatus)).tolist()):
-            if n:
-                self.counters.by_status[FilterStatus(s)] += n
-        return BatchFilterResult(u, status, intervened)
+        return u, status, intervened
 
-    def reset_counters(self) -> None:
-        """Zero the running totals."""
-        self.counters = FilterCounters()
+    def _compiled_rows(
+        self,
+        q_arr: np.ndarray,
+        ref: np.ndarray,
+        prev: np.ndarray | None,
+        offsets: np.ndarray | None,
+        points: np.ndarray | None,
+        targets: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The batch by the compiled backend (:func:`.kernels.filter_rows`, then the rows it leaves
+        pending): ``(u, status, intervened)``."""
+        prev_a = _NO_ROWS_5 if prev is None else np.ascontiguousarray(prev)
+        u, status, intervened, scratch = self._outputs(q_arr.shape[0])
+        pending = kernels.filter_rows(
+            np.ascontiguousarray(q_arr), np.ascontiguousarray(ref), prev_a,
+            _NO_ROWS if offsets is None else np.ascontiguousarray(offsets),
+            _NO_ROWS_3 if points is None else np.ascontiguousarray(points),
+            _NO_ROWS_3 if targets is None else np.ascontiguousarray(targets),
+            *self._constants, False, u, status, intervened, scratch,
+        )
+        if pending:
+            for i in np.flatnonzero(status < 0).tolist():
+                self._finish_pending(i, u, status, intervened, scratch, ref, prev_a)
+        return u, status, intervened
 
-    def scale_to_speed_limit(self, u: np.ndarray) -> np.ndarray:
-        """``u`` ``(M, 5)`` with each base velocity scaled into the speed circle (direction kept)."""
-        out = np.array(u, dtype=float)
-        speed = np.hypot(out[:, 0], out[:, 1])
-        over = speed > self.base_speed
-        out[over, :2] *= (self.base_speed / speed[over])[:, None]
-        return out
+    def _outputs(self, M: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Fresh ``u``, ``status``, ``intervened`` for ``M`` rows and this filter's scratch for them (reused)."""
+        scratch = self._scratch.get(M)
+        if scratch is None:
+            scratch = self._scratch[M] = np.empty((M, kernels.scratch_width(self._n_rows)))
+        return np.empty((M, COMMAND_DIM)), np.empty(M, dtype=np.int8), np.empty(M, dtype=bool), scratch
 
-    # -------------------------------------------------------------------------- internals
-    def _brake(self, prev: np.ndarray) -> np.ndarray:
-        """Every component towards zero at its acceleration limit; the base radially (direction kept)."""
-        out = prev - np.clip(prev, -self._a_dt, self._a_dt)
-        speed = np.hypot(prev[:, 0], prev[:, 1])
-        a_b = min(self._a_dt[0], self._a_dt[1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            factor = np.where(speed > a_b, 1.0 - a_b / speed, 0.0)
-        out[:, :2] = prev[:, :2] * factor[:, None]
-        return out
+    def _finish_pending(
+        self, i: int, u: np.ndarray, status: np.ndarray, intervened: np.ndarray, scratch: np.ndarray,
+        ref: np.ndarray, prev: np.ndarray,
+    ) -> None:
+        """Row ``i`` that :func:`.kernels.filter_rows` left pending, finished in place: the box QP by the
+        general solver where the pivoting did not settle (then the row check), the ladder where needed."""
+        row, K = scratch[i], self.speed_limit.num_rows
+        r, H = row[kernels.SCRATCH_R : kernels.SCRATCH_R + 5], row[kernels.SCRATCH_H : kernels.SCRATCH_H + 25]
+        H = H.reshape(COMMAND_DIM, COMMAND_DIM)
+        lower, upper = row[kernels.SCRATCH_LOWER : kernels.SCRATCH_LOWER + 5], row[kernels.SCRATCH_UPPER :][:5]
+        lower0, upper0 = row[kernels.SCRATCH_LOWER0 :][:5], row[kernels.SCRATCH_UPPER0 :][:5]
+        h_col = kernels.scratch_h(self._n_rows)
+        G, h = row[kernels.SCRATCH_G : h_col].reshape(self._n_rows, COMMAND_DIM), row[h_col:]
+        if status[i] == kernels.PENDING_BOX:  # pivoting cycled: the general solver settles the box QP
+            qp = self._box_qp
+            qp.H[:], qp.g[:], qp.lower[:], qp.upper[:] = H, -(H @ r), lower, upper
+            x = solve_or_none(self._box_solver, qp)
+            if x is not None:
+                u[i] = np.clip(x, lower, upper)
+            G[:K, :2] = self.speed_limit.normals(np.arctan2(u[i, 1], u[i, 0]))
+            h[:K] = self.speed_limit.inradius
+            status[i] = FilterStatus.OK
+            if np.all(G @ u[i] <= h + TOLERANCE):
+                intervened[i] = not np.max(np.abs(u[i] - ref[i])) <= TOLERANCE
+                return
+        u[i], status[i] = self._ladder(
+            H, r, lower, upper, lower0, upper0, prev[i] if len(prev) else None, G, h, bool(row[kernels.SCRATCH_CROSSED])
+        )
+        intervened[i] = status[i] != FilterStatus.OK or not np.max(np.abs(u[i] - ref[i])) <= TOLERANCE
+
+    def _pack_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """The points' tree, the limits and the weights as :func:`.kernels.pack`'s two arrays (the kernel's
+        ``TREE_*``, ``F_*`` and ``I_*`` fields)."""
+        sides = self.speed_limit.sides
+        scalars = np.zeros(14)
+        scalars[kernels.S_BASE_SPEED] = self.base_speed
+        scalars[kernels.S_GAIN_DT] = self._gain_dt
+        scalars[kernels.S_INRADIUS] = self.speed_limit.inradius
+        scalars[kernels.S_DT] = self.dt
+        scalars[kernels.S_TOLERANCE] = TOLERANCE
+        scalars[kernels.S_UNBOUNDED] = UNBOUNDED
+        normal, hs_acceleration = np.zeros(3), np.zeros(COMMAND_DIM)
+        hs_lower, hs_upper, hs_stopping = np.zeros(COMMAND_DIM), np.zeros(COMMAND_DIM), np.ones(COMMAND_DIM)
+        limited_command, limited_joint = np.zeros(0), np.zeros(0)
+        if self.half_space is not None:
+            hs = self.half_space
+            scalars[kernels.S_DEFAULT_OFFSET] = hs.offset
+            scalars[kernels.S_HS_GAIN], scalars[kernels.S_HS_SHARE] = hs.gain, hs.share
+            normal, hs_acceleration = hs.normal, hs.max_acceleration
+            hs_lower, hs_upper, hs_stopping = hs.q_lower, hs.q_upper, hs.stopping
+            limited_command = np.flatnonzero(hs.limited_joint >= 0)
+            limited_joint = hs.limited_joint[limited_command]
+        axes = np.zeros(3)
+        if self.keep_out is not None:
+            ko = self.keep_out
+            a_dt = ko.deceleration * self.dt
+            scalars[kernels.S_KO_DISTANCE], scalars[kernels.S_KO_SHARE] = ko.distance, ko.share
+            scalars[kernels.S_KO_GAIN_DT], scalars[kernels.S_KO_A_DT] = ko.gain / self.dt, a_dt
+            scalars[kernels.S_KO_SCALE] = 2.0 * ko.gain / (a_dt * self.dt)
+            axes = ko.axes
+        flags = np.zeros(6)
+        flags[kernels.G_YAW], flags[kernels.G_ENABLED] = self._i_yaw, self.enabled
+        flags[kernels.G_HALF_SPACE], flags[kernels.G_NUM_GUARD] = self.half_space is not None, self._n_guard
+        flags[kernels.G_KEEP_OUT], flags[kernels.G_MAX_ITERATIONS] = self.keep_out is not None, BOX_QP_ITERATIONS
+        floats = {
+            kernels.F_V_LOWER: self._v_lower, kernels.F_V_UPPER: self._v_upper, kernels.F_A_DT: self._a_dt,
+            kernels.F_Q_LOWER: self._q_lower, kernels.F_Q_UPPER: self._q_upper,
+            kernels.F_BRAKE_A_DT: self._brake_a_dt, kernels.F_BRAKE_SCALE: self._brake_scale,
+            kernels.F_BRAKE_RETURN: self._brake_return, kernels.F_SQRT_TWIST: self._sqrt_twist_weight,
+            kernels.F_JOINT_WEIGHT: self._joint_weight_matrix,
+            kernels.F_PHASES: math.pi / sides * (1.0 + 2.0 * np.arange(sides)),  # PlanarSpeedLimit.normals' angles
+            kernels.F_NORMAL: normal, kernels.F_HS_MAX_ACCELERATION: hs_acceleration,
+            kernels.F_HS_Q_LOWER: hs_lower, kernels.F_HS_Q_UPPER: hs_upper, kernels.F_HS_STOPPING: hs_stopping,
+            kernels.F_KO_AXES: axes, kernels.F_SCALARS: scalars,
+        }
+        ints = {
+            kernels.I_ARM: self._arm, kernels.I_COLUMN_JOINT: self._kinematics.column_joints(self._columns),
+            kernels.I_HS_LIMITED_COMMAND: limited_command, kernels.I_HS_LIMITED_JOINT: limited_joint,
+            kernels.I_FLAGS: flags,
+        }
+        tree_floats, tree_ints = self._kinematics.tree_fields  # fields 0.. of each kind, the filter's after them
+        return kernels.pack(
+            [*tree_floats, *(floats[k] for k in sorted(floats))], [*tree_ints, *(ints[k] for k in sorted(ints))]
+        )
 
     def _filter_rows(
         self,
