@@ -60,9 +60,11 @@ tests/test_mappo.py against tests/data/mappo_reference.npz):
 - minibatches are gathered with ``index_select`` (:meth:`learning.ppo.buffer.Minibatch.select`).
 
 Measured on one recorded rollout of the train scenario (dereco.toml settings; machine shared with other jobs, DAQP
-calibration 18-30 us per solve): MAPPO w PI 0.65-0.70 s per update before, 0.43-0.47 s with a core free (unchanged,
-0.75 s, while other jobs hold both cores); MAPPO w/o PI + LSTM 1.02 s -> 0.77 s; stage 3's frozen LSTM actor
-0.86 s -> 0.56 s (the LSTM actor's step is the longer one, so the critic's thread hides less of it).
+calibration 18-30 us per solve): MAPPO w PI 0.65-0.70 s per update before, 0.43-0.47 s with a core free; MAPPO
+w/o PI + LSTM 1.02 s -> 0.77 s; stage 3's frozen LSTM actor 0.86 s -> 0.56 s (the LSTM actor's step is the longer
+one, so the critic's thread hides less of it). While other jobs hold both cores it gains nothing (0.76 s against
+0.75 s), and with the machine oversubscribed (load average 6 on 2 cores) one pair measured 0.81 s -> 1.22 s: a thread
+that holds the GIL when the OS preempts it stalls the other.
 
 Checkpoints: :meth:`MAPPOTrainer.state_dict` holds only tensors, dicts, lists, numbers and strings, so
 ``torch.save`` / ``torch.load(weights_only=True)`` round-trip it. The in-flight rollout (environment state,
