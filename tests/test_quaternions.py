@@ -116,3 +116,31 @@ def test_euler_xyz_of_zero_is_the_identity_and_single_axes_are_half_angles():
     np.testing.assert_array_equal(euler_xyz_to_quat(np.zeros(3)), IDENTITY)
     np.testing.assert_allclose(euler_xyz_to_quat([0.0, math.pi / 2, 0.0]),
                                [math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0], atol=1e-16)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_batched_forms_are_the_component_formulas_bit_for_bit(dtype):
+    """quat_multiply and quat_to_matrix gather their terms from one outer product; each entry must be the
+    docstring's formula evaluated term by term, left to right, in the inputs' precision."""
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((64, 4)).astype(dtype)
+    b = rng.standard_normal((64, 4)).astype(dtype)
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    product = np.stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ], axis=-1)
+    w, x, y, z = a.T
+    matrix = np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], axis=-1).reshape(64, 3, 3)
+    assert quat_multiply(a, b).dtype == dtype and quat_to_matrix(a).dtype == dtype
+    np.testing.assert_array_equal(quat_multiply(a, b), product)
+    np.testing.assert_array_equal(quat_to_matrix(a), matrix)
+    np.testing.assert_array_equal(quat_multiply(a[:, None], b[None, :3]), np.stack(
+        [quat_multiply(a, np.broadcast_to(b[k], a.shape)) for k in range(3)], axis=1))

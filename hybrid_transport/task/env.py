@@ -141,6 +141,18 @@ class EpisodeSnapshot:
     dropped: bool
 
 
+def _norm(vectors: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
+    """Euclidean norms along ``axis``, ``sqrt(sum x^2)``: ``np.linalg.norm``'s own arithmetic for real arrays (the
+    same sum, bit for bit), without its argument handling, a sizeable part of its time on arrays of 32 to 64 rows."""
+    return np.sqrt(np.add.reduce(vectors * vectors, axis=axis, keepdims=keepdims))
+
+
+def _zero_nonfinite(values: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(values)`` (NaN to 0, infinities to the largest floats), without its copy and masks when
+    every value is finite (the rule: only a diverged environment has any, and it is reset right after)."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values)
+
+
 class TransportEnv:
     """N parallel two-robot transport episodes; see the module docstring for one step."""
 
@@ -175,6 +187,8 @@ class TransportEnv:
         self._nstate = mujoco.mj_stateSize(model, _STATE_SPEC)
         self._qpos_offset = 1  # state = [time, qpos, qvel, act]
         self._qvel_offset = 1 + model.nq
+        self._nv = model.nv
+        self._timestep = model.opt.timestep
         self._state = np.zeros((self.num_envs, self._nstate))
         self._ctrl = np.zeros((self.num_envs, model.nu))
         self._sensors = np.zeros((self.num_envs, model.nsensordata))
@@ -218,6 +232,7 @@ class TransportEnv:
         )
         self.goal = np.asarray(scenario.task.goal, dtype=float)
         self._robot_qpos_adr = np.stack([robot.qpos_adr for robot in self.scene.robots])  # (2, 8)
+        self._robot_q_columns = self._qpos_offset + self._robot_qpos_adr  # the same, in the state vector
         self._force_adr = np.stack(
             [np.concatenate([adr + np.arange(3) for adr in robot.force_sensor_adr]) for robot in self.scene.robots]
         )  # (2, 6)
@@ -356,7 +371,7 @@ class TransportEnv:
             state=self._rollout_state,
             sensordata=self._rollout_sensors,
         )
-        expected_time = self._state[:, 0] + self.substeps * self.scene.model.opt.timestep
+        expected_time = self._state[:, 0] + self.substeps * self._timestep
         # MuJoCo evaluates sensors before integrating a substep, so the last substep's readings belong
         # to the state one substep before the end: that state is what the robots measure this step.
         self._measured = self._rollout_state[:, -2].copy() if self.substeps > 1 else self._state.copy()
@@ -557,8 +572,7 @@ class TransportEnv:
 
     def _robot_q(self, state: np.ndarray | None = None) -> np.ndarray:
         """(N, 2, 8) joint configurations of both robots in ``state`` (default: the current state)."""
-        qpos = (self._state if state is None else state)[:, self._qpos_offset :]
-        return qpos[:, self._robot_qpos_adr]
+        return (self._state if state is None else state)[:, self._robot_q_columns]
 
     def _zone_info(self) -> dict[str, np.ndarray]:
         """``zone`` (N, 2): 0 free, 1 slowed, 2 stopped; ``estop`` (N,) latched; ``estop_reason`` (N,) its code
@@ -601,9 +615,8 @@ class TransportEnv:
         joint_rates[..., 0] = c * command[..., 0] - s * command[..., 1]
         joint_rates[..., 1] = s * command[..., 0] + c * command[..., 1]
         joint_rates[..., 3:] = command[..., 2:]
-        for r in range(NUM_AGENTS):
-            self._ctrl[:, self._velocity_actuators[r]] = joint_rates[:, r]
-            self._ctrl[:, self._gripper_actuators[r]] = gripper[:, r]
+        self._ctrl[:, self._velocity_actuators] = joint_rates  # (2, 6) actuator ids: both robots at once
+        self._ctrl[:, self._gripper_actuators] = gripper
 
     def _fingertip_forces(self, sensors: np.ndarray) -> np.ndarray:
         """(..., 2, 6): per robot, the left then right fingertip force on the pad, in the fingertip frame.
@@ -611,13 +624,13 @@ class TransportEnv:
         MuJoCo's force sensor reports what the finger exerts on the pad; the pad is nearly massless,
         so the force the environment exerts on it (what a fingertip sensor measures) is its negative.
         """
-        return -np.nan_to_num(sensors[..., self._force_adr])
+        return -_zero_nonfinite(sensors[..., self._force_adr])
 
     def _capture_reading(self, states: np.ndarray, sensors: np.ndarray) -> np.ndarray:
         """(..., 21): the motion capture's true reading (object, then each end-effector: position, quaternion)
         at full-physics ``states`` (..., nstate) with their ``sensors`` (..., nsensordata)."""
         start = self._qpos_offset + self._obj_adr
-        states, sensors = np.nan_to_num(states), np.nan_to_num(sensors)
+        states, sensors = _zero_nonfinite(states), _zero_nonfinite(sensors)
         return MotionCaptureModel.reading(
             states[..., start : start + 3], states[..., start + 3 : start + 7],
             sensors[..., self._ee_pos_adr], sensors[..., self._ee_quat_adr],
@@ -629,7 +642,7 @@ class TransportEnv:
         The rollout's sensors of substep j were evaluated at the state before it: ``start`` for j = 0, the
         rollout's state j - 1 after that; its instants are ``round(t_0 / dt) + j``.
         """
-        first = np.rint(start[:, 0] / self.scene.model.opt.timestep).astype(np.int64)
+        first = np.rint(start[:, 0] / self._timestep).astype(np.int64)
         if self.force_sensor is not None:
             self.force_sensor.update(first, self._fingertip_forces(self._rollout_sensors))
         if self.motion_capture is not None:
@@ -639,8 +652,10 @@ class TransportEnv:
     def _diverged(self, expected_time: np.ndarray) -> np.ndarray:
         state = self._state
         finite = np.isfinite(state).all(axis=1)
-        qvel = state[:, self._qvel_offset : self._qvel_offset + self.scene.model.nv]
-        fast = np.abs(np.nan_to_num(qvel, nan=np.inf)).max(axis=1) > MAX_JOINT_SPEED
+        qvel = state[:, self._qvel_offset : self._qvel_offset + self._nv]
+        if not finite.all():
+            qvel = np.nan_to_num(qvel, nan=np.inf)
+        fast = np.abs(qvel).max(axis=1) > MAX_JOINT_SPEED
         clock = np.abs(state[:, 0] - expected_time) > 1e-6
         return ~finite | fast | clock
 
@@ -649,29 +664,30 @@ class TransportEnv:
         n = self.num_envs
         # Everything is read at the measured state (see step); a diverged env is reset right after,
         # so non-finite values are zeroed only to keep the arithmetic quiet.
-        q = np.nan_to_num(self._robot_q(self._measured))
-        sensors = np.nan_to_num(self._sensors)
+        measured = _zero_nonfinite(self._measured)
+        sensors = _zero_nonfinite(self._sensors)
+        q = self._robot_q(measured)
         ee_pos = sensors[:, self._ee_pos_adr]  # (N, 2, 3), world frame, from the framepos sensors
         ee_quat = sensors[:, self._ee_quat_adr]  # (N, 2, 4)
-        qpos = np.nan_to_num(self._measured[:, self._qpos_offset :])
-        obj_pos = qpos[:, self._obj_adr : self._obj_adr + 3]
-        obj_quat = qpos[:, self._obj_adr + 3 : self._obj_adr + 7]
-        obj_quat = obj_quat / np.linalg.norm(obj_quat, axis=1, keepdims=True)
+        obj = self._qpos_offset + self._obj_adr
+        obj_pos = measured[:, obj : obj + 3].copy()
+        obj_quat = measured[:, obj + 3 : obj + 7]
+        obj_quat = obj_quat / _norm(obj_quat, axis=1, keepdims=True)
         obj_rot = quat_to_matrix(obj_quat)
         grasp_world = obj_pos[:, None, :] + np.einsum("nij,nkj->nki", obj_rot, self._grasp_local)
-        force = self._fingertip_forces(self._sensors)  # (N, 2, 6)
-        reach = np.linalg.norm(ee_pos - grasp_world, axis=-1)
+        force = -sensors[:, self._force_adr]  # (N, 2, 6), as _fingertip_forces
+        reach = _norm(ee_pos - grasp_world, axis=-1)
         squeeze = squeezing(force.reshape(n, 2, 2, 3), self.reward_params)
         grasp = squeeze & (reach < self.reward_params.grasp_radius)
-        goal_distance = np.linalg.norm(obj_pos - self.goal, axis=1)
+        goal_distance = _norm(obj_pos - self.goal, axis=1)
         ee_local = in_object_frame(ee_pos, obj_pos, obj_rot)
+        finger_closed = q[..., 6:8] < self.scenario.observation.finger_closed_below
         probing = hand_probes_object(
-            ee_local, self._information_box,
-            q[..., 6:8] < self.scenario.observation.finger_closed_below,
-            force.reshape(n, 2, 2, 3), self.reward_params.contact_force,
+            ee_local, self._information_box, finger_closed, force.reshape(n, 2, 2, 3), self.reward_params.contact_force,
         )
         return {
             "q": q,
+            "finger_closed": finger_closed,
             "ee_pos": ee_pos,
             "ee_quat": ee_quat,
             "obj_pos": obj_pos,
@@ -696,12 +712,12 @@ class TransportEnv:
         else:
             obj_pos, obj_quat, ee_pos, ee_quat = self.motion_capture.poses()
         force = kin["force"] if self.force_sensor is None else self.force_sensor.value
-        observed_obj = np.broadcast_to(obj_pos[:, None, :], (n, 2, 3))  # one reading for both robots
+        observed_obj = obj_pos[:, None, :]  # one reading for both robots (broadcast)
         obj_quat = quat_multiply(obj_quat[:, None, :], self._object_turn[None])
         yaw = self._placement_yaw[None, :] + q[..., 2]
         obs[..., 0:6] = self._prev_action
         obs[..., 6:9] = q[..., 3:6]
-        obs[..., 9:11] = q[..., 6:8] < self.scenario.observation.finger_closed_below
+        obs[..., 9:11] = kin["finger_closed"]
         obs[..., 11:14] = yaw_rotate_into(self.goal - observed_obj, yaw)
         obs[..., 14:21] = relative_pose(ee_pos, ee_quat, observed_obj, obj_quat, self._quat_hemisphere)
         obs[..., 21:27] = ternary_force(force, self._prev_force, self.scenario.observation.force_threshold)

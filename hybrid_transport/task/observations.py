@@ -64,7 +64,7 @@ def relative_pose(
     rot = quat_to_matrix(ee_quat)
     pos = np.einsum("...ji,...j->...i", rot, obj_pos - ee_pos)
     quat = quat_multiply(quat_conjugate(ee_quat), obj_quat)
-    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    quat /= np.sqrt(np.add.reduce(quat * quat, axis=-1, keepdims=True))  # np.linalg.norm's arithmetic
     quat = np.where(np.sum(quat * hemisphere, axis=-1, keepdims=True) < 0, -quat, quat)
     return np.concatenate([pos, quat], axis=-1)
 
@@ -72,5 +72,9 @@ def relative_pose(
 def yaw_rotate_into(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """Express world vectors (..., 3) in frames rotated by ``yaw`` about z: ``R_z(yaw)^T v``."""
     c, s = np.cos(yaw), np.sin(yaw)
-    x, y, z = np.moveaxis(vectors, -1, 0)
-    return np.stack([c * x + s * y, -s * x + c * y, z], axis=-1)
+    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+    out = np.empty(np.broadcast_shapes(vectors.shape, (*np.shape(yaw), 3)))
+    out[..., 0] = c * x + s * y
+    out[..., 1] = -s * x + c * y
+    out[..., 2] = z
+    return out

@@ -125,12 +125,13 @@ def compute_rewards(
     team = np.all(grasp, axis=1, keepdims=True)
     carried = team & (height_above_rest[:, None] > params.lift_height)
     tilt = np.arccos(np.clip(object_up_z, -1.0, 1.0))[:, None]
+    agents = grasp.shape[1]  # the per-team terms, repeated for each robot
     terms = {
         "reach": 1.0 - np.tanh(reach_distance / params.reach_scale),
         "grasp": grasp.astype(float),
-        "grasp_team": np.broadcast_to(team, grasp.shape).astype(float),
-        "track": np.broadcast_to(1.0 - np.tanh(goal_distance[:, None] / params.track_scale), grasp.shape),
-        "ori": np.broadcast_to(carried * np.exp(-tilt / params.tilt_scale), grasp.shape),
+        "grasp_team": team.repeat(agents, axis=1).astype(float),
+        "track": (1.0 - np.tanh(goal_distance[:, None] / params.track_scale)).repeat(agents, axis=1),
+        "ori": (carried * np.exp(-tilt / params.tilt_scale)).repeat(agents, axis=1),
     }
     weights = dict(params.weights)
     reward = sum(weights[name] * value for name, value in terms.items())
