@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 _W, _X, _Y, _Z = range(4)
+_CONJUGATE = np.array([1.0, -1.0, -1.0, -1.0])
 
 
 def _pair(i: int, j: int) -> int:
@@ -57,9 +58,7 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
     For a unit quaternion the conjugate is the inverse rotation: :math:`q \otimes q^* = (1, 0, 0, 0)`.
     """
-    out = np.array(q, dtype=float, copy=True)
-    out[..., 1:] *= -1
-    return out
+    return np.asarray(q, dtype=float) * _CONJUGATE
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

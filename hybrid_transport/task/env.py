@@ -238,6 +238,8 @@ class TransportEnv:
         )  # (2, 6)
         self._ee_pos_adr = np.stack([robot.ee_pose_sensor_adr[0] + np.arange(3) for robot in self.scene.robots])
         self._ee_quat_adr = np.stack([robot.ee_pose_sensor_adr[1] + np.arange(4) for robot in self.scene.robots])
+        # per robot, its sensordata columns as _kinematics reads them in one gather: ee position, quaternion, forces
+        self._robot_sensor_columns = np.concatenate([self._ee_pos_adr, self._ee_quat_adr, self._force_adr], axis=1)
         self._velocity_actuators = np.stack([robot.velocity_actuators for robot in self.scene.robots])
         # The arm servos' position targets (intvelocity activations) in the state vector: the
         # safety filter's joint position limits act on them (they integrate the command exactly).
@@ -667,15 +669,16 @@ class TransportEnv:
         measured = _zero_nonfinite(self._measured)
         sensors = _zero_nonfinite(self._sensors)
         q = self._robot_q(measured)
-        ee_pos = sensors[:, self._ee_pos_adr]  # (N, 2, 3), world frame, from the framepos sensors
-        ee_quat = sensors[:, self._ee_quat_adr]  # (N, 2, 4)
+        robot_sensors = sensors[:, self._robot_sensor_columns]  # (N, 2, 13)
+        ee_pos = robot_sensors[..., 0:3]  # (N, 2, 3), world frame, from the framepos sensors
+        ee_quat = robot_sensors[..., 3:7]  # (N, 2, 4)
         obj = self._qpos_offset + self._obj_adr
         obj_pos = measured[:, obj : obj + 3].copy()
         obj_quat = measured[:, obj + 3 : obj + 7]
         obj_quat = obj_quat / _norm(obj_quat, axis=1, keepdims=True)
         obj_rot = quat_to_matrix(obj_quat)
         grasp_world = obj_pos[:, None, :] + np.einsum("nij,nkj->nki", obj_rot, self._grasp_local)
-        force = -sensors[:, self._force_adr]  # (N, 2, 6), as _fingertip_forces
+        force = -robot_sensors[..., 7:13]  # (N, 2, 6), as _fingertip_forces
         reach = _norm(ee_pos - grasp_world, axis=-1)
         squeeze = squeezing(force.reshape(n, 2, 2, 3), self.reward_params)
         grasp = squeeze & (reach < self.reward_params.grasp_radius)
@@ -726,8 +729,11 @@ class TransportEnv:
 
     def _critic_obs(self, obs: np.ndarray) -> np.ndarray:
         """concat(o_i, o_j, p) for each agent i."""
-        priv = np.broadcast_to(self._priv[:, None, :], (self.num_envs, 2, self.priv_dim))
-        return np.concatenate([obs, obs[:, ::-1], priv], axis=-1).astype(np.float32)
+        critic = np.empty((self.num_envs, 2, 2 * OBS_DIM + self.priv_dim), dtype=np.float32)
+        critic[..., :OBS_DIM] = obs
+        critic[..., OBS_DIM : 2 * OBS_DIM] = obs[:, ::-1]
+        critic[..., 2 * OBS_DIM :] = self._priv[:, None, :]
+        return critic
 
     def _reward(self, kin: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         return compute_rewards(
