@@ -80,6 +80,7 @@ def _quickstart() -> dict:
         (lambda d: d.setdefault("randomization", {}).update(friction=[0.5, 5.0]), "'randomization.friction[1]'"),
         (lambda d: d["safety_filter"].update(solver="cplex"), "'safety_filter.solver'"),
         (lambda d: d["safety_filter"].update(enabled="yes"), "'safety_filter.enabled'"),
+        (lambda d: d["safety_filter"].update(options={"backend": "cuda"}), "'safety_filter.options.backend'"),
         (lambda d: d["command_filters"]["chain"]["accel"].update(max_accel=-1.0), "'command_filters.chain'"),
         (lambda d: d["task"].update(goal=[0.0, 0.4]), "'task.goal'"),
         (lambda d: d["objects"].update(inline={"blob": {"split": "seen", "pieces": []}}), "'blob'"),
@@ -141,3 +142,10 @@ def test_a_deployment_lends_its_chain_and_sensors_checked_at_the_training_rates(
         real_robot.command_filters, chain={**real_robot.command_filters.chain, "dt": 0.1}))
     with pytest.raises(ScenarioError, match="'command_filters.chain'.*dt"):
         with_deployment(train, other)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "compiled"])
+def test_the_safety_filter_backend_is_chosen_in_the_scenario(backend):
+    document = _quickstart()
+    document["safety_filter"]["options"] = {"backend": backend}
+    assert parse_scenario(document).safety_filter_config().backend == backend

@@ -44,12 +44,14 @@ from hybrid_transport.config.schema import (
     bounded,
     check_table,
     convert,
+    one_of,
     parse_table,
     read_toml,
 )
 from hybrid_transport.deploy.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
 from hybrid_transport.deploy.safety_zones import BASE_RADIUS, parse_zones
 from hybrid_transport.deploy.sensor_models import SensorSettings, parse_sensors
+from hybrid_transport.kinematics.batch_kinematics import BACKENDS
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import VELOCITY_SCALE
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
@@ -212,6 +214,8 @@ SAFETY_FILTER_OPTIONS = {
     "position_gain": _range(0.0, 1.0, lo_open=True),
     "position_margin": _range(0.0, 0.2),
     "intervention_tol": _range(0.0, 1.0),
+    #: "compiled" (numba kernels, the default) or "numpy" (the reference array path)
+    "backend": one_of(*BACKENDS),
 }
 
 
