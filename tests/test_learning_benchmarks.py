@@ -32,7 +32,8 @@ def test_encoder_bench_reports_both_read_outs_against_the_trivial_predictor():
 
 
 def test_train_bench_splits_the_iteration_into_parts_that_sum_to_it():
-    result = train.run(_args(train, "--num-envs", "2", "--iterations", "1", "--no-reference"))
+    result = train.run(_args(train, "--num-envs", "2", "--iterations", "1", "--no-reference",
+                             "--expert-start-episodes", "2"))
     split, shares = result["split_s_per_iteration"], result["split_shares"]
     assert list(split) == list(train.SPLIT) and all(value > 0.0 for value in split.values()), split
     assert sum(split.values()) == pytest.approx(result["iteration_s"])
@@ -40,3 +41,7 @@ def test_train_bench_splits_the_iteration_into_parts_that_sum_to_it():
     assert result["settings"] == {"rollout_length": 100, "ppo_epochs": 5, "num_minibatches": 4}  # dereco.toml's
     assert result["update_actor_steps_s"] > 0.0 and result["update_critic_steps_s"] > 0.0
     assert set(result["calibration"]) == {"raw_rollout_steps_per_s", "reference_qp_solve_us"}
+    # dereco.toml's expert starts: half of the episodes start along the oracle's recorded episodes
+    assert result["expert_starts"]["fraction"] == 0.5 and result["expert_starts"]["snapshots"] > 0
+    with pytest.raises(ValueError, match="expert-start-episodes"):
+        train.run(_args(train, "--expert-start-episodes", "-1"))

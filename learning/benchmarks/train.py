@@ -4,8 +4,12 @@ Times ``--iterations`` MAPPO iterations (after one warm-up iteration) as a train
 (default ``scenarios/experiments/dereco.toml``, the configuration of Table I) makes them: its scenario, number of
 environments (``budget.num_envs``), ``[mappo]`` settings, the networks of ``--method`` as
 :func:`learning.dereco.methods.build_networks` builds them with ``[model]``'s initial log-std and input
-normalization, and ``TRAIN_TORCH_THREADS`` torch threads. (DeReCo's stage 1 adds expert starts and delayed
-privileged information on top, which this leaves out.)
+normalization, and ``TRAIN_TORCH_THREADS`` torch threads, with the experiment's expert starts: a share
+``expert_starts.fraction`` of the episodes starts from states along successful oracle episodes (contact-rich: the
+robots already grasping or carrying, so their physics and safety filter cost more than a start at the table);
+``--expert-start-episodes`` oracle episodes are recorded for them (fewer than a run's ``expert_starts.episodes``,
+to keep the benchmark short; 0 leaves them out). Left out: DeReCo stage 1's delayed privileged information and the
+held-out evaluations (a run's ``held_out_time_s`` column logs those).
 
 The split of an iteration, in seconds per iteration and as shares of it, is measured by wrapping the calls the
 trainer makes (no timer in the trainer's own code):
@@ -60,6 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=None, help="parallel envs (default: the experiment's)")
     parser.add_argument("--iterations", type=int, default=3, help="timed iterations per setting")
     parser.add_argument("--no-reference", action="store_true", help="skip the reference MAPPO settings")
+    parser.add_argument("--expert-start-episodes", type=int, default=16,
+                        help="oracle episodes recorded for the expert starts (0: none)")
 
 
 class CallTimer:
@@ -189,15 +195,36 @@ def _env_only_steps_per_s(env: TransportEnv, steps: int) -> float:
     return env.num_envs * steps / (time.perf_counter() - begin)
 
 
+def _install_expert_starts(env: TransportEnv, experiment: Experiment, episodes: int) -> dict[str, float]:
+    """Record ``episodes`` oracle episodes and make ``expert_starts.fraction`` of ``env``'s episodes start along
+    them, as a training run does (:func:`learning.dereco.stages.use_expert_starts`); what was installed."""
+    fraction = experiment.expert_starts.fraction
+    if episodes == 0 or fraction == 0.0:
+        return {"fraction": 0.0, "episodes": 0, "snapshots": 0, "record_s": 0.0}
+    from controllers.oracle import OracleController
+    from learning.dereco.expert_starts import record_expert_starts
+    from learning.dereco.stages import expert_start_seed_range
+
+    begin = time.perf_counter()
+    snapshots, stats = record_expert_starts(env.scenario, OracleController(env.scenario.sim.control_period),
+                                            episodes, expert_start_seed_range(0)[0], num_envs=env.num_envs)
+    env.set_start_states(snapshots, fraction)
+    return {"fraction": fraction, "episodes": episodes, "snapshots": len(snapshots), "oracle_success": stats["success"],
+            "record_s": time.perf_counter() - begin}
+
+
 def run(args: argparse.Namespace) -> dict:
     if args.iterations < 1:
         raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
+    if args.expert_start_episodes < 0:
+        raise ValueError(f"--expert-start-episodes must be >= 0, got {args.expert_start_episodes}")
     torch.set_num_threads(TRAIN_TORCH_THREADS)
     experiment = load_experiment(args.experiment)
     scenario = experiment.load_scenario()
     num_envs = args.num_envs or experiment.budget.num_envs or scenario.sim.num_envs
     env = TransportEnv(scenario, num_envs=num_envs, domain_randomization=experiment.domain_randomization)
     try:
+        expert_starts = _install_expert_starts(env, experiment, args.expert_start_episodes)
         config = MAPPOConfig.from_settings(experiment.mappo, seed=0)
         ours = _timed_training(env, experiment, args.method, config, args.iterations,
                                normalize_inputs=experiment.model.normalize_inputs)
@@ -210,6 +237,7 @@ def run(args: argparse.Namespace) -> dict:
             "batch": env.num_envs,
             "torch_threads": TRAIN_TORCH_THREADS,
             "settings": {name: getattr(config, name) for name in COST_SETTINGS},
+            "expert_starts": expert_starts,
             **ours,
             "calibration": {"raw_rollout_steps_per_s": raw_rate, "reference_qp_solve_us": reference_qp_solve_us()},
             "fraction_of_physics_ceiling": ours["env_steps_per_s"] / raw_rate,
