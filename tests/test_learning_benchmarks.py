@@ -4,6 +4,7 @@ import argparse
 
 import pytest
 
+from hybrid_transport.paths import data_root
 from learning.benchmarks import encoder, step_size, train
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -43,5 +44,15 @@ def test_train_bench_splits_the_iteration_into_parts_that_sum_to_it():
     assert set(result["calibration"]) == {"raw_rollout_steps_per_s", "reference_qp_solve_us"}
     # dereco.toml's expert starts: half of the episodes start along the oracle's recorded episodes
     assert result["expert_starts"]["fraction"] == 0.5 and result["expert_starts"]["snapshots"] > 0
+    # the default actor is Table I's trained seed-0 policy of the method, so that the states are a run's
+    assert result["actor_from"].endswith("checkpoints/table1/mappo_w_pi_seed0/policy.pt")
     with pytest.raises(ValueError, match="expert-start-episodes"):
         train.run(_args(train, "--expert-start-episodes", "-1"))
+
+
+def test_train_bench_refuses_an_actor_it_cannot_load():
+    table1 = data_root() / "checkpoints" / "table1"
+    with pytest.raises(ValueError, match="is a 'mappo_w_pi' policy, the benchmark trains 'mappo_wo_ae'"):
+        train.run(_args(train, "--method", "mappo_wo_ae", "--actor-from", str(table1 / "mappo_w_pi_seed0")))
+    with pytest.raises(ValueError, match="no policy checkpoint at"):
+        train.run(_args(train, "--actor-from", str(table1 / "no_such_policy.pt")))

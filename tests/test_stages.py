@@ -104,6 +104,9 @@ def test_three_stages_run_end_to_end(dereco_run):
     # held-out success is logged at the evaluation iterations (4 and 8) only
     held_out = column(stage1_log, "held_out_success")
     assert np.isfinite(held_out[[3, 7]]).all() and np.isnan(np.delete(held_out, [3, 7])).all()
+    # beside every held-out evaluation, the machine's speed at that time (raw mujoco.rollout, env-steps/s)
+    calibration = column(stage1_log, "calibration_raw_rollout_steps_per_s")
+    assert (calibration[[3, 7]] > 0).all() and np.isnan(np.delete(calibration, [3, 7])).all()
     # stage 3's actor learning rate ramps up over its warm-up iteration: 1/2 of the rate, then all of it
     lr = column(stage3_log, "actor_lr")
     assert lr[0] < lr[1]

@@ -11,6 +11,15 @@ robots already grasping or carrying, so their physics and safety filter cost mor
 to keep the benchmark short; 0 leaves them out). Left out: DeReCo stage 1's delayed privileged information and the
 held-out evaluations (a run's ``held_out_time_s`` column logs those).
 
+Which policy collects the rollouts matters as much as the code: the physics of a step costs about three times more
+when the robots press their fingers and palms on the table and grip the object (measured with Table I's MAPPO w/o
+AE seed-0 policy: 20 to 24 contacts and 70 to 80 constraint rows per environment around the grasp, against 2 and
+13 for random commands), and a training run spends nearly all of its iterations with an actor that has learned to
+do so. By default (``--actor-from table1``) the actor therefore starts from Table I's seed-0 policy of ``--method``
+(``checkpoints/table1/<method>_seed0/policy.pt``), so that the figures are those of the states a run trains in;
+``--actor-from none`` times a freshly initialized actor (the first iterations of a run), and a path times any
+checkpoint of the same method.
+
 The split of an iteration, in seconds per iteration and as shares of it, is measured by wrapping the calls the
 trainer makes (no timer in the trainer's own code):
 
@@ -29,8 +38,9 @@ the two networks' minibatch steps summed over the epochs; the critic's run on a 
 
 Beside the figures, in the same run: the calibration workloads of :mod:`hybrid_transport.benchmarks.calibration`
 (``mujoco.rollout`` alone on the training environment, the physics ceiling; one reference QP solve), the MAPPO
-reference settings (rollout 200, 15 epochs, 1 minibatch, no input normalization) and the environment alone stepping
-smoothed random actions: the ceiling that training approaches as its own costs go to zero.
+reference settings (rollout 200, 15 epochs, 1 minibatch, no input normalization unless the actor is loaded, which
+keeps its own) and the environment alone stepping smoothed random actions: the ceiling that training approaches as
+its own costs go to zero.
 """
 
 from __future__ import annotations
@@ -39,16 +49,18 @@ import argparse
 import time
 from collections import defaultdict
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s, reference_qp_solve_us
-from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import METHODS, build_networks, get_method
 from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
+from learning.runs.checkpoints import POLICY, load_checkpoint, resolve_policy_path
 from learning.runs.experiment import TRAIN_TORCH_THREADS, Experiment, load_experiment
 
 #: the settings that differ from the reference and set the cost of an iteration
@@ -66,6 +78,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-reference", action="store_true", help="skip the reference MAPPO settings")
     parser.add_argument("--expert-start-episodes", type=int, default=16,
                         help="oracle episodes recorded for the expert starts (0: none)")
+    parser.add_argument("--actor-from", default="table1",
+                        help="the actor that collects: 'table1' (Table I's seed-0 policy of --method), 'none' (a fresh "
+                             "actor) or a policy checkpoint of the same method (default: %(default)s)")
+
+
+def trained_actor_state(actor_from: str, method: str) -> tuple[dict[str, Any] | None, str]:
+    """The actor weights ``--actor-from`` names for ``method`` (None for 'none') and the checkpoint's path."""
+    if actor_from == "none":
+        return None, "none"
+    path = Path(data_root() / "checkpoints" / "table1" / f"{method}_seed0" / POLICY) if actor_from == "table1" \
+        else resolve_policy_path(actor_from)
+    if not path.is_file():
+        raise ValueError(f"--actor-from {actor_from}: no policy checkpoint at {path}; pass a checkpoint of method "
+                         f"'{method}' or 'none' for a fresh actor")
+    checkpoint = load_checkpoint(path)
+    if checkpoint["method"] != method:
+        raise ValueError(f"--actor-from {actor_from}: {path} is a '{checkpoint['method']}' policy, the benchmark "
+                         f"trains '{method}' (--method)")
+    return checkpoint["actor"], str(path)
 
 
 class CallTimer:
@@ -152,10 +183,12 @@ def _split(seconds: dict[str, float], iterations: int) -> dict[str, float]:
 
 
 def _timed_training(env: TransportEnv, experiment: Experiment, method: str, config: MAPPOConfig, iterations: int,
-                    normalize_inputs: bool) -> dict[str, Any]:
+                    normalize_inputs: bool, actor_state: dict[str, Any] | None) -> dict[str, Any]:
     torch.manual_seed(0)
     actor, critic, _ = build_networks(get_method(method), env, init_log_std=experiment.model.init_log_std,
                                       normalize_inputs=normalize_inputs)
+    if actor_state is not None:
+        actor.load_state_dict(actor_state)
     trainer = MAPPOTrainer(env, actor, critic, config)
     trainer.train_iteration()  # warm-up: first reset, allocator, lazy initialization
     timer = CallTimer()
@@ -219,6 +252,7 @@ def run(args: argparse.Namespace) -> dict:
     if args.expert_start_episodes < 0:
         raise ValueError(f"--expert-start-episodes must be >= 0, got {args.expert_start_episodes}")
     torch.set_num_threads(TRAIN_TORCH_THREADS)
+    actor_state, actor_path = trained_actor_state(args.actor_from, args.method)
     experiment = load_experiment(args.experiment)
     scenario = experiment.load_scenario()
     num_envs = args.num_envs or experiment.budget.num_envs or scenario.sim.num_envs
@@ -227,7 +261,7 @@ def run(args: argparse.Namespace) -> dict:
         expert_starts = _install_expert_starts(env, experiment, args.expert_start_episodes)
         config = MAPPOConfig.from_settings(experiment.mappo, seed=0)
         ours = _timed_training(env, experiment, args.method, config, args.iterations,
-                               normalize_inputs=experiment.model.normalize_inputs)
+                               normalize_inputs=experiment.model.normalize_inputs, actor_state=actor_state)
         raw_rate = raw_rollout_steps_per_s(env, config.rollout_length)
         result: dict = {
             "benchmark": NAME,
@@ -238,14 +272,17 @@ def run(args: argparse.Namespace) -> dict:
             "torch_threads": TRAIN_TORCH_THREADS,
             "settings": {name: getattr(config, name) for name in COST_SETTINGS},
             "expert_starts": expert_starts,
+            "actor_from": actor_path,
             **ours,
             "calibration": {"raw_rollout_steps_per_s": raw_rate, "reference_qp_solve_us": reference_qp_solve_us()},
             "fraction_of_physics_ceiling": ours["env_steps_per_s"] / raw_rate,
         }
         if not args.no_reference:
             defaults = MAPPOConfig()
+            # a loaded actor keeps the experiment's input normalization (its weights include the running statistics)
             reference = _timed_training(env, experiment, args.method, defaults, args.iterations,
-                                        normalize_inputs=False)
+                                        normalize_inputs=actor_state is not None and experiment.model.normalize_inputs,
+                                        actor_state=actor_state)
             result["reference_settings"] = {name: getattr(defaults, name) for name in COST_SETTINGS}
             result.update({f"reference_{key}": value for key, value in reference.items()})
             result["speedup_over_reference"] = ours["env_steps_per_s"] / reference["env_steps_per_s"]

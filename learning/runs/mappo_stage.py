@@ -35,6 +35,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s
+from hybrid_transport.task.env import TransportEnv
 from learning.ppo.mappo import MAPPOConfig, MAPPOTrainer
 from learning.ppo.networks import Actor, Critic
 from learning.runs.checkpoints import (
@@ -53,6 +55,9 @@ from learning.runs.seeds import FINAL_EVAL_SEED_OFFSET, SELECTION_SEED_OFFSET, h
 from learning.runs.tensorboard_log import ScalarLog
 from learning.runs.training_log import LOG_COLUMNS, TrainingLog
 
+#: control periods of the calibration rollout logged at every held-out evaluation (learning.runs.training_log)
+CALIBRATION_STEPS = 20
+
 
 @dataclass(frozen=True)
 class StepSchedule:
@@ -70,6 +75,13 @@ class StepSchedule:
     def adapts(self, k: int) -> bool:
         """Whether the KL rule may change the rate after iteration k (not during the warm-up)."""
         return k >= self.warmup_iterations
+
+
+def _transport_env(env: Any) -> TransportEnv:
+    """The transport environment inside the stage's wrappers (the monitor, stage 1's delayed privilege)."""
+    while not isinstance(env, TransportEnv):
+        env = env.env
+    return env
 
 
 def run_mappo_stage(
@@ -156,7 +168,9 @@ def run_mappo_stage(
                     summary = held_out(snapshot(), SELECTION_SEED_OFFSET, evaluation.trials,
                                        f"{stage} held-out")
                     stats.update(held_out_success=summary["success"], held_out_final_error_m=summary["final_error_m"],
-                                 held_out_time_s=time.perf_counter() - begin)
+                                 held_out_time_s=time.perf_counter() - begin,
+                                 calibration_raw_rollout_steps_per_s=raw_rollout_steps_per_s(
+                                     _transport_env(env), CALIBRATION_STEPS))
                     if better(summary, best):
                         best = summary
                         save_checkpoint(best_path, snapshot(held_out=summary))

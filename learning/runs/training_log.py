@@ -12,6 +12,11 @@
   always describe episodes from the scene's initial state, as evaluation runs them; they are counted apart in
   ``snapshot_episodes`` and ``snapshot_success``.
 
+At every held-out evaluation the stage loop (:mod:`learning.runs.mappo_stage`) also logs
+``calibration_raw_rollout_steps_per_s``: ``mujoco.rollout`` alone on the run's environments for 20 control periods
+(:func:`hybrid_transport.benchmarks.calibration.raw_rollout_steps_per_s`), so that ``env_steps_per_s`` can be read
+against the machine's speed at that time (these machines' speed varies by a factor of several within a day).
+
 :class:`TrainingLog` appends one CSV row per iteration and flushes it, so the file is current when a run is
 killed. On resume, :meth:`TrainingLog.open` drops the rows written after the checkpoint that the run resumes
 from (and a last row cut short by the kill), so that every iteration appears exactly once.
@@ -63,6 +68,7 @@ LOG_COLUMNS = (
     "held_out_success",
     "held_out_final_error_m",
     "held_out_time_s",
+    "calibration_raw_rollout_steps_per_s",
 )
 
 
