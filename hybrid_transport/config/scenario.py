@@ -57,12 +57,16 @@ from hybrid_transport.kinematics.robot_model import VELOCITY_SCALE
 from hybrid_transport.machine_limits import ENVS_PER_CPU, MAX_ENVS, MAX_TRIALS, cpu_count, max_envs
 from hybrid_transport.output_dir import resolve_output_dir
 from hybrid_transport.sim.object_catalog import CatalogError, ObjectSpec, load_catalog, parse_object
+from hybrid_transport.sim.object_family import MEMBERS
 
 if TYPE_CHECKING:
     from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
+    from hybrid_transport.sim.object_family import FamilySettings
     from hybrid_transport.task.rewards import RewardParameters
 
 SEEN_SHAPES = ("bar", "cylinder", "board")
+#: what the privileged information describes (``objects.privileged``)
+PRIVILEGED_MODES = ("one_hot", "descriptor")
 
 
 #: field metadata of an allowed range, ``_range(lo, hi, lo_open=False)`` (see scenario_schema.bounded)
@@ -81,6 +85,35 @@ class ObjectsSection:
     inline: dict = field(default_factory=dict)
     #: another catalog file (default: the shipped models/objects.toml)
     catalog: str = ""
+    #: what the privileged information p describes: the paper's shape one-hot with mass, friction and extents
+    #: (``one_hot``), or the object's geometry in each robot's own frame (``descriptor``,
+    #: :mod:`hybrid_transport.task.observations`)
+    privileged: str = field(default="one_hot", metadata=one_of(*PRIVILEGED_MODES))
+
+
+@dataclass(frozen=True)
+class FamilySection:
+    """The procedural training family (:mod:`hybrid_transport.sim.object_family`).
+
+    A share ``share`` of the episodes draws its object from the family's pool instead of ``objects.names``. The
+    pool (``pool_size`` instances) is drawn from ``seed`` when an environment is built; each episode picks one
+    with its environment's generator. No instance resembles an object of ``exclude`` (default: every catalog
+    object of the ``unseen`` and ``real`` splits) within ``margin``.
+    """
+
+    share: float = field(default=0.0, metadata=_range(0.0, 1.0))
+    #: relative weight of each member, ``{bar = 2.0, t_shape = 0.0}``; members left out weigh 1
+    weights: dict = field(default_factory=dict)
+    #: parameter ranges replacing the defaults, ``{round_bar = {radius = [0.02, 0.03]}}``
+    ranges: dict = field(default_factory=dict)
+    #: share of the mass in a point ballast, and its place along x in units of the main half length
+    ballast: tuple[float, float] = field(default=(0.0, 0.3), metadata=_range(0.0, 0.9))
+    ballast_x: tuple[float, float] = field(default=(-0.8, 0.8), metadata=_range(-1.0, 1.0))
+    margin: float = field(default=1.0, metadata=_range(0.0, 100.0))
+    pool_size: int = field(default=512, metadata=_range(1, 100_000))
+    seed: int = field(default=0, metadata=_range(0, 2**31 - 1))
+    #: objects no instance may resemble; empty: every catalog object of the unseen and real splits
+    exclude: tuple[str, ...] = ()
 
 
 #: allowed factors of the servo variation: 200 steps of random full-speed commands with the safety filter off
@@ -279,6 +312,7 @@ class Scenario:
     name: str = "unnamed"
     description: str = ""
     objects: ObjectsSection = field(default_factory=ObjectsSection)
+    family: FamilySection = field(default_factory=FamilySection)
     randomization: RandomizationSection = field(default_factory=RandomizationSection)
     task: TaskSection = field(default_factory=TaskSection)
     sim: SimSection = field(default_factory=SimSection)
@@ -301,6 +335,25 @@ class Scenario:
 
     def object_specs(self) -> dict[str, ObjectSpec]:
         return {name: self.catalog[name] for name in self.objects.names}
+
+    def family_settings(self) -> FamilySettings:
+        """The object family's settings (``[family]``, with the feasibility box of ``[randomization]``)."""
+        from hybrid_transport.sim.object_family import FamilySettings
+
+        section = self.family
+        weights = {name: 1.0 for name in MEMBERS}
+        weights.update(section.weights)
+        ranges = tuple((member, tuple((key, tuple(bounds)) for key, bounds in table.items()))
+                       for member, table in section.ranges.items())
+        return FamilySettings(weights=tuple(weights.items()), ranges=ranges, ballast=section.ballast,
+                              ballast_x=section.ballast_x, margin=section.margin, pool_size=section.pool_size,
+                              mass_range=self.randomization.mass, friction_range=self.randomization.friction)
+
+    def family_exclusions(self) -> dict[str, ObjectSpec]:
+        """The objects no family instance may resemble (``family.exclude``, module doc of FamilySection)."""
+        names = self.family.exclude or tuple(name for name, spec in self.catalog.items()
+                                             if spec.split in ("unseen", "real"))
+        return {name: self.catalog[name] for name in names}
 
     def reward_parameters(self) -> RewardParameters:
         """The reward's weights and parameters; the lift height is the task's."""
@@ -341,6 +394,7 @@ class Scenario:
 
 _SECTIONS = {
     "objects": ObjectsSection,
+    "family": FamilySection,
     "randomization": RandomizationSection,
     "task": TaskSection,
     "sim": SimSection,
@@ -396,6 +450,8 @@ def _resolve(scenario: Scenario) -> Scenario:
                 raise ScenarioError(
                     f"scenario key 'objects.{key}' names unknown object '{name}'; known: {', '.join(catalog)}"
                 )
+    scenario = dataclasses.replace(scenario, catalog=catalog)
+    _check_family(scenario)
     sim = scenario.sim
     ratio = sim.control_period / sim.timestep
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -426,7 +482,39 @@ def _resolve(scenario: Scenario) -> Scenario:
         resolve_output_dir(scenario.output.results_dir, "scenario key 'output.results_dir'")
     except InputError as error:
         raise ScenarioError(str(error)) from error
-    return dataclasses.replace(scenario, catalog=catalog)
+    return scenario
+
+
+def _check_family(scenario: Scenario) -> None:
+    """``[family]``: known members, parameters and exclusions, numeric weights and ranges (names the key)."""
+    from hybrid_transport.sim.object_family import DEFAULT_RANGES
+
+    section = scenario.family
+    for name in section.exclude:
+        if name not in scenario.catalog:
+            raise ScenarioError(f"scenario key 'family.exclude' names unknown object '{name}'; known: "
+                                f"{', '.join(scenario.catalog)}")
+    for member, weight in section.weights.items():
+        if member not in DEFAULT_RANGES:
+            raise ScenarioError(f"unknown scenario key 'family.weights.{member}'; allowed: {', '.join(MEMBERS)}")
+        convert(weight, float, f"family.weights.{member}")
+    for member, table in section.ranges.items():
+        if member not in DEFAULT_RANGES:
+            raise ScenarioError(f"unknown scenario key 'family.ranges.{member}'; allowed: {', '.join(MEMBERS)}")
+        if not isinstance(table, dict):
+            raise ScenarioError(f"scenario key 'family.ranges.{member}' must be a table, got {table!r}")
+        for key, bounds in table.items():
+            if key not in DEFAULT_RANGES[member]:
+                raise ScenarioError(f"unknown scenario key 'family.ranges.{member}.{key}'; allowed: "
+                                    f"{', '.join(DEFAULT_RANGES[member])}")
+            convert(bounds, tuple[float, float], f"family.ranges.{member}.{key}")
+    try:
+        scenario.family_settings()
+    except ValueError as error:
+        raise ScenarioError(f"scenario key 'family': {error}") from error
+    if scenario.objects.privileged == "descriptor" and scenario.objects.one_hot_shapes != SEEN_SHAPES:
+        raise ScenarioError("scenario key 'objects.one_hot_shapes' has no use with objects.privileged = "
+                            "'descriptor' (p describes the geometry, no shape vocabulary): leave it out")
 
 
 def _inline_object(name: str, entry: Any, catalog: dict[str, ObjectSpec]) -> ObjectSpec:

@@ -132,9 +132,15 @@ def weight_shares(spec: ObjectSpec, center_of_mass_x: float) -> np.ndarray:
 
 def required_friction(load: float, grip_force: float, tilts: tuple[float, float]) -> float:
     r"""Least :math:`\mu` with :math:`F\tan(\varphi-\theta_l) + F\tan(\varphi-\theta_r) \ge W` (``inf`` if none
-    below :math:`\varphi = 89^\circ`; 0 if the geometry alone holds the load)."""
+    below :math:`\varphi = 89^\circ`; 0 if the geometry alone holds the load): in closed form for equal tilts,
+    by bisection on :math:`\varphi` otherwise."""
     if load <= 0.0:
         return 0.0
+    if tilts[0] == tilts[1]:  # equal tilts (every symmetric section): the module doc's closed form
+        phi = tilts[0] + math.atan(load / (2.0 * grip_force))
+        if phi > math.radians(89.0):
+            return math.inf
+        return math.tan(phi) if phi > 0.0 else 0.0
 
     def lift(phi: float) -> float:
         return grip_force * sum(math.tan(phi - t) for t in tilts) - load

@@ -19,7 +19,11 @@ height. All of it is done through model fields, never by recompiling:
 * friction is written to the active geoms' ``geom_friction``; the object geoms carry a
   higher ``priority`` than the table and the finger pads, so MuJoCo uses exactly the
   object's friction in every contact it makes (instead of the element-wise maximum);
-* the table is a static body whose ``body_pos`` sets the table-top height.
+* the table is a static body whose ``body_pos`` sets the table-top height;
+* with ``SceneConfig.family_slots`` the object body also holds the procedural family's slot geoms
+  (:mod:`hybrid_transport.sim.object_family`: three boxes and a cylinder); an episode with a family instance
+  switches the catalog shapes off, writes each of its pieces' size, pose, bounding sphere and box into a slot
+  and its mass properties (computed analytically) into the body.
 
 Why: a compile of this scene takes tens of milliseconds, while writing fields takes
 microseconds; and all per-environment models keep one size signature, which
@@ -54,6 +58,7 @@ import numpy as np
 
 from hybrid_transport.paths import robot_mjcf_path
 from hybrid_transport.sim.object_catalog import ObjectSpec, load_catalog
+from hybrid_transport.sim.object_family import MAX_BOX_PIECES, MAX_CYLINDER_PIECES, FamilyInstance
 
 ROBOT_PREFIXES = ("r0/", "r1/")
 ARM_JOINTS = ("arm_lift_joint", "arm_flex_joint", "wrist_flex_joint")
@@ -93,6 +98,8 @@ class SceneConfig:
     impratio: float = 10.0
     object_condim: int = 4
     catalog_path: str | None = None
+    #: add the procedural family's slot geoms (hybrid_transport.sim.object_family) to the object body
+    family_slots: bool = False
 
 
 #: the default scene (frozen, so one shared instance is safe)
@@ -101,12 +108,14 @@ DEFAULT_SCENE_CONFIG = SceneConfig()
 
 @dataclass(frozen=True)
 class EpisodeParams:
-    """What one episode randomizes."""
+    """What one episode randomizes. ``instance`` is a procedural family's object (then ``object_name`` names its
+    member, ``family/<member>``); None for a catalog object."""
 
     object_name: str
     mass: float
     friction: float
     table_height: float
+    instance: FamilyInstance | None = None
 
 
 @dataclass(frozen=True)
@@ -169,6 +178,18 @@ class ShapeHandles:
     inertial_quat: np.ndarray
 
 
+@dataclass(frozen=True)
+class FamilySlots:
+    """The object body's resizable geoms that hold a procedural instance's pieces (boxes, then cylinders)."""
+
+    boxes: np.ndarray
+    cylinders: np.ndarray
+
+    @property
+    def all(self) -> np.ndarray:
+        return np.concatenate([self.boxes, self.cylinders])
+
+
 @dataclass
 class Scene:
     """A compiled transport scene and the handles needed to randomize and read it."""
@@ -184,6 +205,19 @@ class Scene:
     table_geom: int
     goal_site: int
     table_half_height: float
+    family: FamilySlots | None = None
+
+    def object_spec(self, params: EpisodeParams) -> ObjectSpec:
+        """The episode's object: its family instance's spec, or the catalog object's."""
+        return params.instance.spec if params.instance is not None else self.shapes[params.object_name].spec
+
+    def unit_mass_frame(self, params: EpisodeParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Principal inertia of 1 kg of the episode's object, its centre of mass and principal axes (object frame)."""
+        if params.instance is not None:
+            instance = params.instance
+            return instance.unit_inertia, instance.inertial_pos, instance.inertial_quat
+        shape = self.shapes[params.object_name]
+        return shape.unit_inertia, shape.inertial_pos, shape.inertial_quat
 
     def make_model(self) -> mujoco.MjModel:
         """An independent copy of the compiled model, for one environment of a batch."""
@@ -195,28 +229,55 @@ class Scene:
         The robots start at :data:`HOME_QPOS` (with their servo setpoints, the integrated-velocity
         actuators' activations, equal to it), the object rests at the table centre, at rest.
         """
-        if params.object_name not in self.shapes:
+        if params.instance is None and params.object_name not in self.shapes:
             raise ValueError(
                 f"object '{params.object_name}' is not in this scene; available: {', '.join(self.shapes)}"
             )
+        if params.instance is not None and self.family is None:
+            raise ValueError(f"object '{params.object_name}' is a procedural instance: this scene has no family slots "
+                             "(SceneConfig.family_slots)")
         if not (params.mass > 0 and params.friction > 0 and params.table_height > 0):
             raise ValueError(f"episode parameters must be positive, got {params}")
         for name, shape in self.shapes.items():
-            active = name == params.object_name
-            model.geom_contype[shape.geom_ids] = _OBJECT_CONTACT_BIT if active else 0
-            model.geom_conaffinity[shape.geom_ids] = _OBJECT_CONTACT_BIT if active else 0
-            model.geom_rgba[shape.geom_ids] = OBJECT_ACTIVE_RGBA if active else (0.0, 0.0, 0.0, 0.0)
-            model.geom_group[shape.geom_ids] = 0 if active else _HIDDEN_GROUP
-        shape = self.shapes[params.object_name]
-        model.geom_friction[shape.geom_ids, 0] = params.friction
+            _switch(model, shape.geom_ids, params.instance is None and name == params.object_name)
+        if params.instance is not None:
+            active = self._write_instance(model, params.instance)
+        else:
+            active = self.shapes[params.object_name].geom_ids
+        model.geom_friction[active, 0] = params.friction
+        unit_inertia, inertial_pos, inertial_quat = self.unit_mass_frame(params)
         body = self.object_body
         model.body_mass[body] = params.mass
-        model.body_inertia[body] = params.mass * shape.unit_inertia
-        model.body_ipos[body] = shape.inertial_pos
-        model.body_iquat[body] = shape.inertial_quat
+        model.body_inertia[body] = params.mass * unit_inertia
+        model.body_ipos[body] = inertial_pos
+        model.body_iquat[body] = inertial_quat
         model.body_pos[self.table_body, 2] = params.table_height - self.table_half_height
         mujoco.mj_setConst(model, data)
         self.reset_state(model, data, params)
+
+    def _write_instance(self, model: mujoco.MjModel, instance: FamilyInstance) -> np.ndarray:
+        """Resize the family slots to ``instance``'s pieces, switch them on (the rest off); the active geoms.
+
+        A slot's size, pose, bounding sphere (``geom_rbound``, MuJoCo's broad phase) and local bounding box
+        (``geom_aabb``, centre and half sizes) are written together, as the compiler would have set them."""
+        assert self.family is not None
+        _switch(model, self.family.all, False)
+        boxes = [piece for piece in instance.spec.pieces if piece.kind == "box"]
+        cylinders = [piece for piece in instance.spec.pieces if piece.kind == "cylinder"]
+        if len(boxes) > len(self.family.boxes) or len(cylinders) > len(self.family.cylinders):
+            raise ValueError(f"instance of '{instance.member}' has {len(boxes)} boxes and {len(cylinders)} cylinders; "
+                             f"the scene's slots hold {len(self.family.boxes)} and {len(self.family.cylinders)}")
+        active = np.concatenate([self.family.boxes[: len(boxes)], self.family.cylinders[: len(cylinders)]])
+        for geom, piece in zip(active, boxes + cylinders):
+            size = piece.mujoco_size
+            half = size if piece.kind == "box" else np.array([size[0], size[0], size[1]])
+            model.geom_size[geom] = size
+            model.geom_pos[geom] = piece.pos
+            model.geom_quat[geom] = piece.quat
+            model.geom_rbound[geom] = float(np.linalg.norm(half))
+            model.geom_aabb[geom] = np.concatenate([np.zeros(3), half])
+        _switch(model, active, True)
+        return active
 
     def reset_state(self, model: mujoco.MjModel, data: mujoco.MjData, params: EpisodeParams) -> None:
         """Reset ``data`` to the initial state of an episode already written into ``model``."""
@@ -225,7 +286,7 @@ class Scene:
             data.qpos[robot.qpos_adr] = HOME_QPOS
             # Integrated-velocity servos hold their activation as the position setpoint.
             data.act[model.actuator_actadr[robot.velocity_actuators]] = HOME_QPOS[:6]
-        rest_height = params.table_height - self.shapes[params.object_name].spec.lowest_point() + 1e-4
+        rest_height = params.table_height - self.object_spec(params).lowest_point() + 1e-4
         adr = self.object_qpos_adr
         data.qpos[adr : adr + 3] = (0.0, 0.0, rest_height)
         data.qpos[adr + 3 : adr + 7] = (1.0, 0.0, 0.0, 0.0)
@@ -241,17 +302,38 @@ class Scene:
         return data.xpos[self.object_body] + self.shapes[object_name].spec.grasp_points @ rot.T
 
 
+def _switch(model: mujoco.MjModel, geoms: np.ndarray, active: bool) -> None:
+    """Make object geoms collide and show (``active``) or neither."""
+    model.geom_contype[geoms] = _OBJECT_CONTACT_BIT if active else 0
+    model.geom_conaffinity[geoms] = _OBJECT_CONTACT_BIT if active else 0
+    model.geom_rgba[geoms] = OBJECT_ACTIVE_RGBA if active else (0.0, 0.0, 0.0, 0.0)
+    model.geom_group[geoms] = 0 if active else _HIDDEN_GROUP
+
+
 def copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
     """Deep copy of an ``MjModel`` (its fields can then be changed independently)."""
     return copy.deepcopy(model)
+
+
+def _add_object_geom(body: mujoco.MjsBody, name: str, condim: int) -> mujoco.MjsGeom:
+    """One object geom, switched off (collision-free, hidden), with the object's contact settings."""
+    geom = body.add_geom()
+    geom.name = name
+    geom.condim = condim
+    geom.priority = 1
+    geom.friction = (0.75, 0.005, 0.0001)
+    geom.contype = 0
+    geom.conaffinity = 0
+    geom.rgba = (0.0, 0.0, 0.0, 0.0)
+    geom.group = _HIDDEN_GROUP
+    return geom
 
 
 def _add_object_piece_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, obj: ObjectSpec, condim: int) -> list[str]:
     names = []
     for k, piece in enumerate(obj.pieces):
         name = f"object/{obj.name}/{k}"
-        geom = body.add_geom()
-        geom.name = name
+        geom = _add_object_geom(body, name, condim)
         geom.pos = piece.pos
         geom.quat = piece.quat
         if piece.kind == "box":
@@ -266,14 +348,20 @@ def _add_object_piece_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, obj: Obje
             mesh.uservert = piece.vertices.astype(np.float32).ravel()
             geom.type = mujoco.mjtGeom.mjGEOM_MESH
             geom.meshname = name
-        geom.condim = condim
-        geom.priority = 1
-        geom.friction = (0.75, 0.005, 0.0001)
-        geom.contype = 0
-        geom.conaffinity = 0
-        geom.rgba = (0.0, 0.0, 0.0, 0.0)
-        geom.group = _HIDDEN_GROUP
         names.append(name)
+    return names
+
+
+def _add_family_slots(body: mujoco.MjsBody, condim: int) -> list[str]:
+    """The family's slot geoms (placeholder sizes; each instance writes its own at reset)."""
+    names = []
+    for kind, count in (("box", MAX_BOX_PIECES), ("cylinder", MAX_CYLINDER_PIECES)):
+        for k in range(count):
+            name = f"object/family/{kind}{k}"
+            geom = _add_object_geom(body, name, condim)
+            geom.type = mujoco.mjtGeom.mjGEOM_BOX if kind == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER
+            geom.size = (0.01, 0.01, 0.01)
+            names.append(name)
     return names
 
 
@@ -391,6 +479,7 @@ def build_scene(config: SceneConfig = DEFAULT_SCENE_CONFIG, catalog: dict[str, O
     object_body.inertia = (1e-3, 1e-3, 1e-3)
     geom_names = {name: _add_object_piece_geoms(spec, object_body, catalog[name], config.object_condim)
                   for name in config.objects}
+    slot_names = _add_family_slots(object_body, config.object_condim) if config.family_slots else []
 
     model = spec.compile()
 
@@ -401,6 +490,8 @@ def build_scene(config: SceneConfig = DEFAULT_SCENE_CONFIG, catalog: dict[str, O
         shapes[name] = ShapeHandles(catalog[name], ids, inertia, ipos, iquat)
 
     robots = tuple(_robot_handles(model, prefix, pos, yaw) for prefix, (pos, yaw) in zip(ROBOT_PREFIXES, placements))
+    slot_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in slot_names], dtype=int)
+    family = FamilySlots(slot_ids[:MAX_BOX_PIECES], slot_ids[MAX_BOX_PIECES:]) if config.family_slots else None
     object_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "object")
     free_joint = model.body_jntadr[object_id]
     scene = Scene(
@@ -415,6 +506,7 @@ def build_scene(config: SceneConfig = DEFAULT_SCENE_CONFIG, catalog: dict[str, O
         table_geom=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "table_top"),
         goal_site=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "goal"),
         table_half_height=table_half_height,
+        family=family,
     )
     # Leave the template model in a valid episode state (first object, nominal values).
     data = mujoco.MjData(model)
