@@ -7,11 +7,12 @@ information), so execution is decentralized as in the paper. A recurrent actor (
 baselines) keeps one state per robot, reset to zero at the start of each of its episodes.
 
 Privileged information (MAPPO w PI, DeReCo's stage 1): the controller declares ``uses_priv = True`` and is
-called as ``act(obs, priv=priv)``. Its one-hot part ranges over the training shapes; the environment gives an
-object outside them an all-zero one-hot. As the paper does ("Because object IDs for unseen objects are not
-defined, we provide a random one-hot vector"), such an episode gets a one-hot drawn uniformly from the training
-shapes at its start (seeded by ``seed``) and kept for the whole episode. Mass, friction and extents are passed on
-as they are.
+called as ``act(obs, priv=priv)`` with ``priv`` (N, 2, P), robot i's row p_i read by its own row of the batch.
+Its one-hot part ranges over the training shapes; the environment gives an object outside them an all-zero
+one-hot. As the paper does ("Because object IDs for unseen objects are not defined, we provide a random one-hot
+vector"), such an episode gets a one-hot drawn uniformly from the training shapes at its start (seeded by
+``seed``), the same for both robots, and kept for the whole episode. Mass, friction and extents are passed on as
+they are.
 """
 
 from __future__ import annotations
@@ -110,13 +111,16 @@ class PolicyController(Controller):
         self._episode_one_hot[envs, self._rng.integers(len(self.one_hot_shapes), size=len(envs))] = 1.0
 
     def policy_priv(self, priv: np.ndarray) -> np.ndarray:
-        """``priv`` with the episode's random one-hot where the object is unseen (all-zero one-hot)."""
+        """``priv`` (N, 2, P) with the episode's random one-hot in the rows whose object is unseen (all-zero
+        one-hot); both robots of an episode get the same one."""
         priv = np.array(priv, dtype=np.float32)
-        if priv.shape != (self._num_envs, self.priv_dim):
-            raise ValueError(f"priv must have shape ({self._num_envs}, {self.priv_dim}), got {priv.shape}")
+        if priv.shape != (self._num_envs, NUM_AGENTS, self.priv_dim):
+            raise ValueError(f"priv must have shape (num_envs, {NUM_AGENTS}, priv_dim) = "
+                             f"({self._num_envs}, {NUM_AGENTS}, {self.priv_dim}), got {priv.shape}")
         k = len(self.one_hot_shapes)
-        unseen = ~priv[:, :k].any(axis=1)
-        priv[unseen, :k] = self._episode_one_hot[unseen]
+        unseen = ~priv[..., :k].any(axis=-1)  # (N, 2)
+        episode_one_hot = np.broadcast_to(self._episode_one_hot[:, None, :], (self._num_envs, NUM_AGENTS, k))
+        priv[unseen, :k] = episode_one_hot[unseen]
         return priv
 
     @torch.no_grad()
@@ -132,7 +136,7 @@ class PolicyController(Controller):
         if self.uses_priv:
             if priv is None:
                 raise ValueError(f"policy '{self.name}' reads privileged information: call act(obs, priv=priv)")
-            priv_rows = torch.as_tensor(self.policy_priv(priv)).repeat_interleave(NUM_AGENTS, dim=0)[None]
+            priv_rows = torch.as_tensor(self.policy_priv(priv)).reshape(1, rows, -1)
         starts = torch.zeros(1, rows, dtype=torch.bool)
         mean, self._state = self.actor(torch.as_tensor(obs).reshape(1, rows, -1), priv_rows, self._state, starts)
         actions = mean[0].reshape(self._num_envs, NUM_AGENTS, ACT_DIM).double().numpy()

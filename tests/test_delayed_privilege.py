@@ -33,15 +33,23 @@ def test_the_prior_is_the_expectation_of_p_over_the_training_draws(env):
     assert prior[len(shapes) + 2 :] == pytest.approx(extents)
 
 
+def _hidden_and_shown(output, prior, obs_dim):
+    """Per environment: whether the actor's p is the prior, and whether it is the true p (the critic's p_i, each
+    robot's own row); both robots of an environment are hidden or shown together."""
+    assert output.priv.shape == output.critic_obs[:, :, 2 * obs_dim :].shape  # (N, A, P)
+    hidden = np.all(output.priv == prior, axis=-1)
+    shown = np.all(output.priv == output.critic_obs[:, :, 2 * obs_dim :], axis=-1)
+    assert np.array_equal(hidden[:, 0], hidden[:, 1]) and np.array_equal(shown[:, 0], shown[:, 1])
+    return hidden[:, 0], shown[:, 0]
+
+
 def test_the_actor_sees_the_prior_until_the_drawn_step_and_the_critic_always_sees_p(env):
     wrapped = DelayedPrivilege(RolloutMonitor(env), env, fraction=1.0, max_steps=5)
     zero = np.zeros((env.num_envs, env.num_agents, env.act_dim))
     outputs = [wrapped.reset(seed=3)] + [wrapped.step(zero) for _ in range(EPISODE_STEPS + 3)]
-    true_p = [o.critic_obs[:, 0, 2 * env.obs_dim :] for o in outputs]  # the critic's p: the truth
     first_episode_reveal = None
-    for t, (output, p) in enumerate(zip(outputs[:EPISODE_STEPS], true_p)):
-        hidden = np.all(output.priv == wrapped.prior, axis=1)
-        shown = np.all(output.priv == p, axis=1)
+    for t, output in enumerate(outputs[:EPISODE_STEPS]):
+        hidden, shown = _hidden_and_shown(output, wrapped.prior, env.obs_dim)
         assert np.all(hidden | shown)
         if first_episode_reveal is None:
             first_episode_reveal = np.where(hidden, EPISODE_STEPS, t)
@@ -59,7 +67,7 @@ def test_the_actor_sees_the_prior_until_the_drawn_step_and_the_critic_always_see
 def test_without_delay_the_actor_sees_the_true_p_and_draws_are_seeded(env):
     plain = DelayedPrivilege(RolloutMonitor(env), env, fraction=0.0, max_steps=5)
     output = plain.reset(seed=1)
-    np.testing.assert_array_equal(output.priv, output.critic_obs[:, 0, 2 * env.obs_dim :])
+    np.testing.assert_array_equal(output.priv, output.critic_obs[:, :, 2 * env.obs_dim :])
     draws = []
     for _ in range(2):
         delayed = DelayedPrivilege(RolloutMonitor(env), env, fraction=0.5, max_steps=50)
@@ -100,8 +108,8 @@ def test_contact_reveal_shows_p_from_the_first_probe_on_and_never_by_waiting(env
                                reveal="contact")
     zero = np.zeros((env.num_envs, env.num_agents, env.act_dim))
     outputs = [wrapped.reset(seed=3)] + [wrapped.step(zero) for _ in range(EPISODE_STEPS + 2)]
-    shown = np.array([np.all(o.priv == o.critic_obs[:, 0, 2 * env.obs_dim :], axis=1) for o in outputs])
-    hidden = np.array([np.all(o.priv == wrapped.prior, axis=1) for o in outputs])
+    hidden, shown = (np.array(part) for part in zip(*(_hidden_and_shown(o, wrapped.prior, env.obs_dim)
+                                                      for o in outputs)))
     assert np.all(shown | hidden)
     first_shown = [int(np.argmax(shown[:EPISODE_STEPS, e])) if shown[:EPISODE_STEPS, e].any() else None
                    for e in range(env.num_envs)]

@@ -67,11 +67,11 @@ def test_observation_slices_match_mujoco_state(scenario):
                 [c * goal[0] + s * goal[1], -s * goal[0] + c * goal[1], goal[2]],
                 atol=1e-5,
             )
-    # The critic input is (o_i, o_j, p) for each agent.
+    # The critic input is (o_i, o_j, p_i) for each agent.
     np.testing.assert_array_equal(out.critic_obs[:, 0, :27], out.obs[:, 0])
     np.testing.assert_array_equal(out.critic_obs[:, 0, 27:54], out.obs[:, 1])
     np.testing.assert_array_equal(out.critic_obs[:, 1, 27:54], out.obs[:, 0])
-    np.testing.assert_array_equal(out.critic_obs[:, 1, 54:], out.priv)
+    np.testing.assert_array_equal(out.critic_obs[:, :, 54:], out.priv)
     env.close()
 
 
@@ -87,12 +87,41 @@ def test_previous_action_is_observed(scenario):
 def test_privileged_information(scenario):
     env = TransportEnv(scenario, num_envs=4)
     out = env.reset(seed=5)
+    assert out.priv.shape == (4, 2, env.priv_dim)
     for k, params in enumerate(env.episode_params):
-        one_hot = out.priv[k, :3]
-        assert one_hot.sum() == 1 and scenario.objects.one_hot_shapes[int(one_hot.argmax())] == params.object_name
-        assert out.priv[k, 3] == pytest.approx(params.mass, rel=1e-6)
-        assert out.priv[k, 4] == pytest.approx(params.friction, rel=1e-6)
+        for i in range(2):
+            one_hot = out.priv[k, i, :3]
+            assert one_hot.sum() == 1
+            assert scenario.objects.one_hot_shapes[int(one_hot.argmax())] == params.object_name
+            assert out.priv[k, i, 3] == pytest.approx(params.mass, rel=1e-6)
+            assert out.priv[k, i, 4] == pytest.approx(params.friction, rel=1e-6)
         assert env.models[k].body_mass[env.scene.object_body] == pytest.approx(params.mass)
+    env.close()
+
+
+def test_one_hot_privileged_information_is_the_episode_vector_for_both_robots_and_ends_their_critic_input(scenario):
+    """Both robots' rows of ``priv`` hold the vector the environment gave each episode before p was per robot
+    (shape one-hot, mass, friction, bounding-box extents, float32), at the reset and after steps that reset some
+    episodes; agent i's critic input ends with its own p_i."""
+    short = scenario.replace(task=scenario.task.__class__(episode_seconds=0.2))  # 4 steps per episode
+    env = TransportEnv(short, num_envs=3)
+    outputs = [env.reset(seed=4)]
+    params_seen = [list(env.episode_params)]
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        outputs.append(env.step(rng.uniform(-1, 1, (3, 2, 6))))
+        params_seen.append(list(env.episode_params))
+    assert outputs[4].done.all()  # the outputs from the fourth step on are the next episodes'
+    for out, episode_params in zip(outputs, params_seen):
+        assert out.priv.shape == (3, 2, env.priv_dim) and out.priv.dtype == np.float32
+        for k, params in enumerate(episode_params):
+            one_hot = [name == params.object_name for name in env.one_hot_shapes]
+            extents = env.scene.shapes[params.object_name].spec.extents()
+            expected = np.concatenate([one_hot, [params.mass, params.friction], extents]).astype(np.float32)
+            np.testing.assert_array_equal(out.priv[k, 0], expected)
+            np.testing.assert_array_equal(out.priv[k, 1], expected)
+        for i in range(2):
+            np.testing.assert_array_equal(out.critic_obs[:, i, 2 * env.obs_dim :], out.priv[:, i])
     env.close()
 
 

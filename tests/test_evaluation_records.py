@@ -75,7 +75,7 @@ def test_shipped_checkpoints_of_the_old_format_still_load(run):
             controller = PolicyController(state)
             assert controller.actor.obs_norm is None  # written before input normalization existed
             controller.reset(1)
-            priv = torch.zeros(1, controller.priv_dim).numpy() if controller.uses_priv else None
+            priv = torch.zeros(1, 2, controller.priv_dim).numpy() if controller.uses_priv else None
             assert controller.act(torch.zeros(1, 2, 27).numpy(), priv=priv).shape == (1, 2, 6)
     if (folder / "stage2.pt").is_file():
         encoder = encoder_from_state(load_checkpoint(folder / "stage2.pt"))

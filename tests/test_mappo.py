@@ -36,13 +36,15 @@ class TargetEnv:
     def _obs(self) -> np.ndarray:
         return self.rng.normal(size=(self.num_envs, 2, self.obs_dim)).astype(np.float32)
 
+    def _priv(self) -> np.ndarray:
+        """p_i = x for both agents, (N, A, priv_dim)."""
+        return np.repeat(self.target.astype(np.float32)[:, None], 2, axis=1)
+
     def _critic_obs(self, obs: np.ndarray) -> np.ndarray:
-        priv = np.repeat(self.target.astype(np.float32)[:, None], 2, axis=1)
-        return np.concatenate([obs, obs[:, ::-1], priv], axis=-1)
+        return np.concatenate([obs, obs[:, ::-1], self._priv()], axis=-1)
 
     def _output(self, obs: np.ndarray, **step_fields) -> EnvOutput:
-        return EnvOutput(obs=obs, priv=self.target.astype(np.float32), critic_obs=self._critic_obs(obs),
-                         **step_fields)
+        return EnvOutput(obs=obs, priv=self._priv(), critic_obs=self._critic_obs(obs), **step_fields)
 
     def reset(self, seed: int | None = None) -> EnvOutput:
         self.rng = np.random.default_rng(seed)
@@ -144,7 +146,7 @@ def test_trainer_learns_to_use_the_privileged_target():
     out = env.reset(seed=123)
     with torch.no_grad():
         obs = torch.as_tensor(out.obs).reshape(-1, env.obs_dim)
-        priv = torch.as_tensor(out.priv).repeat_interleave(2, dim=0)
+        priv = torch.as_tensor(out.priv).reshape(-1, env.priv_dim)
         mean, _ = trainer.actor(obs[None], priv[None], trainer.actor.initial_state(64),
                                 torch.ones(1, 64, dtype=torch.bool))
     error = ((mean[0].numpy() - np.repeat(env.target, 2, axis=0)) ** 2).sum(-1).mean()
@@ -259,9 +261,36 @@ class _TruncatedNotDoneEnv(TargetEnv):
                                    done=np.zeros(self.num_envs, dtype=bool))
 
 
+class _PerEnvPrivEnv(TargetEnv):
+    """Returns p per environment, (N, priv_dim), as the environments did before p was per agent."""
+
+    def _output(self, obs, **step_fields):
+        return dataclasses.replace(super()._output(obs, **step_fields), priv=self.target.astype(np.float32))
+
+
+class _PerAgentPrivEnv(TargetEnv):
+    """The agents are given different p: p_0 = x, p_1 = -x."""
+
+    def _priv(self):
+        target = self.target.astype(np.float32)
+        return np.stack([target, -target], axis=1)
+
+
+def test_each_row_of_the_rollout_holds_its_own_agents_p():
+    env = RecordingEnv(_PerAgentPrivEnv(num_envs=3))
+    trainer = _trainer(env, dataclasses.replace(FAST, rollout_length=4))
+    trainer.collect_rollout()
+    for t, output in enumerate(env.outputs[:4]):
+        np.testing.assert_array_equal(trainer.buffer.priv[t].numpy(), output.priv.reshape(6, -1))
+    np.testing.assert_array_equal(trainer.buffer.critic_obs[..., 2 * env.obs_dim :], trainer.buffer.priv)
+    assert not np.array_equal(env.outputs[0].priv[:, 0], env.outputs[0].priv[:, 1])
+
+
 def test_bad_environment_output_and_configuration_raise():
     with pytest.raises(ValueError, match="obs contains NaN"):
         _trainer(_NaNObsEnv(num_envs=2), FAST).collect_rollout()
+    with pytest.raises(ValueError, match=r"priv has shape \(2, 2\), expected \(2, 2, 2\)"):
+        _trainer(_PerEnvPrivEnv(num_envs=2), FAST).collect_rollout()
     with pytest.raises(ValueError, match="truncated episode must also be done"):
         _trainer(_TruncatedNotDoneEnv(num_envs=2), FAST).collect_rollout()
     with pytest.raises(ValueError, match="chunk_length"):

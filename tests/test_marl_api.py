@@ -51,9 +51,10 @@ def test_parallel_episode_spaces_state_and_infos(short_scenario):
             assert env.observation_space(agent).contains(obs[agent]), f"{agent}'s observation is outside its space"
         state = env.state()
         assert env.state_space.contains(state)
-        # state() is robot 0's critic input: its observation, then robot 1's, then the privileged information.
+        # state() is robot 0's critic input: its observation, then robot 1's, then its privileged information p_0.
         np.testing.assert_array_equal(state[:27], obs["robot_0"])
         np.testing.assert_array_equal(state[27:54], obs["robot_1"])
+        np.testing.assert_array_equal(state[54:], env.env._priv[0, 0])
         actions = {agent: rng.uniform(-1, 1, 6).astype(np.float32) for agent in AGENTS}
         obs, rewards, terminated, truncated, infos = env.step(actions)
         steps += 1
@@ -102,6 +103,8 @@ def test_vector_env_passes_gymnasium_checks(short_scenario):
     again, _ = env.reset(seed=5)
     assert data_equivalence(obs, again, exact=True), "the same seed gave another first observation"
     assert info["critic_obs"].shape == (6, 2 * 27 + env.env.priv_dim) and info["_critic_obs"].all()
+    # sub-environment 2 k + i is robot i of environment k: its critic input ends with its own p_i
+    np.testing.assert_array_equal(info["critic_obs"][:, 54:], env.env._priv.reshape(6, -1))
     for _ in range(3):
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         check_obs(obs, env.observation_space, "step")

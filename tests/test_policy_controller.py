@@ -40,9 +40,10 @@ def observations(n: int, seed: int) -> np.ndarray:
 
 
 def seen_priv(n: int) -> np.ndarray:
-    priv = np.zeros((n, PRIV_DIM), dtype=np.float32)
-    priv[:, 0] = 1.0  # a bar
-    priv[:, 3:] = [0.5, 0.7, 0.6, 0.05, 0.05]
+    """p of a bar for both robots of n environments, (n, 2, PRIV_DIM)."""
+    priv = np.zeros((n, 2, PRIV_DIM), dtype=np.float32)
+    priv[..., 0] = 1.0  # a bar
+    priv[..., 3:] = [0.5, 0.7, 0.6, 0.05, 0.05]
     return priv
 
 
@@ -59,6 +60,20 @@ def test_actions_are_bounded_deterministic_means_of_the_right_shape(uses_priv, r
     again = PolicyController(policy_checkpoint(uses_priv=uses_priv, recurrent=recurrent))
     again.reset(5)
     np.testing.assert_array_equal(again.act(obs, priv), actions)  # no sampling: the Gaussian's mean
+
+
+def test_each_robot_reads_its_own_privileged_row_and_the_old_per_environment_shape_is_refused():
+    controller = PolicyController(policy_checkpoint(uses_priv=True, recurrent=False))
+    controller.reset(3)
+    obs, priv = observations(3, 0), seen_priv(3)
+    actions = controller.act(obs, priv)
+    other = priv.copy()
+    other[:, 1, 3] = 0.9  # robot 1's mass only
+    changed = controller.act(obs, other)
+    np.testing.assert_array_equal(changed[:, 0], actions[:, 0])
+    assert not np.array_equal(changed[:, 1], actions[:, 1])
+    with pytest.raises(ValueError, match=r"priv must have shape \(num_envs, 2, priv_dim\) = \(3, 2, 8\), got \(3, 8\)"):
+        controller.act(obs, priv[:, 0])
 
 
 def test_recurrent_state_is_reset_per_environment():
@@ -80,18 +95,21 @@ def test_pi_policy_gets_a_random_one_hot_per_episode_for_unseen_shapes():
     n = 60
     controller.reset(n)
     unseen = seen_priv(n)
-    unseen[:, :3] = 0.0  # the environment's one-hot of an object outside the training shapes
-    unseen[: n // 2, :3] = seen_priv(n // 2)[:, :3]  # the first half are bars
+    unseen[..., :3] = 0.0  # the environment's one-hot of an object outside the training shapes
+    unseen[: n // 2, :, :3] = seen_priv(n // 2)[..., :3]  # the first half are bars
     given = controller.policy_priv(unseen)
-    one_hot = given[:, :3]
-    assert np.all(one_hot.sum(axis=1) == 1.0) and set(np.unique(one_hot)) == {0.0, 1.0}
-    np.testing.assert_array_equal(one_hot[: n // 2, 0], 1.0)  # seen shapes keep their one-hot
-    drawn = one_hot[n // 2 :].argmax(axis=1)
+    assert given.shape == (n, 2, PRIV_DIM)
+    one_hot = given[..., :3]
+    assert np.all(one_hot.sum(axis=-1) == 1.0) and set(np.unique(one_hot)) == {0.0, 1.0}
+    np.testing.assert_array_equal(one_hot[:, 0], one_hot[:, 1])  # both robots of an episode get the same one
+    np.testing.assert_array_equal(one_hot[: n // 2, :, 0], 1.0)  # seen shapes keep their one-hot
+    drawn = one_hot[n // 2 :, 0].argmax(axis=-1)
     assert set(drawn) == {0, 1, 2}  # uniform over the training shapes: 30 draws cover all three
-    np.testing.assert_array_equal(given[:, 3:], unseen[:, 3:])  # mass, friction, extents untouched
+    np.testing.assert_array_equal(given[..., 3:], unseen[..., 3:])  # mass, friction, extents untouched
     np.testing.assert_array_equal(controller.policy_priv(unseen), given)  # fixed for the episode
     controller.reset(n, mask=np.arange(n) >= n - 10)
-    redrawn = controller.policy_priv(unseen)[:, :3]
+    redrawn = controller.policy_priv(unseen)[..., :3]
+    np.testing.assert_array_equal(redrawn[:, 0], redrawn[:, 1])
     np.testing.assert_array_equal(redrawn[: n - 10], one_hot[: n - 10])  # other episodes keep theirs
     with pytest.raises(ValueError, match="privileged"):
         controller.act(observations(n, 0))
@@ -154,7 +172,7 @@ def test_the_contact_reveal_teacher_sees_the_prior_until_its_episode_probes_the_
     teacher = ContactRevealController(policy_checkpoint(uses_priv=True, recurrent=False), prior)
     teacher.reset(3)
     truth = seen_priv(3)
-    np.testing.assert_array_equal(teacher.policy_priv(truth), np.tile(prior, (3, 1)))
+    np.testing.assert_array_equal(teacher.policy_priv(truth), np.tile(prior, (3, 2, 1)))
     # env 0's robot 1 probes; env 1 probes in the output that ended its episode: that belongs to the old episode
     probes = np.array([[False, True], [True, True], [False, False]])
     out = EnvOutput(obs=observations(3, 0), priv=truth, critic_obs=np.zeros((3, 2, 1)),
@@ -162,6 +180,6 @@ def test_the_contact_reveal_teacher_sees_the_prior_until_its_episode_probes_the_
     controller_commands(teacher, out)
     seen = teacher.policy_priv(truth)
     np.testing.assert_array_equal(seen[0], truth[0])
-    np.testing.assert_array_equal(seen[1:], np.tile(prior, (2, 1)))
+    np.testing.assert_array_equal(seen[1:], np.tile(prior, (2, 2, 1)))
     teacher.reset(3, np.array([True, False, False]))  # env 0's next episode: hidden again
-    np.testing.assert_array_equal(teacher.policy_priv(truth)[0], prior)
+    np.testing.assert_array_equal(teacher.policy_priv(truth)[0], np.tile(prior, (2, 1)))

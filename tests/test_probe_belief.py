@@ -43,16 +43,19 @@ def test_a_student_that_reproduces_one_shapes_embedding_believes_that_shape():
     shapes = np.zeros((3, PRIV_DIM), dtype=np.float32)
     shapes[np.arange(3), np.arange(3)] = 1.0
     shapes[:, 5:] = [[0.6, 0.04, 0.04], [0.3, 0.1, 0.1], [0.8, 0.3, 0.02]]  # extents of three shapes
-    envs, mass_friction = 4, np.array([[0.5, 0.7], [0.9, 0.6], [0.2, 1.0], [0.7, 0.8]], dtype=np.float32)
+    envs = 4
+    # each robot's p_i holds its own mass and friction (robot 1's differ from robot 0's here)
+    mass_friction = np.array([[0.5, 0.7], [0.9, 0.6], [0.2, 1.0], [0.7, 0.8]], dtype=np.float32)
+    mass_friction = np.stack([mass_friction, mass_friction[::-1]], axis=1)  # (envs, 2, 2)
     for believed in range(3):
         shape_priv = torch.as_tensor(shapes[believed]).clone()
         shape_priv = shape_priv.expand(envs * 2, -1).clone()
-        shape_priv[:, 3:5] = torch.as_tensor(np.repeat(mass_friction, 2, axis=0))
+        shape_priv[:, 3:5] = torch.as_tensor(mass_friction.reshape(envs * 2, 2))
         student = copy.deepcopy(teacher)
         student.replace_encoder(TeacherShapeEncoder(teacher, shape_priv[None]))
         tracker = BeliefTracker(student, teacher, shapes, mass_friction_column=3)
-        priv = np.zeros((envs, PRIV_DIM), dtype=np.float32)
-        priv[:, 3:5] = mass_friction
+        priv = np.zeros((envs, 2, PRIV_DIM), dtype=np.float32)
+        priv[:, :, 3:5] = mass_friction
         obs = np.random.default_rng(believed).normal(size=(envs, 2, OBS_DIM)).astype(np.float32)
         tracker.observe(EnvOutput(obs=obs, priv=priv, critic_obs=obs))
         with torch.no_grad():

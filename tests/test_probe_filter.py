@@ -26,7 +26,7 @@ from hybrid_transport.task.rewards import OUTCOME_CODE
 
 def _output(reference, applied, previous, done, status):
     """One environment's step output with only what the tracker reads."""
-    return EnvOutput(obs=np.zeros((1, 2, 27)), priv=np.zeros((1, 0)), critic_obs=np.zeros((1, 2, 54)),
+    return EnvOutput(obs=np.zeros((1, 2, 27)), priv=np.zeros((1, 2, 0)), critic_obs=np.zeros((1, 2, 54)),
                      reward=np.zeros((1, 2)), done=np.array([done]), truncated=np.array([done]),
                      info={"filter_reference": np.array([reference], dtype=float),
                            "applied_command": np.array([applied], dtype=float),
@@ -41,7 +41,7 @@ def test_counts_of_a_hand_made_episode():
     third is invalid (NaN, braked)."""
     nan = [np.nan] * 5
     tracker = FilterTracker("bar", np.full(5, 0.1))
-    tracker(EnvOutput(obs=np.zeros((1, 2, 27)), priv=np.zeros((1, 0)), critic_obs=np.zeros((1, 2, 54))))
+    tracker(EnvOutput(obs=np.zeros((1, 2, 27)), priv=np.zeros((1, 2, 0)), critic_obs=np.zeros((1, 2, 54))))
     steps = [
         ([[0.5, 0, 0, 0, 0], [0, 0, 0.05, 0, 0]], [[0.1, 0, 0, 0, 0], [0, 0, 0.05, 0, 0]]),
         ([[0.5, 0, 0, 0, 0], [0, 0, 0.05, 0, 0]], [[0.2, 0, 0, 0, 0], [0, 0, 0.02, 0, 0]]),

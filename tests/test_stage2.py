@@ -48,6 +48,9 @@ def test_collected_episodes_start_fresh_pair_the_robots_and_are_normalized(tmp_p
     assert data.num_sequences == 6 and data.obs.shape == (EPISODE_STEPS, 6, 27)
     assert data.targets.shape == (EPISODE_STEPS, 6, 128) and bool((data.targets >= 0).all())  # ReLU outputs
     assert data.mask.all() and data.episode.tolist() == [0, 0, 1, 1, 2, 2]
+    # each robot's sequence records its own row of the environment's p, the same for both robots here
+    assert data.priv.shape == (EPISODE_STEPS, 6, env.priv_dim)
+    torch.testing.assert_close(data.priv[:, 0::2], data.priv[:, 1::2], rtol=0.0, atol=0.0)
     # Each sequence begins an episode: the previous-action part of the first raw observation is zero, so the
     # recorded (normalized) one equals the normalization of zero.
     zero = teacher.obs_norm(torch.zeros(27))[:6]

@@ -57,11 +57,11 @@ class ControllerLike(Protocol):
 def controller_commands(controller: ControllerLike, out: EnvOutput) -> np.ndarray:
     """The controller's commands for ``out``. A controller that declares ``uses_priv = True`` (a trained policy
     whose actor reads privileged information, e.g. MAPPO w PI) is called as ``act(obs, priv=priv)`` with the
-    environment's privileged information (N, P); every other controller as ``act(obs)``. A controller that
-    declares ``uses_previous_command = True`` first gets the environment's ``info["previous_command"]``; one that
-    declares ``uses_probe_events = True`` first gets ``see_probe_events(probes)``, probes (N, 2) the step's
-    ``info["hand_probes_object"]`` of the episodes still running (False where ``out`` ended an episode, whose
-    observation already belongs to the next one)."""
+    environment's privileged information (N, 2, P), one row per robot; every other controller as ``act(obs)``. A
+    controller that declares ``uses_previous_command = True`` first gets the environment's
+    ``info["previous_command"]``; one that declares ``uses_probe_events = True`` first gets
+    ``see_probe_events(probes)``, probes (N, 2) the step's ``info["hand_probes_object"]`` of the episodes still
+    running (False where ``out`` ended an episode, whose observation already belongs to the next one)."""
     if getattr(controller, "uses_previous_command", False) and "previous_command" in out.info:
         controller.set_previous_command(out.info["previous_command"])
     if getattr(controller, "uses_probe_events", False) and "hand_probes_object" in out.info:

@@ -29,7 +29,8 @@
    table height, see :mod:`hybrid_transport.sim.scene`);
 4. the sensor models, where the scenario enables them, sample the substeps' readings
    (:mod:`hybrid_transport.deploy.sensor_models`);
-5. observations, privileged information, rewards (:mod:`hybrid_transport.task.observations`,
+5. observations, privileged information (per robot, (N, 2, P): the shape one-hot, mass, friction and
+   bounding-box extents, the same vector in both robots' rows), rewards (:mod:`hybrid_transport.task.observations`,
    :mod:`hybrid_transport.task.rewards`), episode bookkeeping and automatic reset; ``info["hand_probes_object"]``
    (N, 2) marks a robot whose hand closes or touches where the training objects differ
    (:mod:`hybrid_transport.task.informative_contact`), ``info["hand_in_object_frame"]`` (N, 2, 3) is each
@@ -221,7 +222,8 @@ class TransportEnv:
             ZoneMonitor(zones, self.num_envs) if scenario.command_filters.enabled and zones else None
         )
 
-        # Privileged information: shape one-hot, mass, friction, bounding-box extents.
+        # Privileged information p of each robot: shape one-hot, mass, friction, bounding-box extents (both
+        # robots' rows hold the same vector).
         self.one_hot_shapes = scenario.objects.one_hot_shapes
         self.priv_dim = len(self.one_hot_shapes) + 5
         self.reward_params = scenario.reward_parameters()
@@ -256,7 +258,7 @@ class TransportEnv:
         self._rngs: list[np.random.Generator] = []
         self.episode_params: list[EpisodeParams | None] = [None] * n
         self._grasp_local = np.zeros((n, 2, 3))
-        self._priv = np.zeros((n, self.priv_dim), dtype=np.float32)
+        self._priv = np.zeros((n, NUM_AGENTS, self.priv_dim), dtype=np.float32)
         self._rest_height = np.zeros(n)
         self._table_height = np.zeros(n)
         self._prev_action = np.zeros((n, 2, ACT_DIM))
@@ -531,7 +533,7 @@ class TransportEnv:
             self._rest_height[k] = scratch.xpos[self.scene.object_body][2]
             self._table_height[k] = params.table_height
             one_hot = np.array([name == params.object_name for name in self.one_hot_shapes], dtype=float)
-            self._priv[k] = np.concatenate([one_hot, [params.mass, params.friction], spec.extents()])
+            self._priv[k] = np.concatenate([one_hot, [params.mass, params.friction], spec.extents()])  # both rows
         self._prev_force[mask] = self._fingertip_forces(self._sensors[mask])
         self._prev_action[mask] = 0.0
         self._steps[mask] = 0
@@ -728,11 +730,11 @@ class TransportEnv:
         return obs.astype(np.float32)
 
     def _critic_obs(self, obs: np.ndarray) -> np.ndarray:
-        """concat(o_i, o_j, p) for each agent i."""
+        """concat(o_i, o_j, p_i) for each agent i."""
         critic = np.empty((self.num_envs, 2, 2 * OBS_DIM + self.priv_dim), dtype=np.float32)
         critic[..., :OBS_DIM] = obs
         critic[..., OBS_DIM : 2 * OBS_DIM] = obs[:, ::-1]
-        critic[..., 2 * OBS_DIM :] = self._priv[:, None, :]
+        critic[..., 2 * OBS_DIM :] = self._priv
         return critic
 
     def _reward(self, kin: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:

@@ -3,8 +3,9 @@
 Shapes (N environments, A = 2 agents):
 
 - ``obs``        (N, A, obs_dim): local observation o_i of each agent (27-D in the transport task);
-- ``priv``       (N, priv_dim):   privileged object information p of each environment;
-- ``critic_obs`` (N, A, 2 * obs_dim + priv_dim): the centralized critic's input of agent i, concat(o_i, o_j, p).
+- ``priv``       (N, A, priv_dim): privileged object information p_i of each agent, as agent i is given it
+  (TransportEnv gives both agents of an environment the same vector);
+- ``critic_obs`` (N, A, 2 * obs_dim + priv_dim): the centralized critic's input of agent i, concat(o_i, o_j, p_i).
 
 After ``step`` the output also carries
 

@@ -5,11 +5,12 @@ scenario (file path or :class:`~hybrid_transport.config.scenario.Scenario`) defi
 
 ``parallel_env(scenario)`` -> :class:`TransportParallelEnv`, a PettingZoo ``ParallelEnv`` over *one*
 environment: agents ``robot_0`` and ``robot_1``, each observing its 27-D local observation and acting with
-6-D commands; ``state()`` is the centralized critic's input ``concat(o_0, o_1, p)`` (robot 0's critic input;
-robot i's is the same with its own observation first). An episode ends for both agents at once: ``terminated``
-on a diverged simulation, ``truncated`` at the time limit (the task has no other early end); ``agents`` is then
-empty and ``reset()`` starts the next episode. The observations returned at the last step are the episode's
-last ones (the environment's internal autoreset is hidden).
+6-D commands; ``state()`` is the centralized critic's input ``concat(o_0, o_1, p_0)`` (robot 0's critic input;
+robot i's is ``concat(o_i, o_j, p_i)``, its own observation and privileged information first and last). An
+episode ends for both agents at once: ``terminated`` on a diverged simulation, ``truncated`` at the time limit
+(the task has no other early end); ``agents`` is then empty and ``reset()`` starts the next episode. The
+observations returned at the last step are the episode's last ones (the environment's internal autoreset is
+hidden).
 
 ``vector_env(scenario)`` -> :class:`TransportVectorEnv`, a Gymnasium ``VectorEnv`` over the scenario's
 ``sim.num_envs`` batched environments with one sub-environment per robot, agent-major within an environment:
@@ -83,7 +84,7 @@ def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
 
 
 def privileged_bounds(env: TransportEnv) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of the privileged information p: one-hot, mass, friction, extents (module table)."""
+    """(low, high) of a robot's privileged information p_i: one-hot, mass, friction, extents (module table)."""
     shapes = len(env.one_hot_shapes)
     ranges = env.randomization
     low = np.concatenate([np.zeros(shapes), [ranges.mass[0], ranges.friction[0]], np.zeros(3)])
@@ -200,7 +201,7 @@ class TransportParallelEnv(ParallelEnv):
         )
 
     def state(self) -> np.ndarray:
-        """The critic's input concat(o_0, o_1, p) at the current step."""
+        """Robot 0's critic input concat(o_0, o_1, p_0) at the current step."""
         if self._state is None:
             raise RuntimeError("call reset() before state()")
         return self._state
@@ -233,7 +234,7 @@ class TransportVectorEnv(VectorEnv):
         self, *, seed: int | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Start new episodes everywhere (``seed`` and ``options`` as for the parallel env);
-        ``info["critic_obs"]`` (num_envs, C) is each robot's critic input."""
+        ``info["critic_obs"]`` (num_envs, C) is each robot's critic input concat(o_i, o_j, p_i)."""
         out = self.env.reset(seed=seed)
         return self._obs(out), self._with_masks({"critic_obs": self._critic_obs(out)})
 

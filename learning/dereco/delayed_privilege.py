@@ -8,9 +8,11 @@ the teacher succeeds in 0.967 with the true p, in 0.333 with the mean p (the bar
 exactly like the mean-p teacher, before and after fine-tuning.
 
 What this wrapper does: in a share ``fraction`` of the episodes, drawn when the episode starts, the actor's
-privileged input is the prior mean p_bar until a reveal step ``k``, then the episode's true p:
+privileged input is the prior mean p_bar until a reveal step ``k``, then the episode's true p (the environment's
+``priv`` (N, A, P) holds one p_i per robot; the rule hides and reveals both rows of an environment together,
+each robot then seeing its own p_i):
 
-    p_seen_t = p_bar    for t < k,        p_seen_t = p    for t >= k,
+    p_seen_t = p_bar    for t < k,        p_seen_t = p_i    for t >= k,
 
 so the teacher learns to act under the prior (where to try a grasp when the object is unknown) and to change its
 mind when the information arrives, possibly after a failed grasp: the behaviour a student whose encoder learns
@@ -102,7 +104,7 @@ class DelayedPrivilege:
             hidden = ~self._revealed
         else:
             hidden = self._step < self._reveal_step
-        priv = np.where(hidden[:, None], self.prior[None, :], output.priv).astype(np.float32)
+        priv = np.where(hidden[:, None, None], self.prior[None, None, :], output.priv).astype(np.float32)
         return dataclasses.replace(output, priv=priv)
 
     def reset(self, seed: int | None = None) -> EnvOutput:

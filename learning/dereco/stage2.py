@@ -2,10 +2,10 @@
 
 *Data collection*: the stage-1 policy is rolled out on objects the scenario samples (shape from the training
 set, mass, friction and table height uniform) for ``stage2.episodes`` episodes, recording for each robot i and
-step t its observation o_t^i and privileged information p as the actor's layers see them (normalized, when the
-actor normalizes its inputs), and the stage-1 representation g_t^i = ReLU(W_e [o, p] + b_e). Actions are
-*sampled* from the stage-1 Gaussian, as in training: stage 3 runs the stochastic policy, so the encoder must
-know the states that exploration visits.
+step t its observation o_t^i and privileged information p_t^i (its own row of the environment's ``priv``) as the
+actor's layers see them (normalized, when the actor normalizes its inputs), and the stage-1 representation
+g_t^i = ReLU(W_e [o_t^i, p_t^i] + b_e). Actions are *sampled* from the stage-1 Gaussian, as in training: stage 3
+runs the stochastic policy, so the encoder must know the states that exploration visits.
 
 *Supervised learning*: an encoder e_psi reads each robot's observation history from the start of its episode
 and is trained on
@@ -134,7 +134,7 @@ def collect_encoder_dataset(env: MultiAgentVecEnv, teacher: Actor, episodes: int
     finished: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     while len(finished) < episodes:
         obs = torch.as_tensor(output.obs, dtype=torch.float32).reshape(n * a, -1)
-        priv = torch.as_tensor(output.priv, dtype=torch.float32).repeat_interleave(a, dim=0)
+        priv = torch.as_tensor(output.priv, dtype=torch.float32).reshape(n * a, -1)
         layer_obs, layer_priv = teacher.normalize(obs, priv)
         step_obs.append(layer_obs.reshape(n, a, -1).numpy())
         step_priv.append(layer_priv.reshape(n, a, -1).numpy())

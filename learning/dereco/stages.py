@@ -6,8 +6,8 @@ checkpoint after a kill, and skips it once its ``policy.pt`` exists.
 
 DeReCo, one call of :func:`train` with ``method = "dereco"``:
 
-1. **Stage 1, teacher with privileged information.** MAPPO trains the actor pi(a | o_i, p) and the critic
-   V(o_i, o_j, p) (the networks of MAPPO w PI) for ``(1 - budget.stage3_fraction) * budget.steps`` environment
+1. **Stage 1, teacher with privileged information.** MAPPO trains the actor pi(a | o_i, p_i) and the critic
+   V(o_i, o_j, p_i) (the networks of MAPPO w PI) for ``(1 - budget.stage3_fraction) * budget.steps`` environment
    steps (:mod:`learning.runs.mappo_stage`: held-out evaluation, best iterate kept); ``expert_starts.fraction`` of its
    episodes start from expert states (:mod:`learning.dereco.expert_starts`); ``stage1.delayed_priv_fraction`` of them
    hide p from the actor at first (:mod:`learning.dereco.delayed_privilege`); ``stage1.init_from`` continues another

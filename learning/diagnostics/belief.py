@@ -6,8 +6,9 @@ shape k,
 
 .. math:: g_k(t) = g(o_t, p_k), \qquad p_k = [\text{one-hot}(k), m, \mu, \text{extents}(k)]
 
-(the episode's mass m and friction mu, shape k's catalog extents), is what the student would have to produce to
-act as its teacher does on shape k. The student's *belief* at step t is the nearest of them,
+(the episode's mass m and friction mu, as robot i's privileged information p_i holds them, shape k's catalog
+extents), is what the student would have to produce to act as its teacher does on shape k. The student's *belief*
+at step t is the nearest of them,
 
 .. math:: k^*(t) = \arg\min_k \lVert g_t - g_k(t) \rVert_2,
 
@@ -88,7 +89,7 @@ class BeliefTracker:
         g = inputs[0].reshape(-1, inputs[0].shape[-1])[:, : self.out_dim]  # (N * 2, out_dim)
         rows = g.shape[0]
         priv = self.shape_priv[:, None, :].repeat(1, rows, 1)  # (K, N * 2, P)
-        mass_friction = torch.as_tensor(np.repeat(self._priv[:, self.column:self.column + 2], 2, axis=0))
+        mass_friction = torch.as_tensor(self._priv[:, :, self.column:self.column + 2].reshape(rows, 2))  # robot i's p_i
         priv[:, :, self.column:self.column + 2] = mass_friction[None]
         g_shapes = self.teacher.encode(self._obs[None].expand(len(priv), -1, -1), priv)  # (K, N * 2, out_dim)
         distance = torch.linalg.vector_norm(g_shapes - g[None], dim=-1)  # (K, N * 2)

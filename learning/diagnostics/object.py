@@ -10,7 +10,8 @@ Features. At every control step the actor's decision layers see ``z_t = [g_t, f_
 observation layer's (the trunk's input, :class:`learning.ppo.networks.Actor`); the probe records ``z_t`` of each
 robot while the policy runs as the ``policy`` controller does (deterministic, its own recurrent state).
 
-Targets. ``q = [identity one-hot over the scenario's objects, mass, friction]`` of the episode's object.
+Targets. ``q = [identity one-hot over the scenario's objects, mass, friction]`` of the episode's object, per robot
+(mass and friction as the robot's own privileged information p_i holds them).
 
 Read-out. A ridge regression ``q_hat = W^T (z - mu_z) / sigma_z + mu_q``, ``W = (Z^T Z + alpha n I)^{-1} Z^T
 (Q - mu_q)`` on the standardised features ``Z`` of the training episodes (even episode numbers; n rows), scored on
@@ -93,9 +94,9 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
                     captured.clear()
                     actions = controller_commands(controller, out)
                     z = captured[-1][0].reshape(num_envs, 2, -1).numpy()
-                    target = np.zeros((num_envs, len(names) + 2), dtype=np.float32)
-                    target[:, j] = 1.0
-                    target[:, len(names):] = out.priv[:, shapes:shapes + 2]
+                    target = np.zeros((num_envs, 2, len(names) + 2), dtype=np.float32)
+                    target[:, :, j] = 1.0
+                    target[:, :, len(names):] = out.priv[:, :, shapes:shapes + 2]
                     for k in range(num_envs):
                         pending[int(episode[k])].append((z[k], target[k], int(step[k])))
                     out = env.step(actions)
@@ -124,10 +125,10 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
 def _keep(rows: dict[str, list[np.ndarray]], records: list[tuple], episode: int) -> None:
     """Both robots' rows of one complete episode."""
     z = np.stack([r[0] for r in records])  # (T, 2, F)
-    t = np.stack([r[1] for r in records])
+    t = np.stack([r[1] for r in records])  # (T, 2, K + 2)
     steps = np.array([r[2] for r in records])
     rows["features"].append(z.reshape(-1, z.shape[-1]))
-    rows["targets"].append(np.repeat(t, 2, axis=0))
+    rows["targets"].append(t.reshape(-1, t.shape[-1]))
     rows["step"].append(np.repeat(steps, 2))
     rows["episode"].append(np.full(len(steps) * 2, episode))
 

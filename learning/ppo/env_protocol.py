@@ -4,8 +4,9 @@ An environment runs ``num_envs`` (N) copies of the task in lock step, each with 
 Every call returns an :class:`EnvOutput` holding numpy float32 arrays:
 
 - ``obs``        (N, A, obs_dim): local observation o_i of each agent (27-D in the transport task);
-- ``priv``       (N, priv_dim):   privileged object information p of each environment;
-- ``critic_obs`` (N, A, 2 * obs_dim + priv_dim): the centralized critic's input of agent i, concat(o_i, o_j, p).
+- ``priv``       (N, A, priv_dim): privileged object information p_i of each agent, as agent i is given it
+  (TransportEnv gives both agents of an environment the same vector);
+- ``critic_obs`` (N, A, 2 * obs_dim + priv_dim): the centralized critic's input of agent i, concat(o_i, o_j, p_i).
 
 After :meth:`MultiAgentVecEnv.step` the output also carries
 
@@ -49,7 +50,7 @@ class MultiAgentVecEnv(Protocol):
 
 
 def critic_obs_dim(env: MultiAgentVecEnv) -> int:
-    """Size C of the critic input concat(o_i, o_j, p): 2 * obs_dim + priv_dim."""
+    """Size C of the critic input concat(o_i, o_j, p_i): 2 * obs_dim + priv_dim."""
     return 2 * env.obs_dim + env.priv_dim
 
 
@@ -70,7 +71,7 @@ def validate_env_output(output: EnvOutput, env: MultiAgentVecEnv, *, after_step:
     n, a = env.num_envs, env.num_agents
     c = critic_obs_dim(env)
     _check_array("obs", output.obs, (n, a, env.obs_dim))
-    _check_array("priv", output.priv, (n, env.priv_dim))
+    _check_array("priv", output.priv, (n, a, env.priv_dim))
     _check_array("critic_obs", output.critic_obs, (n, a, c))
     if not after_step:
         return

@@ -3,9 +3,9 @@
 One iteration, top to bottom:
 
 1. ``collect_rollout``: T steps of N environments. Each (env, agent) pair is a row of the batch for the shared
-   actor; actions a ~ N(mu(o, p), sigma^2) are sampled, stored unclipped (their log-probabilities are those of
+   actor; actions a ~ N(mu(o_i, p_i), sigma^2) are sampled, stored unclipped (their log-probabilities are those of
    the Gaussian) and sent to the environment clipped to [-1, 1]. With ``team_reward`` (default, the paper's
-   R_hat = (1/n) sum_i R^i) each agent's reward is replaced by the agents' mean. Values V(o_i, o_j, p) are
+   R_hat = (1/n) sum_i R^i) each agent's reward is replaced by the agents' mean. Values V(o_i, o_j, p_i) are
    computed for the whole rollout at once afterwards, as are the bootstrap values of truncated episodes (from
    ``info["final_critic_obs"]``); then GAE gives advantages and returns (see :mod:`learning.ppo.returns`).
 2. ``update``: the value normalizer absorbs the returns (once per iteration) and advantages are normalized
@@ -274,7 +274,7 @@ class MAPPOTrainer:
         finished_lengths: list[np.ndarray] = []
         finished_info: dict[str, list[np.ndarray]] = {}
         for t in range(self.config.rollout_length):
-            obs, priv = self._rows(output.obs), self._per_env_to_rows(output.priv).float()
+            obs, priv = self._rows(output.obs), self._rows(output.priv)
             buf.obs[t] = obs
             buf.priv[t] = priv
             buf.critic_obs[t] = self._rows(output.critic_obs)

@@ -22,6 +22,7 @@ import numpy as np
 
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.evaluation.episodes import evaluate
+from hybrid_transport.task.env import NUM_AGENTS
 from learning.policy_controller import PolicyController
 from learning.runs.seeds import max_objects_per_evaluation
 
@@ -36,7 +37,8 @@ def held_out_scenario(scenario: Scenario, seed: int, trials: int) -> Scenario:
 
 
 class FixedPrivController(PolicyController):
-    """A policy reading privileged information, given ``priv`` (P,) in every episode instead of the true one."""
+    """A policy reading privileged information, given ``priv`` (P,) in every episode and for both robots instead of
+    the true one."""
 
     def __init__(self, checkpoint: dict[str, Any], priv: np.ndarray, *, name: str | None = None) -> None:
         super().__init__(checkpoint, name=name)
@@ -45,12 +47,12 @@ class FixedPrivController(PolicyController):
         self.fixed_priv = np.asarray(priv, dtype=np.float32).reshape(self.priv_dim)
 
     def policy_priv(self, priv: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(self.fixed_priv, (self._num_envs, self.priv_dim)).copy()
+        return np.broadcast_to(self.fixed_priv, (self._num_envs, NUM_AGENTS, self.priv_dim)).copy()
 
 
 class ContactRevealController(FixedPrivController):
     """A policy reading privileged information, given ``priv`` (P,) until either hand of its episode probes the
-    object, the episode's true p from then on (module doc)."""
+    object, each robot's true p_i from then on (module doc)."""
 
     uses_probe_events = True
 
@@ -71,7 +73,7 @@ class ContactRevealController(FixedPrivController):
 
     def policy_priv(self, priv: np.ndarray) -> np.ndarray:
         true_priv = PolicyController.policy_priv(self, priv)
-        return np.where(self._revealed[:, None], true_priv, super().policy_priv(priv))
+        return np.where(self._revealed[:, None, None], true_priv, super().policy_priv(priv))
 
 
 def summarize_success(result: dict) -> dict[str, Any]:
