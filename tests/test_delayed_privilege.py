@@ -24,7 +24,9 @@ def env():
 
 
 def test_the_prior_is_the_expectation_of_p_over_the_training_draws(env):
-    prior = prior_privileged_information(env)
+    both = prior_privileged_information(env)
+    assert both.shape == (2, env.priv_dim) and np.array_equal(both[0], both[1])  # the one-hot p: one for both
+    prior = both[0]
     shapes = env.one_hot_shapes
     assert prior[: len(shapes)] == pytest.approx([1.0 / len(shapes)] * len(shapes))  # three shapes, uniform
     assert prior[len(shapes)] == pytest.approx(np.mean(env.scenario.randomization.mass))

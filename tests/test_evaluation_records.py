@@ -17,7 +17,7 @@ from learning.runs.policy_evaluation import evaluate_policy
 from learning.runs.provenance import provenance, repo_relative
 
 RECORD_KEYS = {"object_name", "seed", "env_index", "episode_index", "mass", "friction", "table_height", "outcome",
-               "final_error_m", "interventions", "limit_violations", "episode_return"}
+               "final_error_m", "interventions", "limit_violations", "episode_return", "shape"}
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

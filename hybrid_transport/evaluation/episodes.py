@@ -8,6 +8,11 @@ generators that the controllers never touch, and episodes have a fixed length. E
 identified by (object, ``seed``, ``env_index``, ``episode_index``): the batch seed, the environment of
 the batch and its how-manieth episode; the results list every episode's record under the object
 (``episodes``), so that two controllers can be compared pair by pair.
+
+A scenario with a procedural family (``[family]``, :mod:`hybrid_transport.sim.object_family`) is evaluated on
+its ``objects.names`` and on :data:`FAMILY_OBJECT`, the family itself: episodes that each draw an instance from
+its pool, their records carrying the instance's member and parameters (``shape``), their summary the split
+``family``.
 """
 
 from __future__ import annotations
@@ -28,6 +33,8 @@ from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.rewards import OUTCOMES
 
 FAILURES = OUTCOMES[1:]
+#: the name under which evaluation runs and reports a scenario's procedural family
+FAMILY_OBJECT = "family"
 
 
 @dataclass(frozen=True)
@@ -44,6 +51,8 @@ class EpisodeRecord:
     interventions: int
     limit_violations: int
     episode_return: float
+    #: a family instance's member and parameters (None for a catalog object)
+    shape: dict | None = None
 
 
 class ControllerLike(Protocol):
@@ -79,10 +88,25 @@ def tell_object_knowledge(controller: ControllerLike, env: TransportEnv, mask: n
 
 
 def object_scenario(scenario: Scenario, object_name: str, num_envs: int) -> Scenario:
-    """``scenario`` with ``object_name`` as its only object and ``num_envs`` environments."""
-    objects = dataclasses.replace(scenario.objects, names=(object_name,))
+    """``scenario`` with ``object_name`` as its only object (:data:`FAMILY_OBJECT`: every episode a family
+    instance) and ``num_envs`` environments."""
     sim = dataclasses.replace(scenario.sim, num_envs=num_envs)
-    return scenario.replace(objects=objects, sim=sim)
+    if object_name == FAMILY_OBJECT:
+        if scenario.family.share == 0.0:
+            raise ValueError(f"scenario '{scenario.name}' has no object family to evaluate ([family] share = 0)")
+        return scenario.replace(family=dataclasses.replace(scenario.family, share=1.0), sim=sim)
+    objects = dataclasses.replace(scenario.objects, names=(object_name,))
+    return scenario.replace(objects=objects, family=dataclasses.replace(scenario.family, share=0.0), sim=sim)
+
+
+def evaluation_objects(scenario: Scenario) -> tuple[str, ...]:
+    """What :func:`evaluate` runs: the scenario's objects, then its family (module doc)."""
+    return scenario.objects.names + ((FAMILY_OBJECT,) if scenario.family.share > 0.0 else ())
+
+
+def object_split(scenario: Scenario, name: str) -> str:
+    """The split an evaluated object reports under (the family's is ``family``)."""
+    return FAMILY_OBJECT if name == FAMILY_OBJECT else scenario.catalog[name].split
 
 
 def run_episodes(
@@ -145,6 +169,8 @@ def run_episodes(
                             interventions=int(out.info["episode_interventions"][k]),
                             limit_violations=int(out.info["episode_limit_violations"][k]),
                             episode_return=float(out.info["episode_return"][k].mean()),
+                            shape=(None if p.instance is None
+                                   else {"member": p.instance.member, **p.instance.params}),
                         )
                     )
                     params[k] = env.episode_params[k]
@@ -196,7 +222,7 @@ def evaluate(
     With ``video_path``, the first ``video_episodes`` episodes of the first object are recorded, labelled
     with ``description`` (the controller's name)."""
     trials = trials if trials is not None else scenario.evaluation.trials
-    names = scenario.objects.names
+    names = evaluation_objects(scenario)
     objects: dict[str, dict] = {}
     with tqdm(total=trials * len(names), desc=description, unit="episode", disable=not progress) as bar:
         for index, name in enumerate(names):
@@ -213,9 +239,9 @@ def evaluate(
                 video_label=description,
                 progress=bar,
             )
-            objects[name] = summarize(records, scenario.catalog[name].split)
+            objects[name] = summarize(records, object_split(scenario, name))
     result: dict = {"objects": objects}
-    for split in SPLITS:
+    for split in (*SPLITS, FAMILY_OBJECT):
         rates = [o["success_rate"] for o in objects.values() if o["split"] == split]
         result[f"{split}_avg"] = float(np.mean(rates)) if rates else None
     result["limit_violations_per_episode"] = float(

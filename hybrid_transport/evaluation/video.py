@@ -116,7 +116,7 @@ class EpisodeRecorder:
         renderer = self._renderers[k]
         image = renderer.render(self._data, framing_camera(self._data.xpos[self._bodies], renderer.fovy))
         params = self._params[k]
-        split = self.env.scenario.catalog[params.object_name].split
+        split = "family" if params.instance is not None else self.env.scenario.catalog[params.object_name].split
         elapsed = float(state[0]) - self._start_time[k]
         filter_state = "on" if self.env.safety_filter_enabled else "off"
         lines = [

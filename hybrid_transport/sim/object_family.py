@@ -73,7 +73,7 @@ GRASP_HEIGHT_ABOVE_LOWEST = PAD_CLEARANCE + 0.001
 #: an instance must be liftable in at least this share of the (mass, friction) box (as every catalog object)
 MIN_FEASIBLE_SHARE = 0.95
 #: the largest number of box and of cylinder pieces a member has: the scene's slot geoms
-MAX_BOX_PIECES = 3
+MAX_BOX_PIECES = 5
 MAX_CYLINDER_PIECES = 1
 
 #: parameter ranges of each member (m, or as named); ``side`` and ``ends`` are drawn as integers
@@ -97,6 +97,8 @@ MEMBERS = tuple(DEFAULT_RANGES)
 #: the ballast every member may carry: share of the mass, position along x in units of the main half length
 DEFAULT_BALLAST = MappingProxyType({"ballast": (0.0, 0.3), "ballast_x": (-0.8, 0.8)})
 _INTEGER_PARAMETERS = ("side", "ends")
+#: the pool's random stream beside its seed
+_POOL_STREAM = 7919
 
 #: scales of :func:`shape_signature`'s components (module doc)
 SIGNATURE_SCALES = np.array([0.05, 0.01, 0.01, 0.01, 0.01, 0.1, 0.1, 0.05, 0.05, 0.02, 0.02])
@@ -387,3 +389,16 @@ class ObjectFamily:
     def pool(self, rng: np.random.Generator) -> list[FamilyInstance]:
         """``settings.pool_size`` instances (the environment's pool, module doc)."""
         return [self.draw(rng) for _ in range(self.settings.pool_size)]
+
+
+_POOLS: dict[tuple, tuple[FamilyInstance, ...]] = {}
+
+
+def family_pool(settings: FamilySettings, excluded: dict[str, ObjectSpec], seed: int) -> tuple[FamilyInstance, ...]:
+    """The pool of ``settings`` drawn from ``seed`` (:meth:`ObjectFamily.pool`), kept per process: the training
+    environment, the expert-start recording and the evaluations of one run share it instead of drawing it again."""
+    family = ObjectFamily(settings, excluded)
+    key = (settings, seed, tuple((name, signature.tobytes()) for name, signature in sorted(family.excluded.items())))
+    if key not in _POOLS:
+        _POOLS[key] = tuple(family.pool(np.random.default_rng([seed, _POOL_STREAM])))
+    return _POOLS[key]

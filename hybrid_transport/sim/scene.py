@@ -21,7 +21,7 @@ height. All of it is done through model fields, never by recompiling:
   object's friction in every contact it makes (instead of the element-wise maximum);
 * the table is a static body whose ``body_pos`` sets the table-top height;
 * with ``SceneConfig.family_slots`` the object body also holds the procedural family's slot geoms
-  (:mod:`hybrid_transport.sim.object_family`: three boxes and a cylinder); an episode with a family instance
+  (:mod:`hybrid_transport.sim.object_family`: five boxes and a cylinder); an episode with a family instance
   switches the catalog shapes off, writes each of its pieces' size, pose, bounding sphere and box into a slot
   and its mass properties (computed analytically) into the body.
 

@@ -66,6 +66,12 @@ reset after a bad acceleration, seen as a jump of the simulation clock) ends its
 observations and rewards: every environment draws its episodes from its own generator, seeded
 from ``(seed, env index)``.
 
+Objects: each episode draws one of the scenario's ``objects.names``, or, with a ``[family]`` section, in a share
+``family.share`` of the episodes an instance of the procedural family (:mod:`hybrid_transport.sim.object_family`)
+from a pool drawn once from ``family.seed``. The reward's grasp points, the outcome's rest height, the oracle's
+knowledge and the privileged information all come from the episode's own object (:meth:`Scene.object_spec`), never
+from a catalog name.
+
 Start states for training (:meth:`TransportEnv.set_start_states`): by default every episode starts
 from the scene's initial state (robots at home, object at rest on the table). Given a bank of
 :class:`EpisodeSnapshot` (an episode captured at some control step, e.g. along a model-based
@@ -77,6 +83,7 @@ whether the object had been lifted. Evaluation never sets a bank.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -92,6 +99,7 @@ from hybrid_transport.deploy.sensor_models import MotionCaptureModel, build_sens
 from hybrid_transport.deploy.servo_variation import ServoVariation
 from hybrid_transport.kinematics.robot_model import ACT_DIM, VELOCITY_SCALE, RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
+from hybrid_transport.sim.object_family import family_pool, shape_signature
 from hybrid_transport.sim.quaternions import quat_conjugate, quat_multiply, quat_to_matrix, yaw_quat
 from hybrid_transport.sim.scene import (
     EE_SITE,
@@ -104,7 +112,14 @@ from hybrid_transport.sim.scene import (
 )
 from hybrid_transport.task.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput, ObjectKnowledge
 from hybrid_transport.task.informative_contact import hand_probes_object, in_object_frame, information_box
-from hybrid_transport.task.observations import OBS_DIM, relative_pose, ternary_force, yaw_rotate_into
+from hybrid_transport.task.observations import (
+    DESCRIPTOR_DIM,
+    OBS_DIM,
+    object_descriptor,
+    relative_pose,
+    ternary_force,
+    yaw_rotate_into,
+)
 from hybrid_transport.task.rewards import OUTCOME_CODE, OutcomeTracker, compute_rewards, squeezing
 
 #: the task's agents: the scene's two robots (:data:`~hybrid_transport.sim.scene.ROBOT_PREFIXES`)
@@ -177,9 +192,13 @@ class TransportEnv:
                 robot_standoff=scenario.robots.standoff,
                 goal=scenario.task.goal,
                 timestep=sim.timestep,
+                family_slots=scenario.family.share > 0.0,
             ),
             catalog=scenario.catalog,
         )
+        #: the procedural family's instances episodes draw from (empty without ``[family]``)
+        self.family_pool = (family_pool(scenario.family_settings(), scenario.family_exclusions(), scenario.family.seed)
+                            if scenario.family.share > 0.0 else ())
         self.models = [self.scene.make_model() for _ in range(self.num_envs)]
         self._scratch = mujoco.MjData(self.scene.model)
         self._thread_data = [mujoco.MjData(self.scene.model) for _ in range(sim.threads)]
@@ -222,10 +241,13 @@ class TransportEnv:
             ZoneMonitor(zones, self.num_envs) if scenario.command_filters.enabled and zones else None
         )
 
-        # Privileged information p of each robot: shape one-hot, mass, friction, bounding-box extents (both
-        # robots' rows hold the same vector).
+        # Privileged information p of each robot (observations module doc): shape one-hot, mass, friction,
+        # bounding-box extents (both robots' rows hold the same vector), or the object descriptor in each robot's view.
+        self.privileged = scenario.objects.privileged
         self.one_hot_shapes = scenario.objects.one_hot_shapes
-        self.priv_dim = len(self.one_hot_shapes) + 5
+        self.priv_dim = len(self.one_hot_shapes) + 5 if self.privileged == "one_hot" else DESCRIPTOR_DIM
+        self._catalog_signatures = ({name: shape_signature(self.scene.shapes[name].spec) for name in self.scene.shapes}
+                                    if self.privileged == "descriptor" else {})
         self.reward_params = scenario.reward_parameters()
         self.randomization = RandomizationRanges(
             table_height=scenario.randomization.table_height,
@@ -252,7 +274,8 @@ class TransportEnv:
         self._arm_target_adr = act_offset + model.actuator_actadr[self._velocity_actuators[:, 3:6]]  # (2, 3)
         self._gripper_actuators = np.array([robot.gripper_actuator for robot in self.scene.robots])
         self._obj_adr = self.scene.object_qpos_adr
-        self._information_box = information_box(self.scene.shapes[name].spec for name in scenario.objects.names)
+        self._information_box = information_box([self.scene.shapes[name].spec for name in scenario.objects.names]
+                                                + [instance.spec for instance in self.family_pool])
 
         n = self.num_envs
         self._rngs: list[np.random.Generator] = []
@@ -457,13 +480,13 @@ class TransportEnv:
         knowledge = []
         for params in self.episode_params:
             assert params is not None
-            shape = self.scene.shapes[params.object_name]
+            spec = self.scene.object_spec(params)
             # Robot a's observation turns the object frame by its placement yaw: rotate each grasp point back.
             c, s = np.cos(self._placement_yaw), np.sin(self._placement_yaw)
-            gp = shape.spec.grasp_points
+            gp = spec.grasp_points
             view = np.column_stack([c * gp[:, 0] + s * gp[:, 1], -s * gp[:, 0] + c * gp[:, 1], gp[:, 2]])
             knowledge.append(ObjectKnowledge(
-                spec=shape.spec, grasp_points_view=view, center_of_mass=shape.inertial_pos.copy(),
+                spec=spec, grasp_points_view=view, center_of_mass=self.scene.unit_mass_frame(params)[1].copy(),
                 mass=params.mass, friction=params.friction,
             ))
         return knowledge
@@ -492,7 +515,9 @@ class TransportEnv:
         if fraction > 0.0 and not snapshots:
             raise ValueError("a positive start-state fraction needs at least one snapshot")
         for snap in snapshots:
-            if snap.state.shape != (self._nstate,) or snap.params.object_name not in self.scene.shapes:
+            foreign = snap.params.instance is None and snap.params.object_name not in self.scene.shapes
+            if snap.state.shape != (self._nstate,) or foreign or (snap.params.instance is not None
+                                                                   and self.scene.family is None):
                 raise ValueError("snapshot does not belong to this scene (state size or object differs)")
             if snap.steps >= self.episode_steps:
                 raise ValueError(f"snapshot at step {snap.steps} leaves no time in a {self.episode_steps}-step episode")
@@ -519,7 +544,7 @@ class TransportEnv:
                 restored.append((k, snap))
                 params = snap.params
             else:
-                params = sample_episode_params(rng, self.scenario.objects.names, self.randomization)
+                params = self._draw_episode(rng)
             model = self.models[k]
             if self.servo_variation is not None:
                 self.servo_variation.apply(model, self.servo_variation.sample(self._servo_rngs[k]))
@@ -528,12 +553,11 @@ class TransportEnv:
             self._sensors[k] = scratch.sensordata
             self._measured[k] = self._state[k]
             self.episode_params[k] = params
-            spec = self.scene.shapes[params.object_name].spec
+            spec = self.scene.object_spec(params)
             self._grasp_local[k] = spec.grasp_points
             self._rest_height[k] = scratch.xpos[self.scene.object_body][2]
             self._table_height[k] = params.table_height
-            one_hot = np.array([name == params.object_name for name in self.one_hot_shapes], dtype=float)
-            self._priv[k] = np.concatenate([one_hot, [params.mass, params.friction], spec.extents()])  # both rows
+            self._priv[k] = self.privileged_information(params)
         self._prev_force[mask] = self._fingertip_forces(self._sensors[mask])
         self._prev_action[mask] = 0.0
         self._steps[mask] = 0
@@ -564,6 +588,49 @@ class TransportEnv:
             self._prev_force[fresh] = self.force_sensor.value[fresh]
         if self.motion_capture is not None:
             self.motion_capture.reset(rows, self._capture_reading(self._measured[rows], self._sensors[rows]))
+
+    def _draw_episode(self, rng: np.random.Generator) -> EpisodeParams:
+        """One episode's object and randomization: a family instance in a share ``family.share`` of the episodes
+        (picked uniformly from the pool), else one of ``objects.names``; mass, friction and table height uniform.
+        Without a family nothing extra is drawn, so the episode streams are those of a scenario without it."""
+        family = self.scenario.family.share
+        if family > 0.0 and rng.random() < family:
+            instance = self.family_pool[int(rng.integers(len(self.family_pool)))]
+            drawn = sample_episode_params(rng, (f"family/{instance.member}",), self.randomization)
+            return dataclasses.replace(drawn, instance=instance)
+        return sample_episode_params(rng, self.scenario.objects.names, self.randomization)
+
+    def privileged_information(self, params: EpisodeParams) -> np.ndarray:
+        """p of both robots (2, priv_dim) for an episode of ``params`` (observations module doc)."""
+        spec = self.scene.object_spec(params)
+        if self.privileged == "one_hot":
+            one_hot = np.array([name == params.object_name for name in self.one_hot_shapes], dtype=float)
+            row = np.concatenate([one_hot, [params.mass, params.friction], spec.extents()])
+            return np.repeat(row[None], NUM_AGENTS, axis=0)
+        signature = (params.instance.signature if params.instance is not None
+                     else self._catalog_signatures[params.object_name])
+        center_of_mass = self.scene.unit_mass_frame(params)[1]
+        return object_descriptor(spec.grasp_points, signature, center_of_mass, params.mass, params.friction)
+
+    def prior_privileged_information(self) -> np.ndarray:
+        """E[p] of both robots (2, priv_dim) under the scenario's sampling: objects as :meth:`_draw_episode` draws
+        them (the pool's instances equally likely), mass and friction at the middle of their uniform ranges.
+        With the one-hot: the shapes' mean one-hot and mean extents."""
+        mass, friction = float(np.mean(self.randomization.mass)), float(np.mean(self.randomization.friction))
+        table = float(np.mean(self.randomization.table_height))
+        names = self.scenario.objects.names
+        share = self.scenario.family.share
+        if self.privileged == "one_hot" and share == 0.0:  # the paper's mode, computed as Table I's runs did
+            one_hot = np.array([[name == shape for shape in self.one_hot_shapes] for name in names], dtype=float)
+            extents = np.array([self.scene.shapes[name].spec.extents() for name in names], dtype=float)
+            row = np.concatenate([one_hot.mean(axis=0), [np.mean(self.randomization.mass),
+                                                         np.mean(self.randomization.friction)], extents.mean(axis=0)])
+            return np.repeat(row[None], NUM_AGENTS, axis=0).astype(np.float32)
+        draws = [(EpisodeParams(name, mass, friction, table), (1.0 - share) / len(names)) for name in names]
+        pool = self.family_pool
+        draws += [(EpisodeParams(f"family/{i.member}", mass, friction, table, instance=i), share / len(pool))
+                  for i in pool]
+        return sum(weight * self.privileged_information(params) for params, weight in draws).astype(np.float32)
 
     def _home_relative_quat(self) -> np.ndarray:
         """Relative orientation (ee to object) at the home pose over a level object: the sign reference."""

@@ -19,9 +19,20 @@ Robot i's local observation (27-D, the paper's order)::
 * force: the ternary signal of each fingertip's 3-axis force sensor (left finger, then right), see
   :func:`ternary_force`.
 
-Privileged information p (for the critic, and the teacher's actor): the object's shape one-hot over
-the training shapes (all zeros for a shape outside them), its mass (kg), friction coefficient and
-bounding-box extents (m).
+Privileged information p (for the critic, and the teacher's actor), one vector per robot, in one of two modes
+(the scenario's ``objects.privileged``):
+
+* ``one_hot`` (the paper's, Table I's): the object's shape one-hot over the training shapes (all zeros for a
+  shape outside them), its mass (kg), friction coefficient and bounding-box extents (m); the same for both robots.
+* ``descriptor``: what the object is where robot i holds it, in robot i's own view of the object frame (robot 1's
+  turned by pi about z, as its observation turns the object: x -> -x, y -> -y), :data:`DESCRIPTOR_NAMES`::
+
+      [ own grasp point (x, y, z) | partner's grasp x | section width, height, fill at the own grasp |
+        length | centre of mass (x, y) | mass | friction ]
+
+  (m, kg; the fill is the section's area over width x height: 1 for a rectangle, pi/4 for a round bar,
+  :func:`hybrid_transport.sim.object_family.shape_signature`). It is continuous and physical, so that a
+  geometry between the training ones has a p between theirs (the procedural family's point).
 """
 
 from __future__ import annotations
@@ -31,6 +42,11 @@ import numpy as np
 from hybrid_transport.sim.quaternions import quat_conjugate, quat_multiply, quat_to_matrix
 
 OBS_DIM = 27
+DESCRIPTOR_NAMES = ("grasp_x", "grasp_y", "grasp_z", "partner_grasp_x", "section_width", "section_height",
+                    "section_fill", "length", "com_x", "com_y", "mass", "friction")
+DESCRIPTOR_DIM = len(DESCRIPTOR_NAMES)
+#: robot i's view of the object frame turns x and y by its placement yaw (0, pi)
+_VIEW_SIGN = np.array([1.0, -1.0])
 OBS_SLICES = {
     "prev_action": slice(0, 6),
     "arm_joints": slice(6, 9),
@@ -78,3 +94,22 @@ def yaw_rotate_into(vectors: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     out[..., 1] = -s * x + c * y
     out[..., 2] = z
     return out
+
+
+def object_descriptor(grasp_points: np.ndarray, signature: np.ndarray, center_of_mass: np.ndarray, mass: float,
+                      friction: float) -> np.ndarray:
+    """The ``descriptor`` p of both robots (2, :data:`DESCRIPTOR_DIM`), module doc.
+
+    ``grasp_points`` (2, 3) in the object frame (robot 0's row 0); ``signature`` the object's
+    :func:`~hybrid_transport.sim.object_family.shape_signature` (widths, heights and fills at the two grasp
+    points, the length); ``center_of_mass`` (3) in the object frame."""
+    p = np.empty((2, DESCRIPTOR_DIM))
+    for robot, sign in enumerate(_VIEW_SIGN):
+        partner = 1 - robot
+        own = grasp_points[robot]
+        p[robot] = (
+            sign * own[0], sign * own[1], own[2], sign * grasp_points[partner, 0],
+            signature[1 + robot], signature[3 + robot], signature[5 + robot], signature[0],
+            sign * center_of_mass[0], sign * center_of_mass[1], mass, friction,
+        )
+    return p

@@ -34,9 +34,9 @@ the object from contact needs. Two rules draw ``k`` (``reveal``):
 The critic's input (``critic_obs``, built by the environment) keeps the true p:
 the value is a function of the true state. Rewards, observations and episode ends are untouched.
 
-The prior p_bar is the expectation of p over the training scenario's sampling: shapes uniform over the
-scenario's objects (the one-hot's mean and the mean extents), mass and friction at the middle of their uniform
-ranges (:func:`prior_privileged_information`).
+The prior p_bar is the expectation of p over the training scenario's sampling, one per robot: objects as the
+scenario draws them (the one-hot's mean and the mean extents, or the mean descriptor over the objects and the
+family's pool), mass and friction at the middle of their uniform ranges (:func:`prior_privileged_information`).
 
 Episode draws come from a generator seeded by the reset seed, so a run is reproducible and a resumed run
 (which resets with the next iteration's seed) draws afresh.
@@ -57,12 +57,9 @@ REVEAL_RULES = ("random", "contact")
 
 
 def prior_privileged_information(env: TransportEnv) -> np.ndarray:
-    """E[p] under the scenario's sampling, laid out like the environment's p (module doc)."""
-    names = env.scenario.objects.names
-    one_hot = np.array([[name == shape for shape in env.one_hot_shapes] for name in names], dtype=float)
-    extents = np.array([env.scene.shapes[name].spec.extents() for name in names], dtype=float)
-    mass, friction = np.mean(env.randomization.mass), np.mean(env.randomization.friction)
-    return np.concatenate([one_hot.mean(axis=0), [mass, friction], extents.mean(axis=0)]).astype(np.float32)
+    """E[p] of each robot (A, P) under the scenario's sampling, laid out like the environment's p (module doc;
+    :meth:`TransportEnv.prior_privileged_information`)."""
+    return env.prior_privileged_information()
 
 
 class DelayedPrivilege:
@@ -80,8 +77,9 @@ class DelayedPrivilege:
         self.env = env
         self.fraction, self.max_steps, self.reveal = fraction, max_steps, reveal
         self.prior = prior_privileged_information(transport_env)
-        if self.prior.shape != (env.priv_dim,):
-            raise ValueError(f"prior p has shape {self.prior.shape}, the environment's p {env.priv_dim} entries")
+        if self.prior.shape != (env.num_agents, env.priv_dim):
+            raise ValueError(f"prior p has shape {self.prior.shape}, the environment's p ({env.num_agents}, "
+                             f"{env.priv_dim})")
         self.num_envs = env.num_envs
         self._reveal_step = np.zeros(self.num_envs, dtype=np.int64)  # first step at which p is seen ("random")
         self._revealed = np.ones(self.num_envs, dtype=bool)  # a hand has probed the object ("contact")
@@ -104,7 +102,7 @@ class DelayedPrivilege:
             hidden = ~self._revealed
         else:
             hidden = self._step < self._reveal_step
-        priv = np.where(hidden[:, None, None], self.prior[None, None, :], output.priv).astype(np.float32)
+        priv = np.where(hidden[:, None, None], self.prior[None], output.priv).astype(np.float32)
         return dataclasses.replace(output, priv=priv)
 
     def reset(self, seed: int | None = None) -> EnvOutput:

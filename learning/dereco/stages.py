@@ -457,7 +457,7 @@ def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor
             "teacher_prior_priv": (teacher_state, prior, False), "teacher_contact_priv": (teacher_state, prior, True),
             "encoder_before_finetuning": (student, None, False)}
     report: dict[str, Any] = {"seed": seed, "trials_per_object": evaluation.final_trials,
-                              "mean_priv": [float(v) for v in priv_mean], "prior_priv": [float(v) for v in prior]}
+                              "mean_priv": [float(v) for v in priv_mean], "prior_priv": prior.tolist()}
     for name, (state, fixed_priv, reveal_on_contact) in runs.items():
         summary = evaluate_held_out(context.scenario, state, seed=seed, trials=evaluation.final_trials,
                                     fixed_priv=fixed_priv, reveal_on_contact=reveal_on_contact, label=name)

@@ -37,22 +37,22 @@ def held_out_scenario(scenario: Scenario, seed: int, trials: int) -> Scenario:
 
 
 class FixedPrivController(PolicyController):
-    """A policy reading privileged information, given ``priv`` (P,) in every episode and for both robots instead of
-    the true one."""
+    """A policy reading privileged information, given ``priv`` (P,), the same for both robots, or (A, P), one per
+    robot, in every episode instead of the true one."""
 
     def __init__(self, checkpoint: dict[str, Any], priv: np.ndarray, *, name: str | None = None) -> None:
         super().__init__(checkpoint, name=name)
         if not self.uses_priv:
             raise ValueError("FixedPrivController needs a policy that reads privileged information")
-        self.fixed_priv = np.asarray(priv, dtype=np.float32).reshape(self.priv_dim)
+        self.fixed_priv = np.broadcast_to(np.asarray(priv, dtype=np.float32), (NUM_AGENTS, self.priv_dim)).copy()
 
     def policy_priv(self, priv: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self.fixed_priv, (self._num_envs, NUM_AGENTS, self.priv_dim)).copy()
 
 
 class ContactRevealController(FixedPrivController):
-    """A policy reading privileged information, given ``priv`` (P,) until either hand of its episode probes the
-    object, each robot's true p_i from then on (module doc)."""
+    """A policy reading privileged information, given ``priv`` ((P,) or (A, P)) until either hand of its episode
+    probes the object, each robot's true p_i from then on (module doc)."""
 
     uses_probe_events = True
 

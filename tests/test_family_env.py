@@ -1,0 +1,122 @@
+"""The environment with a procedural family and the descriptor privileged information: known values, episodes
+drawn from the pool by seed, and a reward whose grasp terms read the episode's own object."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from controllers.registry import controller_factory
+from hybrid_transport.config.scenario import ScenarioError, parse_scenario
+from hybrid_transport.evaluation.episodes import FAMILY_OBJECT, controller_commands, object_scenario, run_episodes
+from hybrid_transport.sim.object_family import MEMBERS
+from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.task.observations import DESCRIPTOR_DIM, DESCRIPTOR_NAMES
+
+
+def _scenario(family_share: float = 1.0, **objects):
+    document = {
+        "objects": {"names": ["bar", "cylinder", "board"], "privileged": "descriptor", **objects},
+        "family": {"share": family_share, "pool_size": 64},
+        "sim": {"num_envs": 4},
+    }
+    return parse_scenario(document)
+
+
+def test_descriptor_p_has_known_values_for_the_bar_the_cylinder_and_the_board():
+    env = TransportEnv(_scenario(family_share=0.0), num_envs=12)
+    out = env.reset(seed=0)
+    octagon_fill = 8 * math.sin(math.pi / 32)  # the 64-gon the catalog's cylinder is measured as, over its square
+    expected = {  # own grasp (x, y, z), partner's x, width, height, fill, length, centre of mass (x, y)
+        "bar": [-0.25, 0.0, 0.008, 0.25, 0.04, 0.04, 1.0, 0.6, 0.0, 0.0],
+        "cylinder": [-0.15, 0.0, 0.008, 0.15, 0.044, 0.044, octagon_fill, 0.40, 0.0, 0.0],
+        "board": [-0.35, 0.0, 0.008, 0.35, 0.06, 0.04, 1.0, 0.8, 0.0, 0.0],
+    }
+    assert out.priv.shape == (12, 2, DESCRIPTOR_DIM) and env.priv_dim == len(DESCRIPTOR_NAMES)
+    seen = set()
+    for k, params in enumerate(env.episode_params):
+        seen.add(params.object_name)
+        for robot in range(2):  # each robot sees its own end the same way (robot 1's view turned by pi)
+            np.testing.assert_allclose(out.priv[k, robot, :10], expected[params.object_name], atol=1e-6)
+            np.testing.assert_allclose(out.priv[k, robot, 10:], [params.mass, params.friction], rtol=1e-6)
+    assert seen == set(expected)
+
+
+def test_an_asymmetric_instance_gives_each_robot_its_own_end():
+    env = TransportEnv(_scenario(), num_envs=16)
+    out = env.reset(seed=3)
+    for k, params in enumerate(env.episode_params):
+        grasp = params.instance.spec.grasp_points
+        assert out.priv[k, 0, 0] == pytest.approx(grasp[0, 0]) and out.priv[k, 1, 0] == pytest.approx(-grasp[1, 0])
+        assert out.priv[k, 0, 3] == pytest.approx(grasp[1, 0]) and out.priv[k, 1, 3] == pytest.approx(-grasp[0, 0])
+        com = params.instance.inertial_pos
+        assert out.priv[k, 0, 8] == pytest.approx(com[0]) and out.priv[k, 1, 8] == pytest.approx(-com[0])
+
+
+def test_family_episodes_come_from_the_pool_by_seed_and_tell_the_oracle_their_own_object():
+    first, again = TransportEnv(_scenario(), num_envs=4), TransportEnv(_scenario(), num_envs=4)
+    first.reset(seed=5)
+    again.reset(seed=5)
+    assert first.episode_params == again.episode_params
+    pool = {id(instance) for instance in first.family_pool}
+    for params, knowledge in zip(first.episode_params, first.object_knowledge()):
+        assert params.object_name == f"family/{params.instance.member}" and id(params.instance) in pool
+        assert knowledge.spec is params.instance.spec
+        np.testing.assert_array_equal(knowledge.center_of_mass, params.instance.inertial_pos)
+    # the pool avoids every evaluation object; the prior is the mean over it
+    assert len(first.family_pool) == 64
+    prior = first.prior_privileged_information()
+    assert prior.shape == (2, DESCRIPTOR_DIM) and np.all(np.isfinite(prior))
+
+
+def test_the_grasp_terms_pay_at_the_instances_own_grasp_point_and_nothing_elsewhere():
+    """The team grasp (the reward's grasp terms) is a squeeze within the grasp radius of the episode's own grasp
+    points, checked step by step: the oracle pinches each instance where the instance says (paid), the blind
+    scripted controller pinches where the catalog's bar is held (not paid where that is elsewhere)."""
+    scenario = _scenario()
+    radius = scenario.reward_parameters().grasp_radius
+    paid = unpaid_squeezes = 0
+    for name in ("oracle", "scripted"):
+        env = TransportEnv(scenario, num_envs=4)
+        controller = controller_factory(name, scenario)()
+        out = env.reset(seed=11)
+        controller.reset(4)
+        if getattr(controller, "uses_object_knowledge", False):
+            controller.inform(env.object_knowledge(), None)
+        for _ in range(150):
+            params = list(env.episode_params)
+            out = env.step(controller_commands(controller, out))
+            own = np.stack([p.instance.spec.grasp_points for p in params])
+            near = np.linalg.norm(out.info["hand_in_object_frame"] - own, axis=-1) < radius
+            running = ~out.done
+            expected = (out.info["hand_squeezes"] & near).all(axis=1)
+            np.testing.assert_array_equal(out.info["team_grasp"][running], expected[running])
+            paid += int(out.info["team_grasp"][running].sum())
+            unpaid_squeezes += int((out.info["hand_squeezes"].all(axis=1) & ~near.all(axis=1))[running].sum())
+            if out.done.any():
+                controller.reset(4, out.done)
+                if getattr(controller, "uses_object_knowledge", False):
+                    controller.inform(env.object_knowledge(), out.done)
+    assert paid > 0 and unpaid_squeezes > 0
+
+
+def test_evaluation_runs_the_family_and_records_each_instance():
+    scenario = _scenario()
+    records, _ = run_episodes(scenario, controller_factory("scripted", scenario), FAMILY_OBJECT, trials=4, seed=0)
+    assert len(records) == 4
+    for record in records:
+        assert record.object_name == FAMILY_OBJECT and record.shape["member"] in MEMBERS
+        assert {"ballast", "ballast_x"} <= set(record.shape)
+    catalog_only = object_scenario(scenario, "bar", 2)
+    assert catalog_only.family.share == 0.0 and catalog_only.objects.names == ("bar",)
+    with pytest.raises(ValueError, match="has no object family"):
+        object_scenario(dataclasses.replace(scenario, family=dataclasses.replace(scenario.family, share=0.0)),
+                        FAMILY_OBJECT, 2)
+
+
+def test_a_family_scenario_refuses_a_one_hot_vocabulary_with_the_descriptor():
+    with pytest.raises(ScenarioError, match="objects.one_hot_shapes' has no use"):
+        _scenario(one_hot_shapes=["bar"])
