@@ -60,6 +60,8 @@ class PolicyController(Controller):
         self.uses_priv = bool(checkpoint["actor_spec"]["uses_priv"])
         self.priv_dim = int(checkpoint["actor_spec"]["priv_dim"])
         self.one_hot_shapes = tuple(checkpoint["one_hot_shapes"])
+        # what p describes (objects.privileged); checkpoints from before the descriptor mode are one-hot ones
+        self.privileged = str(checkpoint.get("privileged", "one_hot"))
         self.method = str(checkpoint["method"])
         self.stage = str(checkpoint["stage"])
         self.name = name or policy_label(checkpoint)
@@ -87,9 +89,13 @@ class PolicyController(Controller):
                                    name=options.name or None)
 
     def check_scenario(self, scenario: Scenario) -> None:
-        """ValueError if the policy reads a privileged one-hot over other shapes than the scenario's."""
+        """ValueError if the policy reads another kind of p than the scenario gives, or a privileged one-hot over
+        other shapes than the scenario's."""
+        if self.uses_priv and scenario.objects.privileged != self.privileged:
+            raise ValueError(f"scenario '{scenario.name}' gives objects.privileged = "
+                             f"'{scenario.objects.privileged}', the policy was trained with '{self.privileged}'")
         shapes = tuple(scenario.objects.one_hot_shapes)
-        if self.uses_priv and shapes != self.one_hot_shapes:
+        if self.uses_priv and self.privileged == "one_hot" and shapes != self.one_hot_shapes:
             raise ValueError(f"scenario '{scenario.name}' has objects.one_hot_shapes {list(shapes)}, the policy "
                              f"was trained with {list(self.one_hot_shapes)}")
 
@@ -112,11 +118,13 @@ class PolicyController(Controller):
 
     def policy_priv(self, priv: np.ndarray) -> np.ndarray:
         """``priv`` (N, 2, P) with the episode's random one-hot in the rows whose object is unseen (all-zero
-        one-hot); both robots of an episode get the same one."""
+        one-hot); both robots of an episode get the same one. A descriptor p passes as it is."""
         priv = np.array(priv, dtype=np.float32)
         if priv.shape != (self._num_envs, NUM_AGENTS, self.priv_dim):
             raise ValueError(f"priv must have shape (num_envs, {NUM_AGENTS}, priv_dim) = "
                              f"({self._num_envs}, {NUM_AGENTS}, {self.priv_dim}), got {priv.shape}")
+        if self.privileged == "descriptor":
+            return priv
         k = len(self.one_hot_shapes)
         unseen = ~priv[..., :k].any(axis=-1)  # (N, 2)
         episode_one_hot = np.broadcast_to(self._episode_one_hot[:, None, :], (self._num_envs, NUM_AGENTS, k))

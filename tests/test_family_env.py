@@ -14,7 +14,10 @@ from hybrid_transport.config.scenario import ScenarioError, parse_scenario
 from hybrid_transport.evaluation.episodes import FAMILY_OBJECT, controller_commands, object_scenario, run_episodes
 from hybrid_transport.sim.object_family import MEMBERS
 from hybrid_transport.task.env import TransportEnv
+from hybrid_transport.task.marl_api import privileged_bounds
 from hybrid_transport.task.observations import DESCRIPTOR_DIM, DESCRIPTOR_NAMES
+from learning.dereco.methods import actor_from_spec
+from learning.policy_controller import PolicyController
 
 
 def _scenario(family_share: float = 1.0, **objects):
@@ -120,3 +123,22 @@ def test_evaluation_runs_the_family_and_records_each_instance():
 def test_a_family_scenario_refuses_a_one_hot_vocabulary_with_the_descriptor():
     with pytest.raises(ScenarioError, match="objects.one_hot_shapes' has no use"):
         _scenario(one_hot_shapes=["bar"])
+
+
+def test_a_descriptor_policy_reads_p_as_it_is_and_refuses_a_one_hot_scenario():
+    spec = {"obs_dim": 27, "priv_dim": DESCRIPTOR_DIM, "act_dim": 6, "uses_priv": True, "recurrent": False}
+    checkpoint = {"method": "mappo_w_pi", "stage": "mappo", "actor": actor_from_spec(spec).state_dict(),
+                  "actor_spec": spec, "one_hot_shapes": ["bar", "cylinder", "board"], "privileged": "descriptor",
+                  "priv_dim": DESCRIPTOR_DIM}
+    controller = PolicyController(checkpoint)
+    scenario = _scenario()
+    controller.check_scenario(scenario)
+    env = TransportEnv(scenario, num_envs=3)
+    out = env.reset(seed=0)
+    controller.reset(3)
+    np.testing.assert_array_equal(controller.policy_priv(out.priv), out.priv)  # no random one-hot for a descriptor
+    with pytest.raises(ValueError, match="objects.privileged = 'one_hot', the policy was trained with 'descriptor'"):
+        controller.check_scenario(parse_scenario({}))
+    # the multi-agent adapters' state space holds the descriptor p
+    low, high = privileged_bounds(env)
+    assert np.all(out.priv >= low) and np.all(out.priv <= high)

@@ -60,7 +60,7 @@ from hybrid_transport.config.scenario import Scenario, load_scenario
 from hybrid_transport.kinematics.robot_model import ACT_DIM
 from hybrid_transport.task.env import NUM_AGENTS, TransportEnv
 from hybrid_transport.task.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput
-from hybrid_transport.task.observations import OBS_DIM, OBS_SLICES
+from hybrid_transport.task.observations import DESCRIPTOR_DIM, DESCRIPTOR_NAMES, OBS_DIM, OBS_SLICES
 from hybrid_transport.task.rewards import OUTCOMES
 
 AGENTS = tuple(f"robot_{i}" for i in range(NUM_AGENTS))
@@ -84,9 +84,20 @@ def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
 
 
 def privileged_bounds(env: TransportEnv) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of a robot's privileged information p_i: one-hot, mass, friction, extents (module table)."""
+    """(low, high) of a robot's privileged information p_i: one-hot, mass, friction, extents (module table), or
+    the descriptor's (:data:`~hybrid_transport.task.observations.DESCRIPTOR_NAMES`: positions unbounded, sizes
+    >= 0, the fill in [0, 1], mass and friction in their ranges)."""
     shapes = len(env.one_hot_shapes)
     ranges = env.randomization
+    if env.privileged == "descriptor":
+        low, high = np.full(DESCRIPTOR_DIM, -np.inf), np.full(DESCRIPTOR_DIM, np.inf)
+        for name in ("section_width", "section_height", "length"):
+            low[DESCRIPTOR_NAMES.index(name)] = 0.0
+        fill = DESCRIPTOR_NAMES.index("section_fill")
+        low[fill], high[fill] = 0.0, 1.0
+        mass, friction = DESCRIPTOR_NAMES.index("mass"), DESCRIPTOR_NAMES.index("friction")
+        (low[mass], high[mass]), (low[friction], high[friction]) = ranges.mass, ranges.friction
+        return low.astype(np.float32), high.astype(np.float32)
     low = np.concatenate([np.zeros(shapes), [ranges.mass[0], ranges.friction[0]], np.zeros(3)])
     high = np.concatenate([np.ones(shapes), [ranges.mass[1], ranges.friction[1]], np.full(3, np.inf)])
     return low.astype(np.float32), high.astype(np.float32)

@@ -449,6 +449,7 @@ def _pipeline_report(context: RunContext, stage1: dict[str, Any], teacher: Actor
     student = policy_state(method=context.method, stage="stage2_student", actor=stage3_actor(teacher, encoder),
                            spec=stage3_spec(context, stage1, stage2),
                            one_hot_shapes=context.scenario.objects.one_hot_shapes,
+                           privileged=context.scenario.objects.privileged,
                            scenario_name=context.scenario.name, seed=context.seed, env_steps=0, total_env_steps=0,
                            seed_ranges=[], wall_time_s=0.0)
     teacher_state = without_trainer(stage1)

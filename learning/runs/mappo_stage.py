@@ -135,6 +135,7 @@ def run_mappo_stage(
     def snapshot(**extra: Any) -> dict[str, Any]:
         return policy_state(method=context.method, stage=stage, actor=deployable(actor), spec=spec,
                             one_hot_shapes=context.scenario.objects.one_hot_shapes,
+                            privileged=context.scenario.objects.privileged,
                             scenario_name=context.scenario.name, seed=context.seed, env_steps=trainer.env_steps,
                             total_env_steps=context.steps_before + trainer.env_steps, seed_ranges=seed_ranges,
                             wall_time_s=wall_time, trainer=trainer, iteration=trainer.iteration,
