@@ -9,6 +9,7 @@ import torch
 
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.paths import scenarios_dir
+from learning.dereco.delayed_privilege import DelayedPrivilege
 from learning.dereco.stage3 import BlendedEncoder
 from learning.dereco.stages import RunOutcome, run_experiment, train
 from learning.ppo.mappo import MAPPOTrainer
@@ -460,3 +461,47 @@ def test_a_finished_run_compacts_to_what_is_shipped_and_its_teacher_still_starts
     (run_dir / "policy.pt").unlink()
     with pytest.raises(ValueError, match="only a finished run"):
         compact_finished_run(run_dir)
+
+
+def test_the_hand_over_settings_select_collect_and_fine_tune_in_the_students_regime(tiny_scenario, tmp_path,
+                                                                                 monkeypatch):
+    """stage1.select = contact_reveal: every stage-1 held-out evaluation gives the prior until contact;
+    stage2.targets = shown: the encoder's data come through a contact-reveal wrapper of every episode;
+    stage3.init_log_std / min_log_std / lr_schedule: the fine-tuning starts at that exploration, keeps its floor
+    and its rate."""
+    from learning.dereco import stages
+    from learning.runs import mappo_stage
+
+    reveals: list[tuple[str, bool]] = []
+    original_evaluate = mappo_stage.evaluate_held_out
+
+    def evaluate_held_out(scenario, state, **kwargs):
+        reveals.append((state["stage"], kwargs["reveal_on_contact"]))
+        return original_evaluate(scenario, state, **kwargs)
+
+    collection_envs = []
+    original_collect = stages.collect_encoder_dataset
+
+    def collect_encoder_dataset(env, *args, **kwargs):
+        collection_envs.append(env)
+        return original_collect(env, *args, **kwargs)
+
+    monkeypatch.setattr(mappo_stage, "evaluate_held_out", evaluate_held_out)
+    monkeypatch.setattr(stages, "collect_encoder_dataset", collect_encoder_dataset)
+    base = tiny_experiment(evaluation_every=4)
+    experiment = tiny_experiment(
+        evaluation_every=4,
+        stage1=dataclasses.replace(base.stage1, select="contact_reveal"),
+        stage2=dataclasses.replace(base.stage2, targets="shown"),
+        stage3=dataclasses.replace(base.stage3, init_log_std=-1.0, min_log_std=-1.05, lr_schedule="constant"),
+    )
+    train(tiny_scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
+    assert {reveal for stage, reveal in reveals if stage == "stage1"} == {True}
+    assert {reveal for stage, reveal in reveals if stage == "stage3"} == {False}
+    assert collection_envs and all(isinstance(env, DelayedPrivilege) and env.fraction == 1.0
+                                   and env.reveal == "contact" for env in collection_envs)
+    stage3_log = read_log(tmp_path / "stage3_log.csv")
+    log_std = column(stage3_log, "log_std_mean")
+    assert log_std[0] == pytest.approx(-1.0, abs=0.05) and np.all(log_std >= -1.05 - 1e-6)
+    # a constant rate: the KL rule did not move it (the warm-up's factor aside)
+    assert column(stage3_log, "actor_lr")[-1] == pytest.approx(experiment.stage3.actor_lr)

@@ -11,9 +11,13 @@ DeReCo, one call of :func:`train` with ``method = "dereco"``:
    steps (:mod:`learning.runs.mappo_stage`: held-out evaluation, best iterate kept); ``expert_starts.fraction`` of its
    episodes start from expert states (:mod:`learning.dereco.expert_starts`); ``stage1.delayed_priv_fraction`` of them
    hide p from the actor at first (:mod:`learning.dereco.delayed_privilege`); ``stage1.init_from`` continues another
-   stage-1 checkpoint instead of a fresh initialization.
+   stage-1 checkpoint instead of a fresh initialization; ``stage1.select = "contact_reveal"`` keeps the iterate
+   that succeeds best when given the prior until a hand probes the object (the student's information regime)
+   instead of the one that does with the true p from the first step.
 2. **Stage 2, adaptive encoder** (:mod:`learning.dereco.stage2`): data from the kept stage-1 policy, the encoder fitted
-   to its representations (``stage2.dagger_rounds`` rounds of relabelled student rollouts added) and judged
+   to its representations (``stage2.dagger_rounds`` rounds of relabelled student rollouts added; with
+   ``stage2.targets = "shown"`` every episode is collected under contact reveal, so each target embeds the p the
+   teacher was shown at that step, the prior before contact) and judged
    against the trivial predictor, on the fitted data and on fresh rollouts of its student. With evaluation on,
    the pipeline's report follows on the final held-out seeds: the teacher with the true, the data's mean and the
    prior privileged information, and the stage-1 actor with the new encoder before any fine-tuning
@@ -21,7 +25,8 @@ DeReCo, one call of :func:`train` with ``method = "dereco"``:
 3. **Stage 3, fine-tuning** (:mod:`learning.dereco.stage3`): the stage-1 actor with its encoder replaced by the frozen
    stage-2 encoder (or blended into it), the critic and its value normalizer from stage 1; MAPPO with the
    ``stage3`` learning rates and warm-up for ``budget.stage3_fraction * budget.steps`` steps; optimizers start
-   afresh.
+   afresh; ``stage3.init_log_std``, ``min_log_std`` and ``lr_schedule`` give it exploration and a step size of
+   its own.
 
 Each stage writes its result atomically when it finishes (``stage1.pt``, ``stage2.pt``, ``policy.pt``), and
 the MAPPO stages write ``latest.pt`` while they run. Rerunning skips the finished stages and continues the
@@ -298,9 +303,11 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
             context.log(f"stage 1 starts from {repo_relative(resolve_init_from(settings.init_from))} "
                         f"({lineage_steps} environment steps)")
         config = MAPPOConfig.from_settings(experiment.mappo, seed=context.seed_base + STAGE1_SEED_OFFSET)
+        selection_prior = (prior_privileged_information(context.env.env) if settings.select == "contact_reveal"
+                           else None)
         state = run_mappo_stage(stage1_context, stage=STAGE1_NAME, actor=actor, critic=critic, spec=spec,
                                 config=config, target_steps=stage1_steps, seed_offset=STAGE1_SEED_OFFSET,
-                                initialize=initialize)
+                                initialize=initialize, held_out_prior=selection_prior)
         state["init_env_steps"] = stage1_context.steps_before  # steps of the checkpoint it started from
         save_checkpoint(run_dir / STAGE1, state)
     # Stages 2 and 3 start every episode from the scene's initial state: the LSTM encoder reads whole episodes
@@ -324,6 +331,9 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
         trainer.critic.load_state_dict(stage1["trainer"]["critic"])
         if trainer.value_norm is not None:
             trainer.value_norm.load_state_dict(stage1["trainer"]["value_norm"])
+        if stage3.init_log_std is not None:
+            with torch.no_grad():
+                trainer.actor.log_std.fill_(stage3.init_log_std)
 
     stage3_context = dataclasses.replace(
         context,
@@ -331,7 +341,10 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
         + int(stage2["env_steps"]),
         seed_ranges_before=(*map(tuple, stage1["training_seed_ranges"]), tuple(stage2["seed_range"])),
     )
-    settings = dataclasses.replace(experiment.mappo, actor_lr=stage3.actor_lr, critic_lr=stage3.critic_lr)
+    settings = dataclasses.replace(
+        experiment.mappo, actor_lr=stage3.actor_lr, critic_lr=stage3.critic_lr,
+        min_log_std=experiment.mappo.min_log_std if stage3.min_log_std is None else stage3.min_log_std,
+        lr_schedule=stage3.lr_schedule or experiment.mappo.lr_schedule)
     config = MAPPOConfig.from_settings(settings, seed=context.seed_base + STAGE3_SEED_OFFSET,
                                        freeze_actor_encoder=True)
     return run_mappo_stage(
@@ -371,7 +384,10 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
     settings = context.experiment.stage2
     start = time.perf_counter()
     seed = context.seed_base + STAGE2_SEED_OFFSET
-    dataset = collect_encoder_dataset(context.env, teacher, settings.episodes, seed)
+    # targets "shown": every collected episode shows the actor the prior until a hand probes the object
+    env = (DelayedPrivilege(context.env, context.env.env, fraction=1.0, max_steps=1, reveal="contact")
+           if settings.targets == "shown" else context.env)
+    dataset = collect_encoder_dataset(env, teacher, settings.episodes, seed)
     log = TrainingLog(context.run_dir / "stage2_log.csv", STAGE2_LOG_COLUMNS, key="epoch")
     log.open(resume_after=0)
     scalars = ScalarLog(context.run_dir, "stage2")
@@ -390,7 +406,7 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
         encoder, losses = fit(0)
         for round_ in range(1, settings.dagger_rounds + 1):  # relabelled rollouts of the student (stage2.py)
             student = stage3_actor(teacher, encoder)
-            dataset = dataset.concatenate(collect_encoder_dataset(context.env, teacher, settings.episodes,
+            dataset = dataset.concatenate(collect_encoder_dataset(env, teacher, settings.episodes,
                                                                   seed + round_, behaviour=student))
             encoder, losses = fit(round_)
     finally:
@@ -402,7 +418,7 @@ def run_stage2(context: RunContext, stage1: dict[str, Any], teacher: Actor) -> d
         f"{losses['early_trivial_loss']:.5f} (ratio {losses['early_loss_ratio_to_trivial']:.2f}); predicting the "
         f"mean embedding {losses['mean_target_loss']:.5f}")
     probe_seed = seed + 1 + settings.dagger_rounds
-    probe = student_rollout_losses(context.env, teacher, stage3_actor(teacher, encoder), encoder,
+    probe = student_rollout_losses(env, teacher, stage3_actor(teacher, encoder), encoder,
                                    dataset.priv[dataset.mask].mean(dim=0), episodes=settings.episodes,
                                    seed=probe_seed, early_steps=settings.early_steps)
     context.log(

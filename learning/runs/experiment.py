@@ -68,7 +68,7 @@ from hybrid_transport.deploy.domain_randomization import TABLES, DomainRandomiza
 from hybrid_transport.paths import scenarios_dir
 from learning.dereco.delayed_privilege import REVEAL_RULES
 from learning.dereco.methods import METHODS, get_method
-from learning.ppo.mappo import PPOSettings
+from learning.ppo.mappo import LR_SCHEDULES, PPOSettings
 from learning.runs.seeds import MAX_RUN_SEED
 from learning.runs.validation import ExperimentError, parse_section
 
@@ -144,6 +144,9 @@ class ExpertStartsSection:
     episodes: int = field(default=64, metadata=bounded(1, 100_000))
 
 
+STAGE1_SELECTIONS = ("true_priv", "contact_reveal")
+
+
 @dataclass(frozen=True)
 class Stage1Section:
     """DeReCo's stage 1 (the teacher) beyond the MAPPO settings."""
@@ -160,9 +163,14 @@ class Stage1Section:
     #: a stage-1 checkpoint (stage1.pt or stage1_best.pt; repository-relative or absolute) whose actor, critic and
     #: value normalizer start this stage 1 instead of a fresh initialization (optimizers start afresh); "": none
     init_from: str = ""
+    #: which held-out success keeps the stage-1 iterate: the teacher's with the true p from the first step
+    #: ("true_priv", Table I's), or given the prior E[p] until a hand probes the object ("contact_reveal": what
+    #: the student can know, so the teacher it inherits is the best one in the student's information regime)
+    select: str = field(default="true_priv", metadata=one_of(*STAGE1_SELECTIONS))
 
 
 STAGE2_READOUTS = ("embedding", "privileged")
+STAGE2_TARGETS = ("true", "shown")
 
 
 @dataclass(frozen=True)
@@ -184,6 +192,10 @@ class Stage2Section:
     early_steps: int = field(default=40, metadata=bounded(1, 100_000))
     #: rounds of relabelled student rollouts (learning/dereco/stage2.py), ``episodes`` more episodes each; 0: none
     dagger_rounds: int = field(default=0, metadata=bounded(0, 100))
+    #: what each step's target embeds: the true p ("true", Table I's), or the p the teacher is shown when it acts
+    #: as its student must, the prior E[p] until a hand probes the object and the true p after ("shown": the
+    #: collection runs under contact reveal, learning/dereco/delayed_privilege.py)
+    targets: str = field(default="true", metadata=one_of(*STAGE2_TARGETS))
 
 
 @dataclass(frozen=True)
@@ -202,6 +214,14 @@ class Stage3Section:
     #: iterations over which the actor's representation is blended from the teacher's embedding to the
     #: encoder's, g = (1 - beta) g_teacher + beta g_encoder, beta rising linearly to 1; 0: a hard swap
     blend_iterations: int = field(default=0, metadata=bounded(0, 100_000))
+    # Exploration and step size left for the fine-tuning: stage 1's log-std falls towards -2 (sigma 0.12) and its KL
+    # rule held the actor's rate near 6.6e-5 for most of Table I's runs, little room for a new regrasp.
+    #: the actor's log-std when stage 3 starts (None: stage 1's)
+    init_log_std: float | None = field(default=None, metadata=bounded(-5.0, 1.0))
+    #: the log-std's floor during stage 3 (None: the mappo table's min_log_std)
+    min_log_std: float | None = field(default=None, metadata=bounded(-20.0, 2.0))
+    #: the learning-rate schedule of stage 3 ("": the mappo table's; "constant" keeps actor_lr throughout)
+    lr_schedule: str = field(default="", metadata=one_of("", *LR_SCHEDULES))
 
 
 @dataclass(frozen=True)

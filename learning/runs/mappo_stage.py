@@ -33,6 +33,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s
@@ -98,6 +99,7 @@ def run_mappo_stage(
     initialize: Callable[[MAPPOTrainer], None] | None = None,
     before_iteration: Callable[[MAPPOTrainer, int], dict[str, float]] | None = None,
     deployable: Callable[[Actor], Actor] = lambda actor: actor,
+    held_out_prior: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) the stage (module doc); return the kept iterate's policy checkpoint with trainer state.
 
@@ -106,7 +108,9 @@ def run_mappo_stage(
     ``seed_offset`` is the stage's first episode seed within the run (:mod:`learning.runs.seeds`);
     ``deployable`` maps the trained actor to the one that is shipped and evaluated (stage 3 with a blend: the
     actor with the encoder alone); ``before_iteration(trainer, iterations)`` may set per-iteration state and
-    returns statistics for the log.
+    returns statistics for the log. With ``held_out_prior`` (A, P), every held-out evaluation (the selection's and
+    the final one) gives the actor that p until a hand of its episode probes the object, the true p after
+    (:class:`~learning.runs.held_out.ContactRevealController`).
     """
     experiment, env = context.experiment, context.env
     evaluation = experiment.evaluation
@@ -143,7 +147,8 @@ def run_mappo_stage(
 
     def held_out(state: dict[str, Any], offset: int, trials: int, label: str) -> dict[str, Any]:
         summary = evaluate_held_out(context.scenario, without_trainer(state), trials=trials, label=label,
-                                    seed=held_out_seed(context.seed, offset))
+                                    seed=held_out_seed(context.seed, offset), fixed_priv=held_out_prior,
+                                    reveal_on_contact=held_out_prior is not None)
         summary.pop("result")
         return summary
 
