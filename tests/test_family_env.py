@@ -12,6 +12,7 @@ import pytest
 from controllers.registry import controller_factory
 from hybrid_transport.config.scenario import ScenarioError, parse_scenario
 from hybrid_transport.evaluation.episodes import FAMILY_OBJECT, controller_commands, object_scenario, run_episodes
+from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.sim.object_family import MEMBERS
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.marl_api import privileged_bounds
@@ -142,3 +143,30 @@ def test_a_descriptor_policy_reads_p_as_it_is_and_refuses_a_one_hot_scenario():
     # the multi-agent adapters' state space holds the descriptor p
     low, high = privileged_bounds(env)
     assert np.all(out.priv >= low) and np.all(out.priv <= high)
+
+
+def test_dereco_trains_on_the_family_with_the_descriptor_end_to_end(tmp_path):
+    """The procedural experiment's pipeline on a tiny budget: the three stages run on family instances with the
+    descriptor p, and the shipped policy says what p it reads and runs as a controller on the family."""
+    from learning.dereco.stages import train
+    from learning.runs.checkpoints import load_checkpoint
+    from learning.runs.experiment import BudgetSection, EvaluationSection, ExpertStartsSection, load_experiment
+
+    experiment = load_experiment(scenarios_dir() / "experiments" / "dereco_procedural.toml")
+    scenario = experiment.load_scenario()
+    assert scenario.family.share == 1.0 and scenario.objects.privileged == "descriptor"
+    scenario = scenario.replace(task=dataclasses.replace(scenario.task, episode_seconds=1.0),
+                                sim=dataclasses.replace(scenario.sim, num_envs=2),
+                                family=dataclasses.replace(scenario.family, pool_size=16))
+    experiment = experiment.replace(
+        budget=BudgetSection(steps=200, stage3_fraction=0.2, num_envs=2, checkpoint_every=1),
+        mappo=dataclasses.replace(experiment.mappo, rollout_length=10, ppo_epochs=1, num_minibatches=1),
+        expert_starts=ExpertStartsSection(fraction=0.0),
+        stage2=dataclasses.replace(experiment.stage2, episodes=4, epochs=2, batch_size=4, early_steps=5,
+                                   dagger_rounds=1),
+        evaluation=EvaluationSection(every=5, trials=1, final_trials=1))
+    policy = train(scenario, experiment, tmp_path, method="dereco", seed=0, progress=False)
+    checkpoint = load_checkpoint(policy)
+    assert checkpoint["privileged"] == "descriptor" and checkpoint["priv_dim"] == DESCRIPTOR_DIM
+    records, _ = run_episodes(scenario, lambda: PolicyController(checkpoint), FAMILY_OBJECT, trials=2, seed=0)
+    assert len(records) == 2 and all(record.shape is not None for record in records)
