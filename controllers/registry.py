@@ -7,6 +7,10 @@
 ``oracle``
     the scripted controller told each episode's object (grasp points, mass, friction): the object-aware
     reference (:mod:`controllers.oracle`);
+``adaptive``
+    the scripted plan with a probe-and-regrasp rule on each robot's own observation: reopens and moves its grasp
+    point inward after closing on air, outward after landing on a top face, squeezes harder after a slip
+    (:mod:`controllers.adaptive`);
 ``random``
     smoothed uniform random actions;
 ``policy``
@@ -33,6 +37,7 @@ from hybrid_transport.config.schema import InputError, ScenarioError, parse_tabl
 CONTROLLERS = {
     "scripted": "controllers.scripted:ScriptedController",
     "oracle": "controllers.oracle:OracleController",
+    "adaptive": "controllers.adaptive:AdaptiveController",
     "mpc": "controllers.mpc:MPCController",
     "random": "controllers.random_policy:RandomController",
     "policy": "learning.policy_controller:PolicyController",

@@ -91,6 +91,11 @@ class GraspAndCarryPlan:
         self.phase = phase
         self._timer = 0.0
 
+    @property
+    def phase_time(self) -> float:
+        """Seconds since the current phase began."""
+        return self._timer
+
     def step(self, view: LocalView) -> PlanStep:
         """This control step's target and gripper command."""
         p = self.params
