@@ -19,6 +19,8 @@ def resolve_output_dir(value: str, label: str) -> Path:
     """The absolute directory ``value`` names; InputError starting with ``label`` (e.g. ``option '--out'``)."""
     if not value.strip():
         raise InputError(f"{label} is empty: allowed a directory path")
+    if "\0" in value:
+        raise InputError(f"{label} = {value!r} holds a NUL byte: allowed a path without one")
     path = Path(value).expanduser()
     if path.is_absolute():
         return Path(os.path.abspath(path))
@@ -38,6 +40,28 @@ def prepare_output_dir(value: str, label: str) -> Path:
     On failure nothing is left behind (directories this call created are removed) and InputError says why.
     """
     path = resolve_output_dir(value, label)
+    _probe(path, value, label)
+    return path
+
+
+def check_output_dir(value: str, label: str) -> Path:
+    """:func:`prepare_output_dir` that leaves no trace: the directories it created for the probe are removed
+    again, so a command can check where it will write before any other input and create the folder only once
+    everything is checked (a run folder whose existence means a run started)."""
+    path = resolve_output_dir(value, label)
+    for created in _probe(path, value, label):
+        created.rmdir()
+    return path
+
+
+def _probe(path: Path, value: str, label: str) -> list[Path]:
+    """Create ``path`` and write and remove a probe file in it; the directories created, innermost first.
+    InputError if ``path`` or an ancestor is a file, or it cannot be written (nothing is left behind then)."""
+    for existing in (path, *path.parents):
+        if existing.exists():
+            if not existing.is_dir():
+                raise InputError(f"{label} = {value!r}: {existing} is a file: allowed a directory path")
+            break
     missing = [p for p in (path, *path.parents) if not p.exists()]
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -48,4 +72,4 @@ def prepare_output_dir(value: str, label: str) -> Path:
             if created.is_dir():
                 created.rmdir()
         raise InputError(f"{label} = {value!r}: cannot write to {path}: {error.strerror or error}") from error
-    return path
+    return missing

@@ -54,8 +54,16 @@ class PolicyController(Controller):
         for key in ("actor", "actor_spec", "one_hot_shapes", "method", "stage"):
             if key not in checkpoint:
                 raise ValueError(f"checkpoint lacks '{key}': not a policy checkpoint")
-        self.actor = actor_from_spec(checkpoint["actor_spec"])
-        self.actor.load_state_dict(checkpoint["actor"])
+        try:
+            self.actor = actor_from_spec(checkpoint["actor_spec"])
+            self.actor.load_state_dict(checkpoint["actor"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as error:  # load_state_dict: RuntimeError
+            raise ValueError(
+                f"the checkpoint's actor weights do not fit its actor_spec {dict(checkpoint['actor_spec'])!r} "
+                f"(method {checkpoint['method']!r}): expected the weights of the actor that spec describes, as "
+                f"training saves them ({type(error).__name__}: "
+                f"{str(error).splitlines()[0] if str(error) else 'no detail'})"
+            ) from None
         self.actor.eval()
         self.uses_priv = bool(checkpoint["actor_spec"]["uses_priv"])
         self.priv_dim = int(checkpoint["actor_spec"]["priv_dim"])

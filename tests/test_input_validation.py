@@ -384,3 +384,147 @@ def test_machine_bounds_follow_this_machine(workdir):
     with pytest.raises(ScenarioError, match=f"this machine's {cpu_count()} CPUs"):
         load(threads=cpu_count() + 1)
     load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, {"evaluation": {"trials": MAX_TRIALS}})))
+
+
+# --- issue 38, part 1: every exception a parser, a path or a checkpoint loader raises on bad input is one line ---
+
+EXPERIMENT = 'name = "e"\nscenario = "{scenario}"\nmethods = ["mappo_wo_pi"]\nseeds = [0]\n'
+
+
+def _scenario_text(work: Path, patch: dict | None = None) -> Path:
+    return write_scenario(work / "scenario.toml", _merge(BASE, patch or {}))
+
+
+def _experiment(work: Path, text: str = EXPERIMENT) -> Path:
+    scenario = _scenario_text(work)
+    path = work / "experiment.toml"
+    path.write_text(text.format(scenario=scenario))
+    return path
+
+
+def _checkpoint(work: Path, kind: str) -> Path:
+    """A checkpoint file that is not a usable policy: ``text``, ``object`` (a non-tensor object), ``truncated`` or
+    ``other_method`` (weights of a privileged actor under a blind actor's spec)."""
+    import pathlib
+
+    import torch
+
+    from learning.dereco.methods import actor_from_spec
+    from learning.runs.checkpoints import CHECKPOINT_FORMAT, save_checkpoint
+
+    path = work / f"{kind}.pt"
+    if kind == "text":
+        path.write_text("not a checkpoint\n")
+    elif kind == "object":
+        torch.save({"format": CHECKPOINT_FORMAT, "actor": pathlib.PurePosixPath("code")}, path)
+    else:
+        spec = {"obs_dim": 27, "priv_dim": 8, "act_dim": 6, "uses_priv": True, "recurrent": False}
+        state = {"method": "mappo_w_pi", "stage": "mappo", "actor": actor_from_spec(spec).state_dict(),
+                 "actor_spec": {**spec, "uses_priv": False}, "one_hot_shapes": ["bar", "cylinder", "board"],
+                 "priv_dim": 8, "training_seed_ranges": [[10**9, 10**9 + 100]]}
+        save_checkpoint(path, state)
+        if kind == "truncated":
+            path.write_bytes(path.read_bytes()[:300])
+    return path
+
+
+def _deep(work: Path, opening: str, closing: str, depth: int) -> Path:
+    path = _scenario_text(work)
+    path.write_text(f"x = {opening * depth}1{closing * depth}\n" + path.read_text())
+    return path
+
+
+def _replace(work: Path, old: str, new: str, patch: dict | None = None) -> Path:
+    path = _scenario_text(work, patch)
+    path.write_bytes(path.read_bytes().replace(old.encode(), new.encode() if isinstance(new, str) else new))
+    return path
+
+
+def _catalog_scenario(work: Path, catalog: Path) -> Path:
+    return _scenario_text(work, {"objects": {"catalog": str(catalog), "names": ["bar"]}})
+
+
+def _non_utf8_catalog(work: Path) -> Path:
+    catalog = work / "objects.toml"
+    catalog.write_bytes(b'[objects.x]\nsplit = "\xff"\n')
+    return _catalog_scenario(work, catalog)
+
+
+def _directory_catalog(work: Path) -> Path:
+    (work / "catalog_dir").mkdir()
+    return _catalog_scenario(work, work / "catalog_dir")
+
+
+def _evaluate(kind: str):
+    return lambda work: ["evaluate", str(_checkpoint(work, kind)), "--scenario", str(_scenario_text(work))]
+
+
+def _train(*extra: str, text: str = EXPERIMENT):
+    return lambda work: ["train", str(_experiment(work, text)), *extra]
+
+
+def _sweep(*extra: str):
+    return lambda work: ["sweep", str(_experiment(work)), "--controllers", "", *extra]
+
+
+def _existing_file(work: Path) -> list[str]:
+    (work / "taken").write_text("a file\n")
+    return ["train", str(_experiment(work)), "--out", "taken"]
+
+
+# (case id, builder: working directory -> command line (files it writes are inputs), text the message must hold)
+HARDENING_CASES = [
+    ("5000-deep array", lambda w: ["run", str(_deep(w, "[", "]", 5000))], "nested too deep to parse"),
+    ("3000-deep inline table", lambda w: ["run", str(_deep(w, "{a = ", "}", 3000))], "nested too deep to parse"),
+    ("40-deep array", lambda w: ["run", str(_deep(w, "[", "]", 40))], "nested deeper than 32 levels"),
+    ("5000-deep --set", _train("--set", "mappo.actor_lr=" + "[" * 5000 + "]" * 5000),
+     "override 'mappo.actor_lr': the value nests arrays or tables too deep"),
+    ("401-digit episode_seconds", lambda w: ["run", str(_replace(w, "episode_seconds = 2.0",
+                                                                 "episode_seconds = 1" + "0" * 400))],
+     "an integer of 401 digits is out of range: allowed [-2**63, 2**63 - 1]"),
+    ("401-digit --set", _train("--set", "mappo.actor_lr=1" + "0" * 400),
+     "override 'mappo.actor_lr': an integer of 401 digits is out of range"),
+    ("NUL in results_dir", lambda w: ["run", str(_replace(w, "results/validation", "results/a\\u0000b"))],
+     "holds a NUL byte"),
+    ("NUL in an experiment name", _train(text=EXPERIMENT.replace('"e"', '"e\\u0000x"')), "holds a NUL byte"),
+    ("NUL in --out", _train("--out", "runs/a\0b"), "'--out' = 'runs/a\\x00b' holds a NUL byte"),
+    ("scenario not UTF-8", lambda w: ["run", str(_replace(w, '"validation"', b'"\xff\xfe"'))],
+     "not valid TOML: not UTF-8 text (byte 0xff"),
+    ("catalog not UTF-8", lambda w: ["run", str(_non_utf8_catalog(w))], "not valid TOML: not UTF-8 text"),
+    ("catalog a directory", lambda w: ["run", str(_directory_catalog(w))], "'objects.catalog' = "),
+    ("scenario a directory", lambda w: ["run", str(w)], "is not a regular file"),
+    ("checkpoint a text file", _evaluate("text"), "text.pt: not a torch zip archive"),
+    ("checkpoint holding a non-tensor object", _evaluate("object"),
+     "object.pt: it holds objects other than tensors and plain data"),
+    ("checkpoint truncated", _evaluate("truncated"), "truncated.pt: not a torch zip archive"),
+    ("checkpoint of another method", _evaluate("other_method"),
+     "other_method.pt: the checkpoint's actor weights do not fit its actor_spec"),
+    ("train --out an existing file", _existing_file, "'--out' = 'taken': "),
+    ("train --out unwritable", _train("--out", "/proc/hybrid_transport_run"), "'--out' = '/proc/hybrid_transport_run'"),
+    ("train --out empty", _train("--out", ""), "'--out' is empty"),
+    ("sweep --num-cpus 0", _sweep("--num-cpus", "0"), "argument --num-cpus: 0 is out of range: allowed [1, 1024]"),
+    ("sweep --cpus-per-run -1", _sweep("--cpus-per-run", "-1"), "argument --cpus-per-run: -1 is out of range"),
+    ("sweep --cpus-per-run above --num-cpus", _sweep("--num-cpus", "1", "--cpus-per-run", "2"),
+     "'--cpus-per-run' = 2: a run would not fit the embedded Ray's 1 CPUs"),
+    ("sweep --out empty", _sweep("--out", ""), "'--out' is empty"),
+    ("bench mpc --solves 0", lambda w: ["bench", "mpc", "--solves", "0"], "argument --solves: 0 is out of range"),
+    ("bench mpc --horizon -3", lambda w: ["bench", "mpc", "--horizon", "-3"], "argument --horizon: -3 is out of range"),
+    ("bench env --batch 0", lambda w: ["bench", "env", "--batch", "0"], "argument --batch: 0 is out of range"),
+    ("bench mpc --solves not a number", lambda w: ["bench", "mpc", "--solves", "many"], "'many' is not an integer"),
+    ("an unknown option", lambda w: ["run", "scenario.toml", "--colour", "red"], "unrecognized arguments: --colour"),
+]
+
+
+@pytest.mark.parametrize("case, build, fragment", HARDENING_CASES, ids=[c[0] for c in HARDENING_CASES])
+def test_every_bad_input_is_one_line_and_exit_status_two(workdir, capsys, case, build, fragment):
+    command = build(workdir.path)
+    _refused(workdir, capsys, command, fragment, None)
+
+
+def test_a_checkpoint_error_never_suggests_unsafe_loading(workdir):
+    from learning.runs.checkpoints import load_checkpoint
+
+    for kind in ("text", "object", "truncated"):
+        with pytest.raises(ValueError) as error:
+            load_checkpoint(_checkpoint(workdir.path, kind))
+        assert "weights_only" not in str(error.value) and "expected a hybrid_transport checkpoint" in str(error.value)

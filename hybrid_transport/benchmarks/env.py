@@ -8,7 +8,9 @@ import time
 import numpy as np
 
 from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s
+from hybrid_transport.cli.options import int_in
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 
@@ -17,8 +19,9 @@ NAME = "env"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--batch", type=int, default=None, help="parallel envs (default: the scenario's)")
-    parser.add_argument("--steps", type=int, default=100, help="control steps timed")
+    parser.add_argument("--batch", type=int_in(1, max_envs(), " environments on this machine"), default=None,
+                        help="parallel envs (default: the scenario's)")
+    parser.add_argument("--steps", type=int_in(1, 1_000_000), default=100, help="control steps timed")
     parser.add_argument("--no-safety-filter", action="store_true")
 
 

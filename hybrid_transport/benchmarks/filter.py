@@ -18,9 +18,11 @@ import argparse
 
 import numpy as np
 
+from hybrid_transport.cli.options import int_in
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.evaluation.episodes import controller_commands, object_scenario, tell_object_knowledge
 from hybrid_transport.kinematics.safety_filter import TOLERANCE, FilterStatus
+from hybrid_transport.machine_limits import MAX_TRIALS
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import NUM_AGENTS, VELOCITY_SCALE, TransportEnv
 
@@ -31,8 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "eval_seen.toml"))
     parser.add_argument("--controller", default="scripted", help="scripted, oracle, mpc, random or policy")
     parser.add_argument("--checkpoint", default=None, help="policy checkpoint (controller 'policy')")
-    parser.add_argument("--episodes", type=int, default=32, help="episodes in all, split over the scenario's objects")
-    parser.add_argument("--seed", type=int, default=None, help="default: the scenario's evaluation seed")
+    parser.add_argument("--episodes", type=int_in(1, MAX_TRIALS), default=32,
+                        help="episodes in all, split over the scenario's objects")
+    parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=None,
+                        help="default: the scenario's evaluation seed")
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -42,10 +42,12 @@ import mujoco
 import numpy as np
 
 from hybrid_transport.benchmarks.calibration import reference_qp_solve_us
+from hybrid_transport.cli.options import int_in
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import BASE_JOINTS, FINGER_JOINTS, RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
+from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 
@@ -55,10 +57,10 @@ REFERENCE_MINK_US = 87.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--envs", type=int, default=16, help="environments recorded (2 robots each)")
-    parser.add_argument("--steps", type=int, default=125, help="control steps recorded per environment")
-    parser.add_argument("--batch-size", type=int, default=64, help="robots per filter_batch call")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--envs", type=int_in(1, max_envs()), default=16, help="environments recorded (2 robots each)")
+    parser.add_argument("--steps", type=int_in(1, 100_000), default=125, help="control steps recorded per environment")
+    parser.add_argument("--batch-size", type=int_in(1, 100_000), default=64, help="robots per filter_batch call")
+    parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
 
 
 def _environment_states(scenario, envs: int, steps: int, seed: int) -> tuple[np.ndarray, ...]:

@@ -13,14 +13,16 @@ import time
 
 import numpy as np
 
+from hybrid_transport.cli.options import int_in
+
 NAME = "mpc"
 TARGET_MEDIAN_MS = 5.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--solver", default="daqp", help="QP solver (daqp; osqp, qpoases, proxqp via casadi.conic)")
-    parser.add_argument("--horizon", type=int, default=10)
-    parser.add_argument("--solves", type=int, default=500)
+    parser.add_argument("--horizon", type=int_in(1, 100, " steps"), default=10)
+    parser.add_argument("--solves", type=int_in(1, 1_000_000), default=500)
     parser.add_argument("--all-solvers", action="store_true", help="also time osqp, qpoases and proxqp")
 
 

@@ -17,6 +17,8 @@ import argparse
 
 import numpy as np
 
+from hybrid_transport.cli.options import float_in, int_in
+from hybrid_transport.machine_limits import MAX_TRIALS
 from hybrid_transport.paths import scenarios_dir
 
 NAME = "noise"
@@ -27,10 +29,13 @@ DIMENSIONS = {"none": [], "base": [0, 1], "arm_lift": [2], "arm_flex": [3], "wri
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--trials", type=int, default=12, help="episodes per object and configuration")
-    parser.add_argument("--sigma", type=float, default=0.3, help="noise std on the dimensions of one configuration")
-    parser.add_argument("--sigma-all", type=float, default=0.1, help="noise std of the all-dimensions configuration")
-    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--trials", type=int_in(1, MAX_TRIALS), default=12,
+                        help="episodes per object and configuration")
+    parser.add_argument("--sigma", type=float_in(0.0, 10.0), default=0.3,
+                        help="noise std on the dimensions of one configuration")
+    parser.add_argument("--sigma-all", type=float_in(0.0, 10.0), default=0.1,
+                        help="noise std of the all-dimensions configuration")
+    parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=3)
 
 
 class NoisyController:

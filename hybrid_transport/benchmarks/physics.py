@@ -16,6 +16,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from hybrid_transport.cli.options import int_in
+from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
 from hybrid_transport.sim.contact_pairs import candidate_geom_pairs, excluded_geom_pairs, sphere_filtered_pairs
 from hybrid_transport.sim.scene import EpisodeParams, SceneConfig, build_scene
@@ -26,9 +28,10 @@ REFERENCE_STEPS_PER_S_2_THREADS = 100_000.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", type=int, default=64, help="states rolled out per call")
-    parser.add_argument("--nstep", type=int, default=50, help="physics steps per rollout")
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--batch", type=int_in(1, max_envs(), " states on this machine"), default=64,
+                        help="states rolled out per call")
+    parser.add_argument("--nstep", type=int_in(1, 1_000_000), default=50, help="physics steps per rollout")
+    parser.add_argument("--repeats", type=int_in(1, 1000), default=7)
     parser.add_argument("--grip-study", action="store_true",
                         help="also measure hold slip under pyramidal cones and impratio 1")
 

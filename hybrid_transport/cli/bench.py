@@ -12,6 +12,8 @@ import argparse
 import json
 from importlib.metadata import entry_points
 
+from hybrid_transport.cli.options import OneLineParser
+
 #: the entry-point group of the benchmark modules (protocol: :mod:`hybrid_transport.cli`)
 BENCHMARKS_GROUP = "hybrid_transport.benchmarks"
 
@@ -23,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     module = entry_points(group=BENCHMARKS_GROUP)[args.benchmark].load()
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog=f"hybrid-transport bench {args.benchmark}", description=(module.__doc__ or "").strip()
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")

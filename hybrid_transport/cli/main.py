@@ -11,6 +11,7 @@ import sys
 from importlib.metadata import entry_points
 from types import ModuleType
 
+from hybrid_transport.cli.options import OneLineParser
 from hybrid_transport.config.schema import InputError
 
 #: the entry-point group of the command modules (protocol: :mod:`hybrid_transport.cli`)
@@ -30,7 +31,7 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, module: Modul
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every command registered under :data:`COMMANDS_GROUP`, sorted by name."""
-    parser = argparse.ArgumentParser(prog="hybrid-transport", description=__doc__)
+    parser = OneLineParser(prog="hybrid-transport", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     for entry in sorted(entry_points(group=COMMANDS_GROUP), key=lambda entry: entry.name):
         add_command(sub, entry.name, entry.load())
@@ -38,9 +39,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run a command; a bad input (:class:`InputError`) is one line on stderr and exit status 2."""
-    args = build_parser().parse_args(argv)
+    """Run a command; a bad input (:class:`InputError`, argparse's refusals included) is one line on stderr and
+    exit status 2."""
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except InputError as error:
         print("error: " + " ".join(str(error).split()), file=sys.stderr)

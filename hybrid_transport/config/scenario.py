@@ -431,15 +431,15 @@ def parse_scenario(document: dict[str, Any], source: str = "<memory>") -> Scenar
 
 def _resolve(scenario: Scenario) -> Scenario:
     """Cross-field checks and the object catalog (shipped plus inline entries)."""
+    if scenario.objects.catalog and not Path(scenario.objects.catalog).is_file():
+        raise ScenarioError(
+            f"scenario key 'objects.catalog' = {scenario.objects.catalog!r} is no file: allowed a catalog TOML "
+            "file, or leave it out for the shipped models/objects.toml"
+        )
     try:
         catalog = load_catalog(scenario.objects.catalog or None)
     except CatalogError as error:
         raise ScenarioError(f"scenario key 'objects.catalog': {error}") from error
-    except FileNotFoundError as error:
-        raise ScenarioError(
-            f"scenario key 'objects.catalog' = {scenario.objects.catalog!r} is no file: allowed a catalog TOML "
-            "file, or leave it out for the shipped models/objects.toml"
-        ) from error
     for name, entry in scenario.objects.inline.items():
         catalog[name] = _inline_object(name, entry, catalog)
     if not scenario.objects.names:

@@ -190,14 +190,60 @@ def parse_table(cls: type, table: Any, path: str) -> Any:
     return cls(**check_table(cls, table, path))
 
 
-def read_toml(path: str | Path, error: type[InputError], kind: str) -> dict:
-    """The TOML document in ``path``; ``error`` names the file when it is missing (``'<kind> file ... does not
-    exist'``) or not valid TOML (``'<path>: not valid TOML: ...'``)."""
+#: the deepest nesting of arrays and tables a document may hold: the deepest real file nests 4 levels (an inline
+#: object's pieces' positions); a parser recursing over thousands of levels exhausts Python's stack
+MAX_NESTING = 32
+#: TOML's integers are 64-bit signed ("an integer that cannot be represented losslessly must be an error", TOML
+#: 1.0.0): a larger one would overflow when used as a float or given to numpy
+INT64_RANGE = (-(2**63), 2**63 - 1)
+
+
+def check_document(document: Any, error: type[Exception], where: str) -> None:
+    """Refuse what a parsed TOML document (or one ``--set`` value) may hold that no run can use, raising ``error``
+    with a message starting with ``where``: nesting deeper than :data:`MAX_NESTING`, an integer outside
+    :data:`INT64_RANGE`, a string with a NUL byte (no file name or path can hold one). Walks without recursion,
+    so that it is safe on any depth."""
+    pending = [(document, 0)]
+    while pending:
+        value, depth = pending.pop()
+        if isinstance(value, (dict, list)):
+            if depth >= MAX_NESTING:
+                raise error(f"{where}: arrays and tables nested deeper than {MAX_NESTING} levels: allowed at most "
+                            f"{MAX_NESTING}")
+            children = value.values() if isinstance(value, dict) else value
+            keys = value.keys() if isinstance(value, dict) else ()
+            pending.extend((child, depth + 1) for child in children)
+            pending.extend((key, depth + 1) for key in keys)
+        elif isinstance(value, int) and not isinstance(value, bool):
+            if not INT64_RANGE[0] <= value <= INT64_RANGE[1]:
+                raise error(f"{where}: an integer of {len(str(abs(value)))} digits is out of range: allowed "
+                            f"[-2**63, 2**63 - 1] (TOML's 64-bit integers)")
+        elif isinstance(value, str) and "\0" in value:
+            raise error(f"{where}: the string {value[:40]!r} holds a NUL byte: allowed text without one")
+
+
+def read_toml(path: str | Path, error: type[Exception], kind: str) -> dict:
+    """The TOML document in ``path``, checked by :func:`check_document`; every way the file can be unusable is one
+    ``error`` naming the file: missing (``'<kind> file ... does not exist'``), not a regular file, unreadable,
+    not UTF-8, not valid TOML or nested beyond what the parser's recursion survives
+    (``'<path>: not valid TOML: ...'``)."""
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise error(f"{kind} file {path} does not exist")
-    with open(path, "rb") as handle:
-        try:
-            return tomllib.load(handle)
-        except tomllib.TOMLDecodeError as problem:
-            raise error(f"{path}: not valid TOML: {problem}") from problem
+    if not path.is_file():
+        raise error(f"{kind} file {path} is not a regular file (a directory?): allowed a TOML file")
+    try:
+        with open(path, "rb") as handle:
+            document = tomllib.load(handle)
+    except OSError as problem:
+        raise error(f"{kind} file {path}: cannot read it: {problem.strerror or problem}") from problem
+    except UnicodeDecodeError as problem:
+        raise error(f"{path}: not valid TOML: not UTF-8 text (byte {problem.object[problem.start]:#04x} at "
+                    f"offset {problem.start}): allowed UTF-8") from problem
+    except RecursionError as problem:
+        raise error(f"{path}: not valid TOML: arrays or tables nested too deep to parse: allowed at most "
+                    f"{MAX_NESTING} levels") from problem
+    except tomllib.TOMLDecodeError as problem:
+        raise error(f"{path}: not valid TOML: {problem}") from problem
+    check_document(document, error, str(path))
+    return document

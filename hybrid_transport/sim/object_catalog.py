@@ -20,7 +20,6 @@ above the object's lowest point that the pads clear the table.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from hybrid_transport.config.schema import read_toml
 from hybrid_transport.paths import models_dir
 from hybrid_transport.sim.quaternions import euler_xyz_to_quat, quat_multiply, quat_to_matrix
 
@@ -397,11 +397,7 @@ def parse_catalog(document: dict[str, Any]) -> dict[str, ObjectSpec]:
 def load_catalog(path: str | Path | None = None) -> dict[str, ObjectSpec]:
     """Load and validate a catalog file (default: the shipped ``models/objects.toml``)."""
     path = Path(path) if path is not None else models_dir() / "objects.toml"
-    with open(path, "rb") as handle:
-        try:
-            document = tomllib.load(handle)
-        except tomllib.TOMLDecodeError as error:
-            raise CatalogError(f"catalog {path}: not valid TOML: {error}") from error
+    document = read_toml(path, CatalogError, "catalog")
     try:
         return parse_catalog(document)
     except CatalogError as error:

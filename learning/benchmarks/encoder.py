@@ -14,7 +14,9 @@ import time
 
 import torch
 
+from hybrid_transport.cli.options import int_in
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import actor_from_spec
@@ -29,9 +31,9 @@ NAME = "encoder"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default=str(data_root() / "checkpoints" / "dereco_seed0" / "stage1.pt"))
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--num-envs", type=int, default=32)
-    parser.add_argument("--episodes", type=int, default=256)
-    parser.add_argument("--epochs", type=int, default=40)
+    parser.add_argument("--num-envs", type=int_in(1, max_envs()), default=32)
+    parser.add_argument("--episodes", type=int_in(1, 1_000_000), default=256)
+    parser.add_argument("--epochs", type=int_in(1, 100_000), default=40)
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -19,7 +19,9 @@ import dataclasses
 import numpy as np
 import torch
 
+from hybrid_transport.cli.options import int_in
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import actor_from_spec
@@ -41,8 +43,8 @@ SEED = 1_000_060_000  # a training seed of run 0's stage 3: no evaluation scenar
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default=str(data_root() / "checkpoints" / "dereco_seed0" / "stage1.pt"))
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--num-envs", type=int, default=32)
-    parser.add_argument("--iterations", type=int, default=10)
+    parser.add_argument("--num-envs", type=int_in(1, max_envs()), default=32)
+    parser.add_argument("--iterations", type=int_in(1, 100_000), default=10)
     parser.add_argument("--rules", default="constant,kl_adaptive,kl_stop,kl_adaptive+stop")
 
 

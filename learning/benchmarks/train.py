@@ -56,6 +56,8 @@ import numpy as np
 import torch
 
 from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s, reference_qp_solve_us
+from hybrid_transport.cli.options import int_in
+from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import data_root, scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.methods import METHODS, build_networks, get_method
@@ -73,10 +75,11 @@ NAME = "train"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--experiment", default=str(scenarios_dir() / "experiments" / "dereco.toml"))
     parser.add_argument("--method", default="mappo_w_pi", choices=list(METHODS))
-    parser.add_argument("--num-envs", type=int, default=None, help="parallel envs (default: the experiment's)")
-    parser.add_argument("--iterations", type=int, default=3, help="timed iterations per setting")
+    parser.add_argument("--num-envs", type=int_in(1, max_envs()), default=None,
+                        help="parallel envs (default: the experiment's)")
+    parser.add_argument("--iterations", type=int_in(1, 100_000), default=3, help="timed iterations per setting")
     parser.add_argument("--no-reference", action="store_true", help="skip the reference MAPPO settings")
-    parser.add_argument("--expert-start-episodes", type=int, default=16,
+    parser.add_argument("--expert-start-episodes", type=int_in(0, 100_000), default=16,
                         help="oracle episodes recorded for the expert starts (0: none)")
     parser.add_argument("--actor-from", default="table1",
                         help="the actor that collects: 'table1' (Table I's seed-0 policy of --method), 'none' (a fresh "

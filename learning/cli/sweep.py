@@ -21,14 +21,21 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 from pathlib import Path
 
+from hybrid_transport.cli.options import float_in, int_in
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.config.schema import InputError
+from hybrid_transport.machine_limits import MAX_TRIALS
+from hybrid_transport.output_dir import check_output_dir
 from hybrid_transport.paths import scenarios_dir
 
 #: the model-based controllers a sweep can evaluate beside its policies
-MODEL_BASED = ("scripted", "mpc", "oracle")
+MODEL_BASED = ("scripted", "adaptive", "mpc", "oracle")
+#: the most logical CPUs ``--num-cpus`` and ``--cpus-per-run`` may name: Ray's CPUs are counters, not cores, so the
+#: bound is only against typos (a thousand runs at once is beyond any machine this runs on)
+MAX_RAY_CPUS = 1024
 
 
 def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluations: tuple[tuple[str, str], ...],
@@ -99,13 +106,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override an experiment setting for every run (repeatable)")
     parser.add_argument("--seen", default=str(scenarios_dir() / "eval_seen.toml"), help="seen-object evaluation")
     parser.add_argument("--unseen", default=str(scenarios_dir() / "eval_unseen.toml"), help="unseen-object evaluation")
-    parser.add_argument("--trials", type=int, help="evaluation episodes per object (default: the scenarios')")
+    parser.add_argument("--trials", type=int_in(1, MAX_TRIALS),
+                        help="evaluation episodes per object (default: the scenarios')")
     parser.add_argument("--controllers", default=",".join(MODEL_BASED),
                         help="model-based controllers evaluated on the same episodes, comma-separated "
                              "(default: %(default)s; '' for none)")
     parser.add_argument("--address", help="Ray cluster address (default: start Ray on this machine)")
-    parser.add_argument("--num-cpus", type=int, help="CPUs of the embedded Ray (default: this machine's)")
-    parser.add_argument("--cpus-per-run", type=float, help="CPUs a run takes (default: the scenario's sim.threads)")
+    parser.add_argument("--num-cpus", type=int_in(1, MAX_RAY_CPUS),
+                        help="CPUs of the embedded Ray (default: this machine's)")
+    parser.add_argument("--cpus-per-run", type=float_in(0.0, MAX_RAY_CPUS, lo_open=True),
+                        help="CPUs a run takes (default: the scenario's sim.threads)")
     parser.add_argument("--reference", help="method the others are compared with (default: the first)")
     parser.add_argument("--aggregate-only", action="store_true", help="no training: aggregate the finished runs")
     parser.add_argument("--no-progress", action="store_true")
@@ -118,8 +128,6 @@ def run(args: argparse.Namespace) -> int:
     controllers = parse_controllers(args.controllers)
     experiment = load_experiment(args.experiment, args.overrides)
     scenario = experiment.load_scenario()
-    if args.trials is not None and not 1 <= args.trials <= 10_000:
-        raise InputError(f"option '--trials' = {args.trials}: allowed [1, 10000] episodes per object")
     if args.reference is not None and args.reference not in experiment.methods:
         raise InputError(f"option '--reference' = {args.reference!r} is not a method of the experiment: "
                          f"allowed {', '.join(experiment.methods)}")
@@ -131,7 +139,13 @@ def run(args: argparse.Namespace) -> int:
                 f"option '--{split}' = {path}: its objects.one_hot_shapes {list(evaluation.objects.one_hot_shapes)} "
                 f"differ from the training scenario's {list(scenario.objects.one_hot_shapes)} ({experiment.scenario}); "
                 f"give a {split}-object evaluation scenario whose one-hot ranges over the training shapes")
-    root = Path(args.out or Path("runs") / experiment.name)
+    cpus = args.cpus_per_run if args.cpus_per_run is not None else float(scenario.sim.threads)
+    embedded = args.num_cpus or os.cpu_count() or 1  # run_sweep's default
+    if args.address is None and cpus > embedded:
+        raise InputError(f"option '--cpus-per-run' = {cpus:g}: a run would not fit the embedded Ray's {embedded} "
+                         f"CPUs (--num-cpus): allowed (0, {embedded}]")
+    root = check_output_dir(args.out if args.out is not None else str(Path("runs") / experiment.name),
+                            "option '--out'")
     runs = sweep_runs(experiment.methods, experiment.seeds, root)
     controller_runs = model_based_runs(controllers, root)
     if args.aggregate_only:
@@ -139,7 +153,6 @@ def run(args: argparse.Namespace) -> int:
         summaries = [_recorded(run) for run in runs]
     else:
         resolved = tuple((s, str(Path(p).resolve())) for s, p in evaluations)
-        cpus = args.cpus_per_run if args.cpus_per_run is not None else float(scenario.sim.threads)
         ray_options = dict(address=args.address, num_cpus=args.num_cpus, cpus_per_run=cpus,
                            progress=not args.no_progress)
         controller_summaries = run_sweep(controller_runs, functools.partial(evaluate_model_based, resolved,

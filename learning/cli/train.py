@@ -15,7 +15,7 @@ from typing import Any
 
 from hybrid_transport.config.schema import InputError
 from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
-from hybrid_transport.output_dir import resolve_output_dir
+from hybrid_transport.output_dir import check_output_dir
 from learning.dereco.methods import METHODS
 
 
@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"experiment key 'budget.num_envs' = {experiment.budget.num_envs} is more than this "
                          f"machine steps at a useful rate: allowed [0, {max_envs()}] ({ENVS_PER_CPU} per CPU, "
                          f"{cpu_count()} CPUs)")
-    out = resolve_output_dir(args.out or f"runs/{experiment.name}/{method}_seed{seed}", "option '--out'")
+    default = f"runs/{experiment.name}/{method}_seed{seed}"
+    out = check_output_dir(args.out if args.out is not None else default, "option '--out'")
     try:
         policy = train(scenario, experiment, out, method=method, seed=seed, progress=not args.no_progress)
     except ValueError as error:

@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -80,15 +82,44 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return path
 
 
+#: what a checkpoint file must be, for the messages that refuse one
+EXPECTED = (f"expected a hybrid_transport checkpoint (format {CHECKPOINT_FORMAT}): a torch.save zip archive of "
+            "tensors, numbers, strings, lists and dicts, as training writes it")
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Load a checkpoint written by :func:`save_checkpoint` with ``torch.load(weights_only=True)`` on the CPU."""
+    """Load a checkpoint written by :func:`save_checkpoint` with ``torch.load(weights_only=True)`` on the CPU.
+
+    Any file that is not one raises ValueError saying what the file is and what was expected. ``torch.load``'s
+    failures on an arbitrary file are no documented set (a text file gives a KeyError, a truncated one a
+    RuntimeError from the zip reader, an object outside the safe vocabulary an UnpicklingError whose text
+    advises unsafe loading), so every exception it raises is caught, classified by what the file is, and torch's
+    own text is not repeated.
+    """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise ValueError(f"checkpoint {path} does not exist")
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path} is not a regular file: {EXPECTED}")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except OSError as error:
+        raise ValueError(f"checkpoint {path}: cannot read it: {error.strerror or error}") from None
+    except Exception as error:  # noqa: BLE001 - see the docstring: torch.load's failures are no closed set
+        raise ValueError(f"checkpoint {path}: {_what_it_is(path, error)}: {EXPECTED}") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a hybrid_transport checkpoint (format {CHECKPOINT_FORMAT})")
+        raise ValueError(f"checkpoint {path} is a torch file but not a hybrid_transport checkpoint (no 'format' "
+                         f"= {CHECKPOINT_FORMAT!r}): {EXPECTED}")
     return state
+
+
+def _what_it_is(path: Path, error: Exception) -> str:
+    """What a file ``torch.load(weights_only=True)`` refused is, in words."""
+    if not zipfile.is_zipfile(path):
+        return "not a torch zip archive (a text file, a truncated copy or another format)"
+    if isinstance(error, pickle.UnpicklingError):
+        return "it holds objects other than tensors and plain data, which are refused because loading them runs code"
+    return f"a zip archive torch cannot read as a checkpoint ({type(error).__name__})"
 
 
 def resolve_policy_path(path: str | Path) -> Path:

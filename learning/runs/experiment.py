@@ -63,7 +63,7 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_transport.config.scenario import Scenario, load_scenario, with_deployment
-from hybrid_transport.config.schema import InputError, bounded, one_of, read_toml
+from hybrid_transport.config.schema import MAX_NESTING, InputError, bounded, check_document, one_of, read_toml
 from hybrid_transport.deploy.domain_randomization import TABLES, DomainRandomizationSettings, check_applies
 from hybrid_transport.paths import scenarios_dir
 from learning.dereco.delayed_privilege import REVEAL_RULES
@@ -419,6 +419,10 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         parsed = tomllib.loads(f"value = {value.strip()}")["value"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()
+    except RecursionError:
+        raise ExperimentError(f"override {key.strip()!r}: the value nests arrays or tables too deep to parse: "
+                              f"allowed at most {MAX_NESTING} levels") from None
+    check_document([path, parsed], ExperimentError, f"override {key.strip()!r}")
     return path, parsed
 
 

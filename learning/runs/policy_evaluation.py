@@ -51,7 +51,10 @@ def check_policy(checkpoint: str | Path, scenario: Scenario, *, name: str | None
     if overlap:
         raise ValueError(f"evaluation seeds {overlap} of scenario '{scenario.name}' were used in training: "
                          "choose another evaluation.seed")
-    probe = PolicyController(state, seed=seed, name=name)
+    try:
+        probe = PolicyController(state, seed=seed, name=name)
+    except ValueError as error:
+        raise ValueError(f"checkpoint {path}: {error}") from None
     probe.check_scenario(scenario)
     return CheckedPolicy(path, state, probe.name, seed)
 
