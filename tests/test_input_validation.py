@@ -206,7 +206,12 @@ def _toml_value(value) -> str:
         return json.dumps(value)
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
+    return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
+
+
+def _toml_key(key: str) -> str:
+    """A bare key where TOML allows one, else a quoted one."""
+    return key if key.replace("_", "a").replace("-", "a").isalnum() and key.isascii() else json.dumps(key)
 
 
 def write_scenario(path: Path, document: dict) -> Path:
@@ -528,3 +533,71 @@ def test_a_checkpoint_error_never_suggests_unsafe_loading(workdir):
         with pytest.raises(ValueError) as error:
             load_checkpoint(_checkpoint(workdir.path, kind))
         assert "weights_only" not in str(error.value) and "expected a hybrid_transport checkpoint" in str(error.value)
+
+
+# --- issue 38, part 2: physically absurd inputs are refused, naming the key and what is allowed ---
+
+def _polygon(points: list) -> dict:
+    return _inline(size=None) | {"pieces": [{"type": "polygon_prism", "length": 0.6, "points": points}]}
+
+
+#: two 0.25 m bars 0.3 m apart along x, each holding one grasp point
+_APART = {"split": "unseen", "grasp_points": [[-0.3, 0.0, 0.008], [0.3, 0.0, 0.008]],
+          "pieces": [{"type": "box", "size": [0.15, 0.04, 0.04], "pos": [-0.3, 0.0, 0.0]},
+                     {"type": "box", "size": [0.15, 0.04, 0.04], "pos": [0.3, 0.0, 0.0]}]}
+#: the same bars end to end: touching boxes are one object
+_TOUCHING = {**_APART, "pieces": [{"type": "box", "size": [0.3, 0.04, 0.04], "pos": [-0.15, 0.0, 0.0]},
+                                  {"type": "box", "size": [0.3, 0.04, 0.04], "pos": [0.15, 0.0, 0.0]}]}
+#: a pentagram's points in drawing order: every turn the same way, twice round
+_STAR = [[0.03 * math.cos(math.pi / 2 + 4 * math.pi * k / 5), 0.03 * math.sin(math.pi / 2 + 4 * math.pi * k / 5)]
+         for k in range(5)]
+
+PLAUSIBILITY_CASES = [
+    ("self-intersecting polygon", {"objects": {"inline": {"star": _polygon(_STAR)}}},
+     "'objects.inline.star': catalog object 'star', field 'pieces[0].points': must form a convex, simple polygon"),
+    ("pieces 0.3 m apart", {"objects": {"inline": {"apart": _APART}}},
+     "field 'pieces': pieces [1] touch no other piece of the object"),
+    ("a 1e-9 m sheet", {"objects": {"inline": {"sheet": _inline(size=[0.6, 0.04, 1e-9])}}},
+     "field 'pieces[0]': is 1e-09 m thick: allowed at least 0.01 m"),
+    ("a 1000 m box", {"objects": {"inline": {"huge": _inline(size=[1000.0, 0.04, 0.04])}}},
+     "the object is 1e+03 m long along x: allowed at most 1.1 m"),
+    ("a 0.6 m tall object", {"objects": {"inline": {"tall": _inline(size=[0.6, 0.04, 0.6], grasp_z=-0.27)}}},
+     "m tall along z: allowed at most 0.5 m"),
+    ("mass of 1e-12 kg", {"randomization": {"mass": [1e-12, 1e-12]}}, [],
+     "'randomization.mass[0]' = 1e-12 is out of range: allowed [0.05, 1.2]"),
+    ("mass above the payload", {"randomization": {"mass": [0.2, 2.0]}}, [], "'randomization.mass[1]' = 2.0"),
+    ("episode shorter than a control period", {"task": {"episode_seconds": 0.01}},
+     "'task.episode_seconds' = 0.01 is 0 control periods of 0.05 s: allowed at least 10 (0.5 s)"),
+    ("a million substeps", {"sim": {"timestep": 1e-6, "control_period": 1.0}},
+     "is 1000000 physics steps of 'sim.timestep' = 1e-06: allowed at most 100 per control period"),
+    ("an object named twice", {"objects": {"names": ["bar", "bar"]}},
+     "'objects.names' names 'bar' twice: allowed each object once"),
+    ("200,000 object names", {"objects": {"names": ["bar"] * 200_000}},
+     "'objects.names' lists 200000 objects: allowed at most 64"),
+    ("a terminal escape in an object name",
+     {"objects": {"names": ["\x1b[31mred"], "inline": {"\x1b[31mred": _inline()}}},
+     "catalog object name = '\\x1b[31mred': allowed a non-empty printable name"),
+    ("a NUL in the scenario name", {"name": "a\x00b"}, "holds a NUL byte"),
+    ("an escape in the scenario name", {"name": "a\x1bb"}, "scenario key 'name' = 'a\\x1bb': allowed a non-empty"),
+    ("--out empty", {}, "'--out' is empty"),
+]
+PLAUSIBILITY_CASES = [(c[0], c[1], c[-1]) for c in PLAUSIBILITY_CASES]
+
+
+@pytest.mark.parametrize("case, patch, fragment", PLAUSIBILITY_CASES, ids=[c[0] for c in PLAUSIBILITY_CASES])
+def test_physically_absurd_inputs_are_refused(workdir, capsys, case, patch, fragment):
+    scenario = write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch))
+    extra = ["--out", ""] if case == "--out empty" else []
+    _refused(workdir, capsys, ["run", str(scenario), *extra], fragment, scenario)
+
+
+def test_touching_pieces_and_the_shipped_objects_are_one_object(workdir):
+    patch = {"objects": {"names": ["touching"], "inline": {"touching": _TOUCHING}}}
+    scenario = load_scenario(write_scenario(workdir.path / "scenario.toml", _merge(BASE, patch)))
+    assert len(scenario.catalog["touching"].pieces) == 2
+
+
+def test_evaluate_refuses_an_empty_out(workdir, capsys):
+    scenario = write_scenario(workdir.path / "scenario.toml", BASE)
+    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", ""], "'--out' is empty",
+             None)

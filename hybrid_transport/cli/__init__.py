@@ -30,6 +30,6 @@ reinstall (``pip install -e .``). A command refuses a bad input by raising
 :class:`~hybrid_transport.config.schema.InputError`, which :func:`~hybrid_transport.cli.main.main` prints as one
 line on stderr, with exit status 2; argparse's own refusals take the same path
 (:class:`~hybrid_transport.cli.options.OneLineParser`), and an option's allowed range is declared with its type
-(:func:`~hybrid_transport.cli.options.int_in`, :func:`~hybrid_transport.cli.options.float_in`). The command line is ``hybrid-transport`` (the console script) or
-``python -m hybrid_transport.cli``.
+(:func:`~hybrid_transport.cli.options.int_in`, :func:`~hybrid_transport.cli.options.float_in`). The command
+line is ``hybrid-transport`` (the console script) or ``python -m hybrid_transport.cli``.
 """

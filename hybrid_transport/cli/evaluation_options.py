@@ -95,7 +95,7 @@ def controller_factories(scenario: Scenario, names: list[str], option: str,
 
 def prepare_results_dir(scenario: Scenario, args: argparse.Namespace) -> Path:
     """The results directory, created and probed for writing; the run says where it writes."""
-    if args.out:
+    if args.out is not None:  # an empty --out is refused, not taken for "the scenario's"
         out = prepare_output_dir(args.out, "option '--out'")
     else:
         out = prepare_output_dir(scenario.output.results_dir, f"{scenario.source}: scenario key 'output.results_dir'")

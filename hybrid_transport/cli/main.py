@@ -45,5 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         return args.func(args)
     except InputError as error:
-        print("error: " + " ".join(str(error).split()), file=sys.stderr)
+        line = " ".join(str(error).split())
+        # a value quoted in the message could hold a terminal escape: print it escaped, never raw
+        print("error: " + "".join(c if c.isprintable() else ascii(c)[1:-1] for c in line), file=sys.stderr)
         return 2

@@ -42,6 +42,7 @@ from hybrid_transport.config.schema import (
     InputError,
     ScenarioError,
     bounded,
+    check_name,
     check_table,
     convert,
     one_of,
@@ -132,7 +133,10 @@ class RandomizationSection:
     """
 
     table_height: tuple[float, float] = field(default=(0.3, 0.6), metadata=_range(0.2, 0.7))
-    mass: tuple[float, float] = field(default=(0.2, 1.0), metadata=_range(0.0, 1.2, lo_open=True))
+    #: kg; at most the HSR's 1.2 kg payload, all of it on one robot when the team is uneven; at least 0.05 kg, whose
+    #: 0.5 N weight is already a thirtieth of one pad's squeeze (grasp_feasibility.HSR_MAX_GRIP_FORCE): lighter
+    #: objects test nothing of a team carry, and near zero MuJoCo's inertia turns singular
+    mass: tuple[float, float] = field(default=(0.2, 1.0), metadata=_range(0.05, 1.2))
     friction: tuple[float, float] = field(default=(0.5, 1.0), metadata=_range(0.05, 2.0))
     servo_kp: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SERVO_FACTOR)
     servo_kv: tuple[float, float] = field(default=(1.0, 1.0), metadata=_SERVO_FACTOR)
@@ -422,6 +426,8 @@ def parse_scenario(document: dict[str, Any], source: str = "<memory>") -> Scenar
     for name, kind in _TOP_LEVEL.items():
         if name in document:
             values[name] = convert(document[name], kind, name)
+    if "name" in values:
+        check_name(values["name"], "scenario key 'name'", ScenarioError)
     for name, cls in _SECTIONS.items():
         if name in document:
             values[name] = parse_table(cls, document[name], name)
@@ -445,7 +451,15 @@ def _resolve(scenario: Scenario) -> Scenario:
     if not scenario.objects.names:
         raise ScenarioError("scenario key 'objects.names' must list at least one object")
     for key in ("names", "one_hot_shapes"):
-        for name in getattr(scenario.objects, key):
+        names = getattr(scenario.objects, key)
+        if len(names) > MAX_OBJECTS:
+            raise ScenarioError(f"scenario key 'objects.{key}' lists {len(names)} objects: allowed at most "
+                                f"{MAX_OBJECTS}")
+        if len(set(names)) != len(names):
+            twice = next(name for name in names if names.count(name) > 1)
+            raise ScenarioError(f"scenario key 'objects.{key}' names {twice!r} twice: allowed each object once "
+                                "(results hold one entry per name)")
+        for name in names:
             if name not in catalog:
                 raise ScenarioError(
                     f"scenario key 'objects.{key}' names unknown object '{name}'; known: {', '.join(catalog)}"
@@ -458,6 +472,17 @@ def _resolve(scenario: Scenario) -> Scenario:
         raise ScenarioError(
             f"scenario key 'sim.control_period' = {sim.control_period} must be a whole multiple of "
             f"'sim.timestep' = {sim.timestep}"
+        )
+    if sim.substeps > MAX_SUBSTEPS:
+        raise ScenarioError(
+            f"scenario key 'sim.control_period' = {sim.control_period} is {sim.substeps} physics steps of "
+            f"'sim.timestep' = {sim.timestep}: allowed at most {MAX_SUBSTEPS} per control period"
+        )
+    if scenario.episode_steps < MIN_EPISODE_STEPS:
+        raise ScenarioError(
+            f"scenario key 'task.episode_seconds' = {scenario.task.episode_seconds} is "
+            f"{scenario.episode_steps} control periods of {sim.control_period} s: allowed at least "
+            f"{MIN_EPISODE_STEPS} ({MIN_EPISODE_STEPS * sim.control_period:g} s)"
         )
     _check_machine(sim)
     scenario.sensor_settings()
@@ -483,6 +508,19 @@ def _resolve(scenario: Scenario) -> Scenario:
     except InputError as error:
         raise ScenarioError(str(error)) from error
     return scenario
+
+
+#: the most objects ``objects.names`` (or ``one_hot_shapes``) may list: each is evaluated over its own trials, and
+#: 64 objects at the paper's 100 trials are 6,400 episodes, the order of :data:`MAX_TRIALS`; the shipped lists hold 9
+MAX_OBJECTS = 64
+#: the most physics steps per control period: the shipped rates take 10; a hundred already make a control step
+#: cost ten times the physics, and a million (1 us steps, a 1 s period) make one step take seconds, so that a
+#: Ctrl-C waits for it
+MAX_SUBSTEPS = 100
+#: the fewest control steps an episode may have: at the arm's top vertical speed (0.2 m/s,
+#: robot_model.VELOCITY_SCALE) raising the object by the default lift_height of 0.05 m alone takes 5 steps of
+#: 50 ms, before any approach or grasp; a shorter episode is a grasp_lift failure whatever the controller does
+MIN_EPISODE_STEPS = 10
 
 
 def _check_family(scenario: Scenario) -> None:

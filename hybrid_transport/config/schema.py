@@ -222,6 +222,19 @@ def check_document(document: Any, error: type[Exception], where: str) -> None:
             raise error(f"{where}: the string {value[:40]!r} holds a NUL byte: allowed text without one")
 
 
+#: the longest name (an object's, a scenario's, an experiment's) a file may give: names head table columns and
+#: folder names; 64 characters is four times the longest shipped one
+MAX_NAME_LENGTH = 64
+
+
+def check_name(value: str, key: str, error: type[Exception]) -> None:
+    """Refuse a name that is empty, longer than :data:`MAX_NAME_LENGTH` or not printable (a NUL, a newline or a
+    terminal escape sequence would be printed raw into every table and message that names it)."""
+    if not value.strip() or len(value) > MAX_NAME_LENGTH or not value.isprintable():
+        raise error(f"{key} = {value!r}: allowed a non-empty printable name of at most {MAX_NAME_LENGTH} "
+                    "characters (no control characters or terminal escapes)")
+
+
 def read_toml(path: str | Path, error: type[Exception], kind: str) -> dict:
     """The TOML document in ``path``, checked by :func:`check_document`; every way the file can be unusable is one
     ``error`` naming the file: missing (``'<kind> file ... does not exist'``), not a regular file, unreadable,

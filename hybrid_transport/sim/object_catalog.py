@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from hybrid_transport.config.schema import read_toml
+from hybrid_transport.config.schema import check_name, read_toml
 from hybrid_transport.paths import models_dir
+from hybrid_transport.sim.object_plausibility import plausibility_violations
 from hybrid_transport.sim.quaternions import euler_xyz_to_quat, quat_multiply, quat_to_matrix
 
 #: what an object is for: the paper's training shapes (``seen``), its held-out shapes (``unseen``), its real-robot
@@ -91,6 +92,16 @@ class Piece:
         else:
             local = self.vertices
         return local @ rot.T + self.pos
+
+    def local_extents(self) -> np.ndarray:
+        """The piece's own dimensions (its bounding box in its local frame): a box's size, a cylinder's diameter
+        twice and length, an extruded piece's length and its section's width and height."""
+        if self.kind == "box":
+            return 2 * self.mujoco_size
+        if self.kind == "cylinder":
+            radius, half_length = self.mujoco_size[:2]
+            return np.array([2 * radius, 2 * radius, 2 * half_length])
+        return np.ptp(self.vertices, axis=0)
 
     def lowest_point(self) -> float:
         """Lowest z of the piece in the object frame (exact for every piece type)."""
@@ -248,11 +259,16 @@ def _half_ellipse(a_y: float, b_z: float, segments: int) -> np.ndarray:
 
 
 def _is_convex_polygon(points: np.ndarray) -> bool:
-    """True if the closed polygon turns consistently one way (and has non-zero area)."""
+    """True if the closed polygon is convex and simple: it turns consistently one way (with non-zero area) and
+    its turns add up to one full turn. A star (a pentagram's points in drawing order) turns one way too, but twice
+    round: it crosses itself, and MuJoCo would simulate its convex hull, another object."""
     d1 = np.roll(points, -1, axis=0) - points
     d2 = np.roll(d1, -1, axis=0)
     cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    return bool(np.all(cross > 1e-12) or np.all(cross < -1e-12))
+    if not (np.all(cross > 1e-12) or np.all(cross < -1e-12)):
+        return False
+    dot = np.einsum("ij,ij->i", d1, d2)
+    return bool(abs(abs(np.arctan2(cross, dot).sum()) - 2 * math.pi) < 1e-6)
 
 
 class _EntryReader:
@@ -348,12 +364,16 @@ def _parse_piece(reader: _EntryReader, table: Any, where: str) -> Piece:
             raise reader.fail(f"{where}.points", "must be a list of at least 3 [y, z] pairs")
         section = np.array([reader.vector({"p": p}, "p", f"{where}.points", 2) for p in points])
         if not _is_convex_polygon(section):
-            raise reader.fail(f"{where}.points", "must form a convex polygon (split concave shapes into pieces)")
+            raise reader.fail(f"{where}.points", "must form a convex, simple polygon (its points in order round "
+                                                 "it once; split concave shapes into pieces)")
     return Piece(kind, pos, quat, vertices=_extrude(section, length))
 
 
 def parse_object(name: str, table: Any) -> ObjectSpec:
-    """Validate one catalog entry (fields and :func:`geometry_violations`) and build its :class:`ObjectSpec`."""
+    """Validate one catalog entry (fields, the physical bounds of
+    :func:`~hybrid_transport.sim.object_plausibility.plausibility_violations`, then :func:`geometry_violations`)
+    and build its :class:`ObjectSpec`."""
+    check_name(name, "catalog object name", CatalogError)
     reader = _EntryReader(name)
     if not isinstance(table, dict):
         raise reader.fail("<entry>", f"must be a table, got {table!r}")
@@ -380,6 +400,9 @@ def parse_object(name: str, table: Any) -> ObjectSpec:
         grasp_points=grasp_points,
         pieces=parsed,
     )
+    implausible = plausibility_violations(spec)
+    if implausible:
+        raise reader.fail(*implausible[0])
     violations = geometry_violations(spec)
     if violations:
         raise reader.fail("grasp_points", violations[0])

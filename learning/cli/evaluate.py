@@ -48,13 +48,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"option '--seed' = {args.seed}: allowed [0, {2**32 - 1}]")
     if args.privilege not in PRIVILEGE_MODES:
         raise InputError(f"option '--privilege' = {args.privilege}: allowed {', '.join(PRIVILEGE_MODES)}")
-    if args.out:
+    if args.out is not None:  # an empty --out is refused, not taken for "no results files"
         resolve_output_dir(args.out, "option '--out'")
     try:
         policy = check_policy(args.checkpoint, scenario, name=args.name, seed=args.seed)
     except ValueError as error:
         raise InputError(f"argument 'checkpoint': {error}") from error
-    out = prepare_output_dir(args.out, "option '--out'") if args.out else None
+    out = prepare_output_dir(args.out, "option '--out'") if args.out is not None else None
     if out is not None:
         print(f"writing results to {out}", file=sys.stderr)
     if args.privilege != "true" and not policy.state["actor_spec"]["uses_priv"]:

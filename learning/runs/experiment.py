@@ -63,7 +63,15 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_transport.config.scenario import Scenario, load_scenario, with_deployment
-from hybrid_transport.config.schema import MAX_NESTING, InputError, bounded, check_document, one_of, read_toml
+from hybrid_transport.config.schema import (
+    MAX_NESTING,
+    InputError,
+    bounded,
+    check_document,
+    check_name,
+    one_of,
+    read_toml,
+)
 from hybrid_transport.deploy.domain_randomization import TABLES, DomainRandomizationSettings, check_applies
 from hybrid_transport.paths import scenarios_dir
 from learning.dereco.delayed_privilege import REVEAL_RULES
@@ -370,6 +378,7 @@ def parse_experiment(document: dict[str, Any], source: str = "<memory>") -> Expe
     for key in ("name", "scenario"):
         if not isinstance(document.get(key), str) or not document[key]:
             raise ExperimentError(f"experiment key '{key}' must be a non-empty string, got {document.get(key)!r}")
+    check_name(document["name"], "experiment key 'name'", ExperimentError)
     if not isinstance(document.get("description", ""), str):
         raise ExperimentError(f"experiment key 'description' must be a string, got {document['description']!r}")
     methods = _string_list(document.get("methods"), "methods")
