@@ -601,3 +601,23 @@ def test_evaluate_refuses_an_empty_out(workdir, capsys):
     scenario = write_scenario(workdir.path / "scenario.toml", BASE)
     _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", ""], "'--out' is empty",
              None)
+
+
+# --- issue 38, part 3: every file an experiment names is checked before the run folder is touched ---
+
+def _dereco_experiment(work: Path, init_from: Path | str) -> Path:
+    return _experiment(work, EXPERIMENT.replace('"mappo_wo_pi"', '"dereco"') + f'[stage1]\ninit_from = "{init_from}"\n')
+
+
+@pytest.mark.parametrize("teacher, fragment", [
+    ("missing", "experiment key 'stage1.init_from' = '{path}': no file"),
+    ("text", "experiment key 'stage1.init_from' = '{path}': checkpoint {path}: not a torch zip archive"),
+    ("other_method", "experiment key 'stage1.init_from' = '{path}': {path} is a 'mappo' checkpoint: expected a "
+                     "stage-1 checkpoint with its trainer"),
+], ids=["missing", "not a checkpoint", "not a stage-1 checkpoint"])
+def test_a_bad_init_from_is_refused_before_the_run_folder_is_touched(workdir, capsys, teacher, fragment):
+    path = workdir.path / "missing.pt" if teacher == "missing" else _checkpoint(workdir.path, teacher)
+    experiment = _dereco_experiment(workdir.path, path)
+    for command in (["train", str(experiment)], ["sweep", str(experiment), "--controllers", ""]):
+        _refused(workdir, capsys, command, fragment.format(path=path), None)
+    assert not (workdir.path / "runs").exists()

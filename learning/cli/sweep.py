@@ -122,6 +122,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from learning.dereco.methods import get_method
+    from learning.dereco.stages import initial_teacher
     from learning.experiments.sweep import model_based_runs, run_sweep, sweep_runs, write_aggregate
     from learning.runs.experiment import load_experiment
 
@@ -144,6 +146,8 @@ def run(args: argparse.Namespace) -> int:
     if args.address is None and cpus > embedded:
         raise InputError(f"option '--cpus-per-run' = {cpus:g}: a run would not fit the embedded Ray's {embedded} "
                          f"CPUs (--num-cpus): allowed (0, {embedded}]")
+    if any(get_method(method).staged for method in experiment.methods):
+        initial_teacher(experiment)  # stage1.init_from is a usable teacher before any run starts
     root = check_output_dir(args.out if args.out is not None else str(Path("runs") / experiment.name),
                             "option '--out'")
     runs = sweep_runs(experiment.methods, experiment.seeds, root)

@@ -59,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
     out = check_output_dir(args.out if args.out is not None else default, "option '--out'")
     try:
         policy = train(scenario, experiment, out, method=method, seed=seed, progress=not args.no_progress)
+    except InputError:
+        raise  # a bad input found before the run folder is touched: one line, exit status 2
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error
     print(f"trained policy: {policy}")

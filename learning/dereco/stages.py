@@ -62,7 +62,6 @@ from typing import Any
 import torch
 
 from hybrid_transport.config.scenario import DEPLOYMENT_SECTIONS, Scenario, load_scenario
-from hybrid_transport.paths import data_root
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
 from learning.dereco.methods import MethodSpec, actor_from_spec, actor_spec, build_networks, get_method
@@ -103,6 +102,7 @@ from learning.runs.seeds import (
 )
 from learning.runs.tensorboard_log import ScalarLog
 from learning.runs.training_log import RolloutMonitor, TrainingLog
+from learning.runs.validation import ExperimentError
 
 STAGE1_NAME, STAGE3_NAME, END_TO_END_NAME = "stage1", "stage3", "mappo"
 STAGE2_REPORT = "stage2_report.json"
@@ -171,6 +171,8 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     _check_deployment(scenario, experiment)
     num_envs = experiment.budget.num_envs or scenario.sim.num_envs
     record = run_record(experiment, scenario, method, seed, num_envs)
+    if spec.staged and not (run_dir / STAGE1).is_file():
+        initial_teacher(experiment)  # a bad stage1.init_from is refused before the run folder is touched
     check_run_settings(run_dir, record, free_settings(spec, record), defaults=default_settings())
     if experiment.source and Path(experiment.source).is_file():
         shutil.copyfile(experiment.source, run_dir / EXPERIMENT_COPY)
@@ -262,18 +264,29 @@ def _train_end_to_end(context: RunContext, method: MethodSpec) -> dict[str, Any]
                            target_steps=context.experiment.budget.steps, seed_offset=STAGE1_SEED_OFFSET)
 
 
-def resolve_init_from(path: str) -> Path:
-    """``stage1.init_from`` as a file: absolute, or relative to the repository root."""
-    file = Path(path) if Path(path).is_absolute() else data_root() / path
-    if not file.is_file():
-        raise ValueError(f"experiment key 'stage1.init_from' = {path!r}: no file {file}")
-    return file
+def initial_teacher(experiment: Experiment) -> dict[str, Any] | None:
+    """The stage-1 checkpoint ``stage1.init_from`` names, loaded and checked (None if it names none); an
+    ExperimentError naming the key if the file is missing, is no checkpoint or is no stage-1 one with its trainer.
+    :func:`train` calls it before it writes anything, so a bad file leaves no run folder behind."""
+    path = experiment.init_from_path
+    if path is None:
+        return None
+    key = f"experiment key 'stage1.init_from' = {experiment.stage1.init_from!r}"
+    if not path.is_file():
+        raise ExperimentError(f"{key}: no file {path}")
+    try:
+        initial = load_checkpoint(path)
+    except ValueError as error:
+        raise ExperimentError(f"{key}: {error}") from None
+    if initial.get("stage") != STAGE1_NAME or "trainer" not in initial:
+        raise ExperimentError(f"{key}: {path} is a {initial.get('stage')!r} checkpoint: expected a stage-1 "
+                              "checkpoint with its trainer (a run's stage1.pt)")
+    return initial
 
 
 def _start_from(initial: dict[str, Any], trainer: MAPPOTrainer) -> None:
-    """Start a stage-1 trainer from another stage-1 checkpoint's actor, critic and value normalizer."""
-    if initial.get("stage") != STAGE1_NAME or "trainer" not in initial:
-        raise ValueError("stage1.init_from must name a stage-1 checkpoint with its trainer (stage1.pt)")
+    """Start a stage-1 trainer from another stage-1 checkpoint's actor, critic and value normalizer (checked by
+    :func:`initial_teacher`)."""
     trainer.actor.load_state_dict(initial["actor"])
     trainer.critic.load_state_dict(initial["trainer"]["critic"])
     if trainer.value_norm is not None:
@@ -292,15 +305,15 @@ def _train_dereco(context: RunContext) -> dict[str, Any]:
                 context.env, context.env.env, fraction=settings.delayed_priv_fraction,
                 max_steps=settings.delayed_priv_max_steps, reveal=settings.delayed_priv_reveal))
         initialize = None
-        if settings.init_from:
-            initial = load_checkpoint(resolve_init_from(settings.init_from))
+        initial = initial_teacher(experiment)
+        if initial is not None:
             # every step of the checkpoint's lineage: its own stage and whatever it was continued from
             lineage_steps = int(initial["stage_env_steps"]) + int(initial.get("init_env_steps", 0))
             stage1_context = dataclasses.replace(stage1_context, steps_before=lineage_steps,
                                                  seed_ranges_before=(*stage1_context.seed_ranges_before,
                                                                      *map(tuple, initial["training_seed_ranges"])))
             initialize = partial(_start_from, initial)
-            context.log(f"stage 1 starts from {repo_relative(resolve_init_from(settings.init_from))} "
+            context.log(f"stage 1 starts from {repo_relative(experiment.init_from_path)} "
                         f"({lineage_steps} environment steps)")
         config = MAPPOConfig.from_settings(experiment.mappo, seed=context.seed_base + STAGE1_SEED_OFFSET)
         selection_prior = (prior_privileged_information(context.env.env) if settings.select == "contact_reveal"

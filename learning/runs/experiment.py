@@ -73,7 +73,7 @@ from hybrid_transport.config.schema import (
     read_toml,
 )
 from hybrid_transport.deploy.domain_randomization import TABLES, DomainRandomizationSettings, check_applies
-from hybrid_transport.paths import scenarios_dir
+from hybrid_transport.paths import data_root, scenarios_dir
 from learning.dereco.delayed_privilege import REVEAL_RULES
 from learning.dereco.methods import METHODS, get_method
 from learning.ppo.mappo import LR_SCHEDULES, PPOSettings
@@ -302,6 +302,14 @@ class Experiment:
             return None
         return (scenarios_dir() / randomization.deployment).resolve()
 
+    @property
+    def init_from_path(self) -> Path | None:
+        """The checkpoint of ``stage1.init_from`` (absolute, or relative to the repository root), None if none."""
+        path = self.stage1.init_from
+        if not path:
+            return None
+        return Path(path) if Path(path).is_absolute() else data_root() / path
+
     def load_scenario(self) -> Scenario:
         """The training scenario: the ``scenario`` file, with the deployment's chain and sensors if one is named
         (:func:`hybrid_transport.config.scenario.with_deployment`)."""
@@ -457,6 +465,9 @@ def load_experiment(path: str | Path, overrides: list[str] | tuple[str, ...] = (
     if not experiment.scenario_path.is_file():
         raise ExperimentError(f"experiment key 'scenario' = {experiment.scenario!r}: no file "
                               f"{experiment.scenario_path}")
+    if experiment.init_from_path is not None and not experiment.init_from_path.is_file():
+        raise ExperimentError(f"experiment key 'stage1.init_from' = {experiment.stage1.init_from!r}: no file "
+                              f"{experiment.init_from_path}")
     if experiment.domain_randomization is not None:
         _check_domain_randomization(experiment)
     return experiment
