@@ -567,7 +567,8 @@ PLAUSIBILITY_CASES = [
      "'randomization.mass[0]' = 1e-12 is out of range: allowed [0.05, 1.2]"),
     ("mass above the payload", {"randomization": {"mass": [0.2, 2.0]}}, [], "'randomization.mass[1]' = 2.0"),
     ("episode shorter than a control period", {"task": {"episode_seconds": 0.01}},
-     "'task.episode_seconds' = 0.01 is 0 control periods of 0.05 s: allowed at least 10 (0.5 s)"),
+     "'task.episode_seconds' = 0.01 is 0 control periods of 0.05 s: allowed at least 5 (0.25 s), the time to "
+     "raise the object by task.lift_height = 0.05 m"),
     ("a million substeps", {"sim": {"timestep": 1e-6, "control_period": 1.0}},
      "is 1000000 physics steps of 'sim.timestep' = 1e-06: allowed at most 100 per control period"),
     ("an object named twice", {"objects": {"names": ["bar", "bar"]}},

@@ -478,11 +478,13 @@ def _resolve(scenario: Scenario) -> Scenario:
             f"scenario key 'sim.control_period' = {sim.control_period} is {sim.substeps} physics steps of "
             f"'sim.timestep' = {sim.timestep}: allowed at most {MAX_SUBSTEPS} per control period"
         )
-    if scenario.episode_steps < MIN_EPISODE_STEPS:
+    least = min_episode_steps(scenario.task, sim)
+    if scenario.episode_steps < least:
         raise ScenarioError(
             f"scenario key 'task.episode_seconds' = {scenario.task.episode_seconds} is "
-            f"{scenario.episode_steps} control periods of {sim.control_period} s: allowed at least "
-            f"{MIN_EPISODE_STEPS} ({MIN_EPISODE_STEPS * sim.control_period:g} s)"
+            f"{scenario.episode_steps} control periods of {sim.control_period} s: allowed at least {least} "
+            f"({least * sim.control_period:g} s), the time to raise the object by task.lift_height = "
+            f"{scenario.task.lift_height} m at the arm's top vertical speed of {VELOCITY_SCALE[2]:g} m/s"
         )
     _check_machine(sim)
     scenario.sensor_settings()
@@ -517,10 +519,11 @@ MAX_OBJECTS = 64
 #: cost ten times the physics, and a million (1 us steps, a 1 s period) make one step take seconds, so that a
 #: Ctrl-C waits for it
 MAX_SUBSTEPS = 100
-#: the fewest control steps an episode may have: at the arm's top vertical speed (0.2 m/s,
-#: robot_model.VELOCITY_SCALE) raising the object by the default lift_height of 0.05 m alone takes 5 steps of
-#: 50 ms, before any approach or grasp; a shorter episode is a grasp_lift failure whatever the controller does
-MIN_EPISODE_STEPS = 10
+def min_episode_steps(task: TaskSection, sim: SimSection) -> int:
+    """The fewest control steps an episode may have: those in which the arm, at its top vertical speed
+    (``VELOCITY_SCALE[2]``, 0.2 m/s), raises the object by ``task.lift_height`` (5 steps of 50 ms for the default
+    0.05 m), before any approach or grasp. A shorter episode is a grasp_lift failure whatever the controller does."""
+    return max(1, math.ceil(task.lift_height / (float(VELOCITY_SCALE[2]) * sim.control_period) - 1e-9))
 
 
 def _check_family(scenario: Scenario) -> None:
