@@ -17,8 +17,8 @@ from hybrid_transport.cli.evaluation_options import (
     controller_factories,
     evaluate_controller,
     load_checked_scenario,
-    prepare_results_dir,
     report_results,
+    results_dir,
     video_path,
 )
 from hybrid_transport.config.schema import InputError
@@ -41,11 +41,11 @@ def run(args: argparse.Namespace) -> int:
             f"option '--controllers' = {args.controllers!r} names no controller: allowed a comma-separated list"
         )
     factories = controller_factories(scenario, names, "--controllers", args)
-    out = prepare_results_dir(scenario, args)
     controllers: dict[str, dict] = {}
-    for name, make in factories.items():
-        video = video_path(scenario, args, out, name)
-        controllers[name] = evaluate_controller(scenario, name, make, args, True, video)
-        if not args.filter_on_only:
-            controllers[name + FILTER_OFF_SUFFIX] = evaluate_controller(scenario, name, make, args, False, None)
-    return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)
+    with results_dir(scenario, args) as out:
+        for name, make in factories.items():
+            video = video_path(scenario, args, out, name)
+            controllers[name] = evaluate_controller(scenario, name, make, args, True, video)
+            if not args.filter_on_only:
+                controllers[name + FILTER_OFF_SUFFIX] = evaluate_controller(scenario, name, make, args, False, None)
+        return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)

@@ -3,23 +3,27 @@ options, checked before the first episode, the controllers they build, and the r
 
 Before the first episode, everything a command reads is checked (the scenario, every controller's options, the
 command line's values) and the results directory is created and probed for writing; a bad input is one line
-naming the file and key, and exit status 2 (:func:`hybrid_transport.cli.main.main`).
+naming the file and key, and exit status 2 (:func:`hybrid_transport.cli.main.main`). A command holds its results
+directory from then until its results are written (:func:`~hybrid_transport.results_writing.results_lock`: a
+second run into it is refused in one line) and writes them atomically.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from hybrid_transport.config.scenario import OutputSection, Scenario, load_scenario, without_command_filters
 from hybrid_transport.config.schema import InputError
 from hybrid_transport.machine_limits import MAX_TRIALS
 from hybrid_transport.output_dir import prepare_output_dir
+from hybrid_transport.results_writing import results_lock, write_together
 
 #: the most episodes ``--video-episodes`` records: the upper bound of the scenario key ``output.video_episodes``
 MAX_VIDEO_EPISODES = int(
@@ -93,14 +97,17 @@ def controller_factories(scenario: Scenario, names: list[str], option: str,
         raise InputError(f"{scenario.source}: {error}") from error
 
 
-def prepare_results_dir(scenario: Scenario, args: argparse.Namespace) -> Path:
-    """The results directory, created and probed for writing; the run says where it writes."""
+@contextlib.contextmanager
+def results_dir(scenario: Scenario, args: argparse.Namespace) -> Iterator[Path]:
+    """The results directory, created and probed for writing, and held for this run while the block runs
+    (:func:`~hybrid_transport.results_writing.results_lock`); once it holds it, the run says where it writes."""
     if args.out is not None:  # an empty --out is refused, not taken for "the scenario's"
         out = prepare_output_dir(args.out, "option '--out'")
     else:
         out = prepare_output_dir(scenario.output.results_dir, f"{scenario.source}: scenario key 'output.results_dir'")
-    print(f"writing results to {out}", file=sys.stderr)
-    return out
+    with results_lock(out):
+        print(f"writing results to {out}", file=sys.stderr)
+        yield out
 
 
 def video_path(scenario: Scenario, args: argparse.Namespace, out: Path, name: str) -> Path | None:
@@ -135,14 +142,15 @@ def evaluate_controller(
 
 
 def report_results(results: dict, out: Path | None, as_json: bool) -> int:
-    """Write ``results.json`` and ``results.png`` into ``out`` (if given); print JSON or the table."""
+    """Write ``results.json`` and ``results.png`` into ``out`` (if given) as one set, atomically
+    (:func:`~hybrid_transport.results_writing.write_together`); print JSON or the table."""
     from hybrid_transport.evaluation.episodes import format_table
     from hybrid_transport.evaluation.plots import plot_results
 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "results.json").write_text(json.dumps(results, indent=2))
-        plot_results(results, out / "results.png")
+        write_together(out, {"results.json": lambda path: path.write_text(json.dumps(results, indent=2)),
+                             "results.png": lambda path: plot_results(results, path)})
     if as_json:
         print(json.dumps(results))
     else:

@@ -17,8 +17,8 @@ from hybrid_transport.cli.evaluation_options import (
     controller_factories,
     evaluate_controller,
     load_checked_scenario,
-    prepare_results_dir,
     report_results,
+    results_dir,
     video_path,
 )
 
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_checked_scenario(args)
     name = args.controller or scenario.controller.name
     make = controller_factories(scenario, [name], "--controller", args)[name]
-    out = prepare_results_dir(scenario, args)
     safety = False if args.no_safety_filter else None
-    result = evaluate_controller(scenario, name, make, args, safety, video_path(scenario, args, out, name))
-    return report_results({"scenario": scenario.name, "controllers": {name: result}}, out, args.json)
+    with results_dir(scenario, args) as out:
+        result = evaluate_controller(scenario, name, make, args, safety, video_path(scenario, args, out, name))
+        return report_results({"scenario": scenario.name, "controllers": {name: result}}, out, args.json)

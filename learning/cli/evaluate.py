@@ -12,12 +12,14 @@ JSON with ``--json``; ``--out`` also writes ``results.json`` and ``results.png``
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 
 from hybrid_transport.cli.evaluation_options import check_trials, report_results
 from hybrid_transport.config.scenario import load_scenario, without_command_filters
 from hybrid_transport.config.schema import InputError
 from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
+from hybrid_transport.results_writing import results_lock
 from learning.runs.policy_evaluation import PRIVILEGE_MODES, check_policy, evaluate_checked
 
 
@@ -54,11 +56,12 @@ def run(args: argparse.Namespace) -> int:
         policy = check_policy(args.checkpoint, scenario, name=args.name, seed=args.seed)
     except ValueError as error:
         raise InputError(f"argument 'checkpoint': {error}") from error
-    out = prepare_output_dir(args.out, "option '--out'") if args.out is not None else None
-    if out is not None:
-        print(f"writing results to {out}", file=sys.stderr)
     if args.privilege != "true" and not policy.state["actor_spec"]["uses_priv"]:
         raise InputError(f"option '--privilege' = {args.privilege}: {policy.label} reads no privileged information")
-    results = evaluate_checked(policy, scenario, trials=args.trials,
-                               safety_filter=False if args.no_safety_filter else None, privilege=args.privilege)
-    return report_results(results, out, args.json)
+    out = prepare_output_dir(args.out, "option '--out'") if args.out is not None else None
+    with results_lock(out) if out is not None else contextlib.nullcontext():
+        if out is not None:
+            print(f"writing results to {out}", file=sys.stderr)
+        results = evaluate_checked(policy, scenario, trials=args.trials,
+                                   safety_filter=False if args.no_safety_filter else None, privilege=args.privilege)
+        return report_results(results, out, args.json)

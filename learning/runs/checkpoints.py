@@ -44,6 +44,8 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
+from hybrid_transport.results_writing import write_text_atomically
+
 if TYPE_CHECKING:
     from learning.ppo.mappo import MAPPOTrainer
     from learning.ppo.networks import Actor
@@ -239,7 +241,6 @@ def compact_finished_run(run_dir: str | Path) -> list[str]:
 
 
 def write_json(path: Path, record: dict[str, Any]) -> None:
-    """Write ``record`` as indented JSON atomically."""
-    temporary = path.with_suffix(path.suffix + ".tmp")
-    temporary.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
-    os.replace(temporary, path)
+    """Write ``record`` as indented JSON atomically (:func:`hybrid_transport.results_writing.write_text_atomically`:
+    a temporary of its own, fsync'ed, so that two writers never share one)."""
+    write_text_atomically(path, json.dumps(record, indent=2, sort_keys=True) + "\n")
