@@ -38,9 +38,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the exit status of a command stopped by Ctrl-C: 128 + SIGINT, as a shell reports it
+INTERRUPTED = 130
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run a command; a bad input (:class:`InputError`, argparse's refusals included) is one line on stderr and
-    exit status 2."""
+    exit status 2; Ctrl-C is one line and :data:`INTERRUPTED`, without a traceback: everything a command writes is
+    written whole or not at all (results, checkpoints), an unfinished video is removed
+    (:meth:`~hybrid_transport.evaluation.video.EpisodeRecorder.abort`) and a training run writes ``latest.pt`` at
+    the end of the iteration in progress (:mod:`learning.runs.interrupts`)."""
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
@@ -49,3 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         # a value quoted in the message could hold a terminal escape: print it escaped, never raw
         print("error: " + "".join(c if c.isprintable() else ascii(c)[1:-1] for c in line), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: stopped by Ctrl-C; nothing half-written is left (results and checkpoints are written "
+              "whole or not at all), and a training run resumes from its latest.pt", file=sys.stderr)
+        return INTERRUPTED

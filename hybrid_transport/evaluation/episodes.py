@@ -136,6 +136,7 @@ def run_episodes(
         from hybrid_transport.evaluation.video import EpisodeRecorder  # rendering only when asked for
 
         video = EpisodeRecorder(env, video_path, video_episodes, label=video_label)
+    completed = False
     try:
         out = env.reset(seed=seed)
         controller.reset(num_envs)
@@ -179,8 +180,13 @@ def run_episodes(
                         progress.update(1)
                 controller.reset(num_envs, out.done)
                 tell_object_knowledge(controller, env, out.done)
+        completed = True
     finally:
-        videos = video.finish() if video is not None else []
+        videos = []
+        if video is not None and completed:
+            videos = video.finish()
+        elif video is not None:  # interrupted (Ctrl-C) or failed: no unfinished MP4 left behind
+            video.abort()
         env.close()
     return records[:trials], videos
 

@@ -8,11 +8,14 @@ rendered at 1280x720 by default from a camera that keeps both robots and the obj
 safety filter is on, the object (and its split), mass and friction, the episode time and the outcome
 (``running`` until the end; the last frame, the episode's final state, is held for one second with the
 outcome and the object's final distance to the goal). One video is written per episode:
-``path`` itself when one episode is recorded, else ``STEM_1.mp4``, ``STEM_2.mp4``, ... beside it.
+``path`` itself when one episode is recorded, else ``STEM_1.mp4``, ``STEM_2.mp4``, ... beside it. An evaluation
+that stops before its episodes end (Ctrl-C) removes the videos still recording (:meth:`EpisodeRecorder.abort`), so
+that no MP4 without its index is left.
 """
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import mujoco
@@ -97,6 +100,19 @@ class EpisodeRecorder:
             renderer.close()
         self._renderers.clear()
         return self.written
+
+    def abort(self) -> None:
+        """Remove what is still recording and close the renderers: for a run interrupted mid-episode. An
+        interrupt inside the writer leaves imageio's encoder broken, so the open file cannot be finalised and would
+        stay an MP4 without its index; the episodes already closed are complete and stay."""
+        for k in list(self._writers):
+            writer = self._writers.pop(k)
+            with contextlib.suppress(Exception):  # the encoder may already be dead
+                writer.close()
+            writer.path.unlink(missing_ok=True)
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
 
     def _open(self, k: int) -> None:
         self._started += 1

@@ -8,7 +8,8 @@
    TensorBoard. Every ``evaluation.every`` iterations and after the last one, the deployable policy is evaluated
    deterministically on the run's selection seeds (:mod:`learning.runs.held_out`); an iterate that beats the best so
    far (higher success, ties broken by the lower final error) is written to ``<stage>_best.pt``. ``latest.pt``
-   is written every ``checkpoint_every`` iterations, at every evaluation and after the last iteration.
+   is written every ``checkpoint_every`` iterations, at every evaluation and after the last iteration, and after
+   the iteration a Ctrl-C arrived in, before the run stops (:mod:`learning.runs.interrupts`).
 3. After the last iteration, the best and the last iterate are evaluated again on other held-out seeds (the
    final seeds, ``evaluation.final_trials`` episodes per object: selecting and judging on the same episodes
    would favour the best by luck); the better one is returned and ``<stage>_selection.json`` says which, with
@@ -51,6 +52,7 @@ from learning.runs.checkpoints import (
     write_json,
 )
 from learning.runs.held_out import better, evaluate_held_out
+from learning.runs.interrupts import deferred_interrupt
 from learning.runs.run_context import RunContext
 from learning.runs.seeds import FINAL_EVAL_SEED_OFFSET, SELECTION_SEED_OFFSET, held_out_seed, stage_seed_budget
 from learning.runs.tensorboard_log import ScalarLog
@@ -156,7 +158,8 @@ def run_mappo_stage(
     description = f"{context.method} {stage}"
     try:
         with tqdm(total=iterations * steps_per_iteration, initial=trainer.env_steps, desc=description, unit="step",
-                  unit_scale=True, dynamic_ncols=True, disable=not context.progress) as bar:
+                  unit_scale=True, dynamic_ncols=True, disable=not context.progress) as bar, \
+                deferred_interrupt() as interrupt:
             while trainer.iteration < iterations:
                 trainer.set_lr_factors(*schedule.factors(trainer.iteration, iterations),
                                        adapt=schedule.adapts(trainer.iteration))
@@ -186,8 +189,10 @@ def run_mappo_stage(
                 bar.set_postfix({"env-steps/s": f"{stats['env_steps_per_s']:.0f}",
                                  "reward": f"{stats['mean_reward']:.2f}", "success": f"{stats['success']:.2f}"})
                 if (evaluate_now or trainer.iteration % experiment.budget.checkpoint_every == 0
-                        or trainer.iteration == iterations):
+                        or trainer.iteration == iterations or interrupt.requested):
                     save_checkpoint(latest, snapshot())
+                if interrupt.requested:  # Ctrl-C during the iteration: stop here, latest.pt written
+                    raise KeyboardInterrupt
     finally:
         scalars.close()
     last = snapshot(stage_env_steps=trainer.env_steps)
