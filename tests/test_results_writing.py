@@ -95,3 +95,18 @@ def test_a_mujoco_warning_leaves_no_log_file_in_the_working_directory(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "Nan, Inf or huge value in QVEL" in done.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_training_run_into_a_held_run_folder_is_refused_before_it_writes(tmp_path, monkeypatch, capsys):
+    from tests.test_input_validation import _experiment
+
+    monkeypatch.chdir(tmp_path)
+    experiment = _experiment(tmp_path)
+    run_dir = tmp_path / "runs" / "held"
+    run_dir.mkdir(parents=True)
+    with results_lock(run_dir):  # another train, or a sweep's run, is working in it
+        assert main(["train", str(experiment), "--out", str(run_dir)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert message.startswith(f"error: results folder {run_dir} is being written by another run")
+    assert "\n" not in message
+    assert list(run_dir.iterdir()) == []  # no run.json, no experiment copy

@@ -62,6 +62,7 @@ from typing import Any
 import torch
 
 from hybrid_transport.config.scenario import DEPLOYMENT_SECTIONS, Scenario, load_scenario
+from hybrid_transport.results_writing import results_lock
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
 from learning.dereco.methods import MethodSpec, actor_from_spec, actor_spec, build_networks, get_method
@@ -165,7 +166,11 @@ def run_experiment(experiment: Experiment, method: str, seed: int, out_dir: str 
 
 def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, method: str, seed: int,
           progress: bool = True) -> Path:
-    """Run (or resume) the training of ``method`` with run seed ``seed``; return the finished policy's path."""
+    """Run (or resume) the training of ``method`` with run seed ``seed``; return the finished policy's path.
+
+    Every input is checked before the run folder is touched; then the run holds its folder until it returns
+    (:func:`~hybrid_transport.results_writing.results_lock`), so that a second ``train`` or a sweep's run into
+    the same folder is refused in one line instead of both writing its checkpoints."""
     run_dir = Path(run_dir)
     spec = get_method(method)
     _check_deployment(scenario, experiment)
@@ -173,6 +178,14 @@ def train(scenario: Scenario, experiment: Experiment, run_dir: str | Path, *, me
     record = run_record(experiment, scenario, method, seed, num_envs)
     if spec.staged and not (run_dir / STAGE1).is_file():
         initial_teacher(experiment)  # a bad stage1.init_from is refused before the run folder is touched
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with results_lock(run_dir):
+        return _train_held(scenario, experiment, run_dir, spec, record, method, seed, num_envs, progress)
+
+
+def _train_held(scenario: Scenario, experiment: Experiment, run_dir: Path, spec: MethodSpec, record: dict[str, Any],
+                method: str, seed: int, num_envs: int, progress: bool) -> Path:
+    """:func:`train` once its inputs are checked and it holds the run folder."""
     check_run_settings(run_dir, record, free_settings(spec, record), defaults=default_settings())
     if experiment.source and Path(experiment.source).is_file():
         shutil.copyfile(experiment.source, run_dir / EXPERIMENT_COPY)
