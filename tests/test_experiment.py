@@ -22,7 +22,7 @@ def test_shipped_experiment_files_load_and_name_existing_scenarios():
     for path in EXPERIMENTS:
         experiment = load_experiment(path)
         assert experiment.scenario_path.is_file()
-        suffix = next((s for s in ("sim2real", "wide") if path.stem.endswith(s)), "")
+        suffix = next((s for s in ("sim2real", "wide", "procedural") if path.stem.endswith(s)), "")
         assert experiment.load_scenario().name == "_".join(["train", suffix] if suffix else ["train"])
         if experiment.stage1.init_from:  # a continued teacher names a shipped checkpoint
             assert (scenarios_dir().parent / experiment.stage1.init_from).is_file(), path.name

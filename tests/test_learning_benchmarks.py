@@ -46,8 +46,8 @@ def test_train_bench_splits_the_iteration_into_parts_that_sum_to_it():
     assert result["expert_starts"]["fraction"] == 0.5 and result["expert_starts"]["snapshots"] > 0
     # the default actor is Table I's trained seed-0 policy of the method, so that the states are a run's
     assert result["actor_from"].endswith("checkpoints/table1/mappo_w_pi_seed0/policy.pt")
-    with pytest.raises(ValueError, match="expert-start-episodes"):
-        train.run(_args(train, "--expert-start-episodes", "-1"))
+    with pytest.raises(SystemExit):  # the option's range, refused by the parser
+        _args(train, "--expert-start-episodes", "-1")
 
 
 def test_train_bench_refuses_an_actor_it_cannot_load():

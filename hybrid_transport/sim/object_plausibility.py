@@ -25,12 +25,19 @@ The mass bounds live with the randomization ranges (``randomization.mass`` in
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from hybrid_transport.sim.object_catalog import ObjectSpec
+
+class ObjectSpec(Protocol):
+    """What the checks read of a catalog object (:class:`hybrid_transport.sim.object_catalog.ObjectSpec`, which
+    imports this module: a protocol keeps the import one-way)."""
+
+    pieces: Sequence[Any]
+
+    def extents(self) -> np.ndarray: ...
 
 #: pieces this close (m) count as touching: above rounding in modelled contacts, below any gap a team would feel
 CONNECTION_TOLERANCE = 1e-3

@@ -250,10 +250,6 @@ def _install_expert_starts(env: TransportEnv, experiment: Experiment, episodes: 
 
 
 def run(args: argparse.Namespace) -> dict:
-    if args.iterations < 1:
-        raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
-    if args.expert_start_episodes < 0:
-        raise ValueError(f"--expert-start-episodes must be >= 0, got {args.expert_start_episodes}")
     torch.set_num_threads(TRAIN_TORCH_THREADS)
     actor_state, actor_path = trained_actor_state(args.actor_from, args.method)
     experiment = load_experiment(args.experiment)
