@@ -1,13 +1,18 @@
 """A model-based controller that adapts from its own sensing: the scripted plan with a probe-and-regrasp rule.
 
 ``adaptive`` is :mod:`controllers.scripted` (the same plan, the same whole-body IK) plus a decision rule on what
-each robot observes of its own grasp, with no privileged information and no communication. It starts where the
-blind plan starts, 0.16 m from the object's centre, and corrects from evidence. One robot's state machine::
+each robot observes of its own grasp, with no privileged information and no communication. It starts
+``start_offset`` from the object's centre, 0.25 m, and corrects from evidence. It starts farther out than the blind
+plan's 0.16 m because a correction inward is cheap and a grasp near the centre is not: at 0.16 m on the 0.6 to
+0.65 m real-robot objects the bases come within the table's slow-down zone and the carry stalls (the scripted
+controller's real-robot failures; this controller with 0.16 m: 0.78 and 0.82 on them in 100 trials, with 0.25 m:
+16 of 16 each in a first look). One robot's state machine::
 
     approach -> descend -> close -> carry -> hold            (the scripted plan's phases)
                    |          |
                    |          +-- no squeeze felt during the close: the fingers closed on air, past the end
-                   |              of the object -> reopen, move the grasp point inward by inward_step
+                   |              of the object -> reopen, slide the open hand inward by inward_step at the
+                   |              grasp height
                    +-- the hand stalls above the grasp height: the pads landed on a top face, the section is
                        wider than the gripper opens there -> reopen, move the grasp point outward by
                        outward_step (towards a handle or a narrower end)
@@ -55,8 +60,10 @@ _LEFT_Y, _RIGHT_Y = 1, 4
 class AdaptiveOptions(ScriptedOptions):
     """Options of the ``adaptive`` controller: the scripted ones and its decision rule (module doc)."""
 
+    #: m: the first grasp point's distance from the object's centre along its long axis (the blind plan's: 0.16)
+    start_offset: float = field(default=0.25, metadata=bounded(0.0, 1.0, lo_open=True))
     #: m: how far a regrasp after closing on air moves the grasp point towards the object's centre
-    inward_step: float = field(default=0.04, metadata=bounded(0.0, 0.5, lo_open=True))
+    inward_step: float = field(default=0.06, metadata=bounded(0.0, 0.5, lo_open=True))
     #: m: how far a regrasp after landing on a top face moves it away from the centre
     outward_step: float = field(default=0.09, metadata=bounded(0.0, 0.5, lo_open=True))
     #: corrections of the grasp point per episode
@@ -65,8 +72,9 @@ class AdaptiveOptions(ScriptedOptions):
     landing_gap: float = field(default=0.012, metadata=bounded(0.0, 1.0, lo_open=True))
     #: s: how long the descent must stall to count as a landing
     landing_time: float = field(default=0.2, metadata=bounded(0.0, 10.0, lo_open=True))
-    #: m: after a correction the hand comes back this high above the new grasp point (the plan's approach_height
-    #: before the first), enough to clear the object it just touched
+    #: m: after an outward correction the hand comes back this high above the new grasp point (the plan's
+    #: approach_height before the first), enough to clear the top face it landed on; after an inward one it
+    #: slides in at the grasp height, its open fingers passing either side of the section it missed
     regrasp_height: float = field(default=0.05, metadata=bounded(0.0, 1.0, lo_open=True))
     #: m, rad: the object's motion in the hand since the lift began that counts as a slip or a tilt
     slip_tolerance: float = field(default=0.012, metadata=bounded(0.0, 1.0, lo_open=True))
@@ -81,6 +89,7 @@ class AdaptiveRobot(ScriptedRobot):
     """One robot of :class:`AdaptiveController` (module doc)."""
 
     def __init__(self, robot: RobotModel, dt: float, plan: PlanParameters, options: AdaptiveOptions) -> None:
+        plan = dataclasses.replace(plan, grasp_offset=(-options.start_offset, *plan.grasp_offset[1:]))
         super().__init__(robot, dt, plan, options)
         self.options = options
         self.base_plan = plan
@@ -106,7 +115,7 @@ class AdaptiveRobot(ScriptedRobot):
         # centre is more negative
         self.plan.params = dataclasses.replace(params, grasp_offset=(x + direction * step * math.copysign(1.0, x),
                                                                      y, z),
-                                               approach_height=self.options.regrasp_height)
+                                               approach_height=self.options.regrasp_height if direction > 0 else 0.0)
         self.regrasps += 1
         self._squeezed, self._hold_reference = False, None
         self._stall_time, self._stall_z = 0.0, math.inf

@@ -60,7 +60,8 @@ def test_closing_on_air_moves_the_grasp_point_inward(robot_model):
         robot.plan._timer += DT  # the plan's own clock, which act() advances
         robot.observe(obs)
     assert robot.plan.phase == "approach" and robot.regrasps == 1
-    assert robot.plan.params.grasp_offset[0] == pytest.approx(-0.16 + 0.04)  # the own end is at -x: inward
+    assert robot.plan.params.grasp_offset[0] == pytest.approx(-0.25 + 0.06)  # the own end is at -x: inward
+    assert robot.plan.params.approach_height == 0.0  # it slides in at the grasp height
 
 
 def test_a_squeeze_felt_during_the_close_keeps_the_grasp(robot_model):
@@ -85,7 +86,7 @@ def test_landing_on_a_top_face_moves_the_grasp_point_outward(robot_model):
     for _ in range(int(round(2 * robot.options.landing_time / DT)) + 1):
         robot.observe(obs)
     assert robot.plan.phase == "approach" and robot.regrasps == 1
-    assert robot.plan.params.grasp_offset[0] == pytest.approx(-0.16 - 0.09)
+    assert robot.plan.params.grasp_offset[0] == pytest.approx(-0.25 - 0.09)
     assert robot.plan.params.approach_height == robot.options.regrasp_height
 
 
@@ -120,6 +121,7 @@ def test_the_corrections_stop_after_max_regrasps_and_reset_with_the_episode(robo
         robot.plan._enter("close")
         robot.plan._timer = robot.plan.params.close_time
         robot.observe(obs)
-    assert robot.regrasps == 2 and robot.plan.params.grasp_offset[0] == pytest.approx(-0.16 + 2 * 0.04)
+    assert robot.regrasps == 2 and robot.plan.params.grasp_offset[0] == pytest.approx(-0.25 + 2 * 0.06)
     robot.reset()
-    assert robot.regrasps == 0 and robot.plan.params == PlanParameters()
+    assert robot.regrasps == 0 and robot.plan.params == robot.base_plan
+    assert robot.base_plan.grasp_offset[0] == -robot.options.start_offset
