@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.base import RobotController
-from controllers.local_view import local_view
+from controllers.local_view import LocalView, local_view
 from controllers.scripted import ScriptedController, ScriptedOptions, ScriptedRobot
 from controllers.transport_plan import PlanParameters
 from hybrid_transport.config.schema import bounded
@@ -123,8 +123,10 @@ class AdaptiveRobot(ScriptedRobot):
 
     def observe(self, obs: np.ndarray) -> None:
         """Update the rule's evidence from this step's observation and act on it (module doc)."""
+        self._observe(local_view(self.robot, obs), obs)
+
+    def _observe(self, view: LocalView, obs: np.ndarray) -> None:
         o = self.options
-        view = local_view(self.robot, obs)
         plan = self.plan
         force = obs[OBS_SLICES["force_ternary"]]
         can_regrasp = self.regrasps < o.max_regrasps
@@ -159,8 +161,9 @@ class AdaptiveRobot(ScriptedRobot):
                 self._hold_reference = (pos, quat)  # a new reference: the next slip is counted from here
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        self.observe(obs)
-        return super().act(obs)
+        view = local_view(self.robot, obs)  # once per step: the rule and the plan read the same view
+        self._observe(view, obs)
+        return self.act_on(view)
 
 
 class AdaptiveController(ScriptedController):

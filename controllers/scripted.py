@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.base import RobotController, command_to_action
-from controllers.local_view import local_view
+from controllers.local_view import LocalView, local_view
 from controllers.transport_plan import WORKING_ARM_FLEX, PlanFollowingController, PlanFollowingRobot, PlanParameters
 from hybrid_transport.config.schema import bounded, one_of
 from hybrid_transport.kinematics import (
@@ -91,7 +91,10 @@ class ScriptedRobot(PlanFollowingRobot):
         self.hand_down = hand_down_rotation(robot)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        view = local_view(self.robot, obs)
+        return self.act_on(local_view(self.robot, obs))
+
+    def act_on(self, view: LocalView) -> np.ndarray:
+        """The action for the robot's view of its observation (:func:`~controllers.local_view.local_view`)."""
         step = self.plan.step(view)
         target = step.target
         if step.feedforward:

@@ -11,7 +11,13 @@ import pytest
 
 from controllers.registry import controller_factory
 from hybrid_transport.config.scenario import ScenarioError, parse_scenario
-from hybrid_transport.evaluation.episodes import FAMILY_OBJECT, controller_commands, object_scenario, run_episodes
+from hybrid_transport.evaluation.episodes import (
+    FAMILY_OBJECT,
+    controller_commands,
+    object_scenario,
+    run_episodes,
+    tell_object_knowledge,
+)
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.sim.object_family import MEMBERS
 from hybrid_transport.task.env import TransportEnv
@@ -88,8 +94,7 @@ def test_the_grasp_terms_pay_at_the_instances_own_grasp_point_and_nothing_elsewh
         controller = controller_factory(name, scenario)()
         out = env.reset(seed=11)
         controller.reset(4)
-        if getattr(controller, "uses_object_knowledge", False):
-            controller.inform(env.object_knowledge(), None)
+        tell_object_knowledge(controller, env, None)
         for _ in range(150):
             params = list(env.episode_params)
             out = env.step(controller_commands(controller, out))
@@ -102,8 +107,7 @@ def test_the_grasp_terms_pay_at_the_instances_own_grasp_point_and_nothing_elsewh
             unpaid_squeezes += int((out.info["hand_squeezes"].all(axis=1) & ~near.all(axis=1))[running].sum())
             if out.done.any():
                 controller.reset(4, out.done)
-                if getattr(controller, "uses_object_knowledge", False):
-                    controller.inform(env.object_knowledge(), out.done)
+                tell_object_knowledge(controller, env, out.done)
     assert paid > 0 and unpaid_squeezes > 0
 
 
