@@ -515,9 +515,11 @@ class TransportEnv:
         if fraction > 0.0 and not snapshots:
             raise ValueError("a positive start-state fraction needs at least one snapshot")
         for snap in snapshots:
-            foreign = snap.params.instance is None and snap.params.object_name not in self.scene.shapes
-            if snap.state.shape != (self._nstate,) or foreign or (snap.params.instance is not None
-                                                                   and self.scene.family is None):
+            if snap.params.instance is None:
+                foreign = snap.params.object_name not in self.scene.shapes
+            else:
+                foreign = self.scene.family is None
+            if snap.state.shape != (self._nstate,) or foreign:
                 raise ValueError("snapshot does not belong to this scene (state size or object differs)")
             if snap.steps >= self.episode_steps:
                 raise ValueError(f"snapshot at step {snap.steps} leaves no time in a {self.episode_steps}-step episode")
@@ -623,8 +625,7 @@ class TransportEnv:
         if self.privileged == "one_hot" and share == 0.0:  # the paper's mode, computed as Table I's runs did
             one_hot = np.array([[name == shape for shape in self.one_hot_shapes] for name in names], dtype=float)
             extents = np.array([self.scene.shapes[name].spec.extents() for name in names], dtype=float)
-            row = np.concatenate([one_hot.mean(axis=0), [np.mean(self.randomization.mass),
-                                                         np.mean(self.randomization.friction)], extents.mean(axis=0)])
+            row = np.concatenate([one_hot.mean(axis=0), [mass, friction], extents.mean(axis=0)])
             return np.repeat(row[None], NUM_AGENTS, axis=0).astype(np.float32)
         draws = [(EpisodeParams(name, mass, friction, table), (1.0 - share) / len(names)) for name in names]
         pool = self.family_pool
