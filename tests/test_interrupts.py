@@ -67,12 +67,13 @@ def test_ctrl_c_while_a_video_is_recorded_removes_the_unfinished_video(tmp_path,
 
 
 def test_the_first_ctrl_c_is_deferred_and_the_second_acts_at_once():
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN in a shell's background job
     with deferred_interrupt() as interrupt:
         os.kill(os.getpid(), signal.SIGINT)
         assert interrupt.requested
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the handler from before, restored
 
 
 @pytest.mark.usefixtures("one_torch_thread")
