@@ -20,7 +20,10 @@ Every controller class declares its options as a frozen dataclass, its ``Options
 ``MPCOptions``, ...: types, defaults and allowed values, see :mod:`hybrid_transport.config.schema`), and
 builds itself with ``from_scenario(scenario, options)``. The scenario's ``[controller] options`` and
 ``options_for`` tables are checked against them before anything runs (:func:`check_controller_section`);
-a new controller is one line in :data:`CONTROLLERS`.
+a new controller is one line in :data:`CONTROLLERS`. An option naming a file (``file_path`` metadata, the policy's
+``checkpoint``) is taken, when the scenario gives it relative, from the scenario file's folder
+(:func:`scenario_options`); options a caller gives (the command line's) are paths as given, from the working
+directory.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from typing import Any
 
 from controllers.base import Controller
 from hybrid_transport.config.scenario import ControllerSection, Scenario
-from hybrid_transport.config.schema import InputError, ScenarioError, parse_table
+from hybrid_transport.config.schema import InputError, ScenarioError, parse_table, resolve_file_paths
 
 #: controller name -> ``module:class``; a module is imported only when its controller is asked for
 CONTROLLERS = {
@@ -67,16 +70,27 @@ def check_controller_section(section: ControllerSection) -> None:
         check_options(name, options, key)
 
 
+def scenario_options(scenario: Scenario, name: str) -> dict:
+    """The options ``scenario`` gives controller ``name`` (:meth:`ControllerSection.options_of`), checked, with
+    each file path taken from the scenario file's folder when relative; ScenarioError naming the key, its value and
+    the resolved path when the file is missing."""
+    key = scenario.controller.options_key(name)
+    options = scenario.controller.options_of(name)
+    check_options(name, options, key)
+    return resolve_file_paths(controller_class(name, key).Options, options, scenario.folder, key)
+
+
 def controller_factory(name: str, scenario: Scenario, options: dict | None = None) -> Callable[[], Controller]:
     """A zero-argument constructor of a fresh controller ``name`` for ``scenario``.
 
-    ``options`` default to the scenario's for ``name`` (:meth:`ControllerSection.options_of`). The controller
+    ``options`` default to the scenario's for ``name`` (:func:`scenario_options`); given ones are taken as they
+    are (a relative path from the working directory). The controller
     is built once here, so that an unknown name, a bad option or a missing or mismatched checkpoint raises
     :class:`InputError` before anything runs.
     """
     key = scenario.controller.options_key(name)
     cls = controller_class(name, "controller")
-    parsed = check_options(name, scenario.controller.options_of(name) if options is None else options, key)
+    parsed = check_options(name, scenario_options(scenario, name) if options is None else options, key)
     make = lambda: cls.from_scenario(scenario, parsed)  # noqa: E731
     try:
         make()

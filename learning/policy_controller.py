@@ -26,7 +26,7 @@ import torch
 
 from controllers.base import Controller
 from hybrid_transport.config.scenario import Scenario
-from hybrid_transport.config.schema import bounded
+from hybrid_transport.config.schema import bounded, file_path
 from hybrid_transport.kinematics.robot_model import ACT_DIM
 from hybrid_transport.task.env import NUM_AGENTS
 from learning.dereco.methods import METHODS, actor_from_spec
@@ -37,8 +37,9 @@ from learning.runs.checkpoints import load_checkpoint, resolve_policy_path
 class PolicyOptions:
     """Options of the ``policy`` controller, as a scenario's ``[controller] options`` gives them."""
 
-    #: a policy checkpoint (.pt) or a run folder (its policy.pt); required to run the controller
-    checkpoint: str = ""
+    #: a policy checkpoint (.pt) or a run folder (its policy.pt); required to run the controller; in a scenario
+    #: file a relative path is taken from the file's folder
+    checkpoint: str = field(default="", metadata=file_path())
     #: seed of the random one-hot given to objects outside the training shapes
     seed: int = field(default=0, metadata=bounded(0, 2**32 - 1))
     #: the controller's name in the results (default: the method's label)

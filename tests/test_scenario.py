@@ -149,3 +149,57 @@ def test_the_safety_filter_backend_is_chosen_in_the_scenario(backend):
     document = _quickstart()
     document["safety_filter"]["options"] = {"backend": backend}
     assert parse_scenario(document).safety_filter_config().backend == backend
+
+
+def _write_scenario(folder, catalog: str, checkpoint: str):
+    """A scenario file ``folder/scenario.toml`` naming a catalog and the policy's checkpoint."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "scenario.toml"
+    path.write_text(f'[objects]\nnames = ["bar"]\ncatalog = "{catalog}"\n'
+                    f'[controller]\nname = "policy"\noptions = {{ checkpoint = "{checkpoint}" }}\n')
+    return path
+
+
+def test_relative_paths_in_a_scenario_are_taken_from_its_folder_wherever_the_command_runs(tmp_path, monkeypatch):
+    from controllers.registry import scenario_options
+    from hybrid_transport.paths import models_dir
+
+    shared = tmp_path / "project" / "data"
+    shared.mkdir(parents=True)
+    (shared / "objects.toml").write_bytes((models_dir() / "objects.toml").read_bytes())
+    (shared / "policy.pt").write_bytes(b"")
+    path = _write_scenario(tmp_path / "project" / "scenarios", "../data/objects.toml", "../data/policy.pt")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    scenario = load_scenario(path)
+    assert scenario.objects.catalog == str(shared / "objects.toml")
+    assert scenario_options(scenario, "policy")["checkpoint"] == str(shared / "policy.pt")
+    # the results folder is an output: relative to the working directory, as before
+    assert scenario.output.results_dir == "results"
+
+
+def test_a_missing_file_of_a_scenario_is_refused_naming_the_value_and_the_resolved_path(tmp_path):
+    from controllers.registry import scenario_options
+
+    folder = tmp_path / "scenarios"
+    path = _write_scenario(folder, "../nowhere/objects.toml", "ckpt/policy.pt")
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    assert str(error.value) == (f"{path}: scenario key 'objects.catalog' = '../nowhere/objects.toml': no file "
+                                f"{tmp_path / 'nowhere' / 'objects.toml'} (a relative path is taken from the "
+                                "scenario file's folder)")
+    path.write_text('[controller]\nname = "policy"\noptions = { checkpoint = "ckpt/policy.pt" }\n')
+    with pytest.raises(ScenarioError) as error:
+        scenario_options(load_scenario(path), "policy")
+    assert str(error.value) == (f"scenario key 'controller.options.checkpoint' = 'ckpt/policy.pt': no file "
+                                f"{folder / 'ckpt' / 'policy.pt'} (a relative path is taken from the scenario file's "
+                                "folder)")
+
+
+def test_the_shipped_quickstart_names_its_policy_from_its_own_folder(tmp_path, monkeypatch):
+    from controllers.registry import scenario_options
+
+    monkeypatch.chdir(tmp_path)
+    checkpoint = scenario_options(load_scenario(scenarios_dir() / "quickstart.toml"), "policy")["checkpoint"]
+    assert checkpoint == str(scenarios_dir().parent / "checkpoints" / "table1" / "dereco_seed0" / "policy.pt")

@@ -68,11 +68,12 @@ def check_video_episodes(episodes: int | None) -> None:
         raise InputError(f"option '--video-episodes' = {episodes}: allowed [1, {MAX_VIDEO_EPISODES}] episodes")
 
 
-def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict:
-    options = scenario.controller.options_of(name)
+def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict | None:
+    """The scenario's options for ``name`` with ``--checkpoint`` (a path from the working directory) in place of its
+    checkpoint; None (the scenario's, paths from its folder: controllers.registry.scenario_options) without one."""
     if name == "policy" and args.checkpoint:
-        options["checkpoint"] = args.checkpoint
-    return options
+        return {**scenario.controller.options_of(name), "checkpoint": args.checkpoint}
+    return None
 
 
 def _video_episodes(scenario: Scenario, args: argparse.Namespace) -> int:

@@ -17,6 +17,13 @@ options are checked by :func:`controllers.registry.check_controller_section`, wh
 :func:`with_deployment` gives a scenario another one's command pipeline and sensors (a training run through the
 real robots' chain, :mod:`hybrid_transport.deploy.domain_randomization`), checked against its rates.
 
+Paths: a file the scenario reads (``objects.catalog``, a controller's ``checkpoint``: keys with
+:func:`~hybrid_transport.config.schema.file_path` metadata) is taken, when relative, from the scenario file's folder
+(``Scenario.folder``), so that a scenario means the same file wherever the command runs (the shipped ones name
+``../checkpoints/...``); a missing one is refused naming the key's value and the resolved path. Where a run writes
+(``output.results_dir``) is an output, and outputs follow the usual convention of command-line tools: a relative
+results folder is taken from the working directory.
+
 Example (see ``scenarios/`` for complete files)::
 
     name = "quickstart"
@@ -45,9 +52,10 @@ from hybrid_transport.config.schema import (
     check_name,
     check_table,
     convert,
+    file_path,
     one_of,
-    parse_table,
     read_toml,
+    resolve_file_paths,
 )
 from hybrid_transport.deploy.command_filters import DEFAULT_COMPONENTS, CommandFilterChain
 from hybrid_transport.deploy.safety_zones import BASE_RADIUS, parse_zones
@@ -84,8 +92,9 @@ class ObjectsSection:
     #: inline catalog entries, same format as ``models/objects.toml`` tables; an entry named like a catalog
     #: object replaces it only with ``override = true`` in the entry
     inline: dict = field(default_factory=dict)
-    #: another catalog file (default: the shipped models/objects.toml)
-    catalog: str = ""
+    #: another catalog file (default: the shipped models/objects.toml); a relative path is taken from the scenario
+    #: file's folder
+    catalog: str = field(default="", metadata=file_path())
     #: what the privileged information p describes: the paper's shape one-hot with mass, friction and extents
     #: (``one_hot``), or the object's geometry in each robot's own frame (``descriptor``,
     #: :mod:`hybrid_transport.task.observations`)
@@ -303,7 +312,9 @@ class EvaluationSection:
 
 @dataclass(frozen=True)
 class OutputSection:
-    #: relative to the working directory and inside it; a path elsewhere must be absolute
+    #: where the results are written: an output, so a relative path is taken from the working directory (not from
+    #: the scenario file's folder, as the files a scenario reads are) and must stay inside it; a path elsewhere
+    #: must be absolute
     results_dir: str = "results"
     video: bool = False
     video_episodes: int = field(default=1, metadata=_range(0, 100))
@@ -332,6 +343,9 @@ class Scenario:
     #: resolved catalog (shipped catalog plus inline objects); filled in by parse_scenario
     catalog: dict = field(default_factory=dict, compare=False, repr=False)
     source: str = ""
+    #: the folder the file's relative paths are taken from: the scenario file's (:func:`load_scenario`), or the
+    #: working directory for a scenario not read from a file
+    folder: Path = field(default_factory=Path.cwd, compare=False, repr=False)
 
     @property
     def episode_steps(self) -> int:
@@ -416,8 +430,10 @@ _TOP_LEVEL = {"name": str, "description": str}
 SAFETY_SOLVERS = SOLVERS
 
 
-def parse_scenario(document: dict[str, Any], source: str = "<memory>") -> Scenario:
-    """Validate a parsed TOML document into a :class:`Scenario` (nothing runs on failure)."""
+def parse_scenario(document: dict[str, Any], source: str = "<memory>", folder: Path | None = None) -> Scenario:
+    """Validate a parsed TOML document into a :class:`Scenario` (nothing runs on failure); its relative file
+    paths are taken from ``folder`` (default: the working directory)."""
+    folder = Path.cwd() if folder is None else Path(folder).absolute()
     unknown = sorted(set(document) - set(_SECTIONS) - set(_TOP_LEVEL))
     if unknown:
         allowed = ", ".join(sorted(set(_SECTIONS) | set(_TOP_LEVEL)))
@@ -430,8 +446,8 @@ def parse_scenario(document: dict[str, Any], source: str = "<memory>") -> Scenar
         check_name(values["name"], "scenario key 'name'", ScenarioError)
     for name, cls in _SECTIONS.items():
         if name in document:
-            values[name] = parse_table(cls, document[name], name)
-    scenario = Scenario(**values, source=source)
+            values[name] = cls(**resolve_file_paths(cls, check_table(cls, document[name], name), folder, name))
+    scenario = Scenario(**values, source=source, folder=folder)
     return _resolve(scenario)
 
 
@@ -667,7 +683,7 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     document = read_toml(path, ScenarioError, "scenario")
     try:
-        return parse_scenario(document, source=str(path))
+        return parse_scenario(document, source=str(path), folder=path.absolute().parent)
     except ScenarioError as error:
         raise ScenarioError(f"{path}: {error}") from error
 

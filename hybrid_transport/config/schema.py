@@ -14,13 +14,15 @@ number in the value (each entry of a list) and, for a list, its length; :func:`o
 :func:`parse_table` checks a TOML table against such a dataclass and builds it; :func:`check_table` only
 checks. Both refuse unknown keys, wrong types, non-finite numbers, wrong lengths and values out of range with
 a :class:`ScenarioError` naming the key path (``safety_filter.options.max_acceleration[2]``), what was found
-and what is allowed. A new key is one annotated field.
+and what is allowed. A new key is one annotated field. A key whose string names a file carries :func:`file_path`
+metadata: :func:`resolve_file_paths` takes a relative value from the folder of the file that gives it.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 import types
 import typing
@@ -56,6 +58,34 @@ def bounded(
 def one_of(*choices: Any) -> dict:
     """Field metadata: the value is one of ``choices``."""
     return {"choices": choices}
+
+
+def file_path() -> dict:
+    """Field metadata: the string names a file or folder. A relative one is taken from the folder of the file that
+    gives it (:func:`resolve_file_path`), not from the working directory, so that a file means the same wherever
+    the command runs; an absolute one is kept."""
+    return {"file_path": True}
+
+
+def resolve_file_path(value: str, folder: Path, key: str) -> str:
+    """``value`` of the :func:`file_path` key ``key`` as an absolute path, a relative one taken from ``folder``;
+    ScenarioError naming the key, its value and the resolved path when nothing is there. An empty value ("none")
+    stays empty."""
+    if not value:
+        return value
+    resolved = os.path.normpath(Path(folder, value).expanduser())
+    if not os.path.exists(resolved):
+        raise ScenarioError(f"scenario key '{key}' = {value!r}: no file {resolved} (a relative path is taken from "
+                            "the scenario file's folder)")
+    return resolved
+
+
+def resolve_file_paths(cls: type, values: typing.Mapping[str, Any], folder: Path, path: str) -> dict[str, Any]:
+    """``values`` (a table checked against dataclass ``cls``) with each of ``cls``'s :func:`file_path` fields
+    resolved by :func:`resolve_file_path` against ``folder``; ``path`` is the table's key path."""
+    paths = {f.name for f in dataclasses.fields(cls) if f.metadata.get("file_path")}
+    return {name: resolve_file_path(value, folder, f"{path}.{name}") if name in paths else value
+            for name, value in values.items()}
 
 
 def interval(bounds: tuple[float, float, bool]) -> str:

@@ -77,7 +77,7 @@ def evaluate_model_based(evaluations: tuple[tuple[str, str], ...], trials: int |
     documents = {}
     for split, path in evaluations:
         scenario = load_scenario(path)
-        make = controller_factory(name, scenario, scenario.controller.options_of(name))
+        make = controller_factory(name, scenario)
         started = time.perf_counter()
         result = evaluate(scenario, make, trials=trials, description=f"{name} ({split})")
         result.update(safety_filter=scenario.safety_filter.enabled, wall_s=time.perf_counter() - started,
