@@ -12,6 +12,10 @@ friction) and using it the way a careful engineer would:
 * **how gently to lift**: where even the full force leaves less than ``gentle_margin`` times the need, it
   lifts and carries at ``gentle_speed`` instead of the plan's speed, since a faster lift adds inertial load.
 
+The plan is a pure function of a per-robot :class:`GraspDescription` (grasp point, load, friction, pad tilts:
+everything of the object it reads); :func:`describe` computes it from the truth. The ``estimated`` controller
+(:mod:`controllers.estimated`) drives the same :meth:`OracleRobot.plan_for` with an estimate of it instead.
+
 Evaluation calls :meth:`OracleController.inform` at every episode start (``uses_object_knowledge``).
 The blind controllers stay blind: this is the reference that says what knowing the object is worth.
 """
@@ -54,6 +58,52 @@ class OracleOptions(ScriptedOptions):
     gentle_speed: float = field(default=0.07, metadata=bounded(0.0, math.inf, lo_open=True))
 
 
+@dataclass(frozen=True)
+class GraspDescription:
+    """What one robot's plan reads of the object (:meth:`OracleRobot.plan_for`), in that robot's own view.
+
+    ``grasp_point`` (m) is its grasp point in the object frame as its observation turns it; ``load`` (N) the weight
+    it carries, :math:`W_i = m g s_i` with :math:`s_i` the lever-rule share about the centre of mass
+    (:func:`~hybrid_transport.sim.grasp_feasibility.weight_shares`); ``friction`` the pad-object coefficient
+    :math:`\\mu`; ``tilts`` (rad) the -y and the +y pad contact's flank tilt at its grasp point
+    (:func:`~hybrid_transport.sim.grasp_feasibility.pad_contacts`). As a vector (:data:`DESCRIPTION_NAMES`) it is
+    what an estimator of the object regresses (:mod:`controllers.estimated`).
+    """
+
+    grasp_point: tuple[float, float, float]
+    load: float
+    friction: float
+    tilts: tuple[float, float]
+
+    def as_vector(self) -> np.ndarray:
+        """The description as a (:data:`DESCRIPTION_DIM`,) vector in :data:`DESCRIPTION_NAMES`' order."""
+        return np.array([*self.grasp_point, self.load, self.friction, *self.tilts], dtype=float)
+
+    @classmethod
+    def from_vector(cls, vector: np.ndarray) -> GraspDescription:
+        """The description a (:data:`DESCRIPTION_DIM`,) vector holds; ValueError for another shape."""
+        v = np.asarray(vector, dtype=float)
+        if v.shape != (DESCRIPTION_DIM,):
+            raise ValueError(f"a grasp description vector is ({DESCRIPTION_DIM},) {DESCRIPTION_NAMES}, got {v.shape}")
+        return cls(grasp_point=(float(v[0]), float(v[1]), float(v[2])), load=float(v[3]), friction=float(v[4]),
+                   tilts=(float(v[5]), float(v[6])))
+
+
+DESCRIPTION_NAMES = ("grasp_x", "grasp_y", "grasp_z", "load", "friction", "tilt_left", "tilt_right")
+DESCRIPTION_DIM = len(DESCRIPTION_NAMES)
+
+
+def describe(knowledge: ObjectKnowledge, agent: int) -> GraspDescription:
+    """Robot ``agent``'s :class:`GraspDescription` of the object in ``knowledge`` (the truth the oracle uses)."""
+    spec = knowledge.spec
+    contacts = pad_contacts(spec, spec.grasp_points[agent])
+    load = knowledge.mass * GRAVITY * weight_shares(spec, float(knowledge.center_of_mass[0]))[agent]
+    return GraspDescription(
+        grasp_point=tuple(float(v) for v in knowledge.grasp_points_view[agent]), load=float(load),
+        friction=float(knowledge.friction), tilts=(contacts[0].tilt, contacts[1].tilt),
+    )
+
+
 class OracleRobot(ScriptedRobot):
     """One robot of :class:`OracleController`: a scripted robot whose plan is set per episode."""
 
@@ -64,23 +114,21 @@ class OracleRobot(ScriptedRobot):
         self.grip_safety, self.min_grip = options.grip_safety, options.min_grip
         self.gentle_margin, self.gentle_speed = options.gentle_margin, options.gentle_speed
 
-    def plan_for(self, knowledge: ObjectKnowledge) -> PlanParameters:
-        """This robot's plan for the object in ``knowledge`` (module docstring)."""
-        spec = knowledge.spec
-        contacts = pad_contacts(spec, spec.grasp_points[self.agent])
-        load = knowledge.mass * GRAVITY * weight_shares(spec, float(knowledge.center_of_mass[0]))[self.agent]
-        need = required_grip_force(load, knowledge.friction, (contacts[0].tilt, contacts[1].tilt))
+    def plan_for(self, description: GraspDescription) -> PlanParameters:
+        """This robot's plan for an object described by ``description`` (module docstring): the grasp point, the
+        grip command :math:`\\mathrm{clip}(k F / F_{max}, g_{min}, 1)` with :math:`F` the least squeeze per pad that
+        holds the load, :math:`F(\\tan(\\varphi-\\theta_l) + \\tan(\\varphi-\\theta_r)) = W`, :math:`\\varphi =
+        \\arctan\\mu` (:func:`~hybrid_transport.sim.grasp_feasibility.required_grip_force`), and the gentle speed
+        where :math:`F \\cdot` ``gentle_margin`` :math:`> F_{max}`. A pure function of ``description``."""
+        need = required_grip_force(description.load, description.friction, description.tilts)
         grip = float(np.clip(self.grip_safety * need / HSR_MAX_GRIP_FORCE, self.min_grip, 1.0))
         speed = self.base_plan.carry_speed
         if need * self.gentle_margin > HSR_MAX_GRIP_FORCE:
             speed = min(speed, self.gentle_speed)
-        return dataclasses.replace(
-            self.base_plan, grasp_offset=tuple(float(v) for v in knowledge.grasp_points_view[self.agent]),
-            grip=grip, carry_speed=speed,
-        )
+        return dataclasses.replace(self.base_plan, grasp_offset=description.grasp_point, grip=grip, carry_speed=speed)
 
     def inform(self, knowledge: ObjectKnowledge) -> None:
-        self.plan.params = self.plan_for(knowledge)
+        self.plan.params = self.plan_for(describe(knowledge, self.agent))
         self.plan.reset()
 
 
