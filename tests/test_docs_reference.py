@@ -44,8 +44,9 @@ def test_field_comments_are_read_from_the_source():
 
 def test_page_does_not_depend_on_the_machine(monkeypatch):
     """sim.threads' default is computed from the CPUs at load time; the page says so instead of printing it."""
-    import hybrid_transport.machine_limits as limits
+    import hybrid_transport.config.scenario as scenario_module
 
     before = scenario_reference(controller_options())
-    monkeypatch.setattr(limits, "cpu_count", lambda: 1)
+    monkeypatch.setattr(scenario_module, "cpu_count", lambda: 1)
+    assert SimSection().threads == 1
     assert scenario_reference(controller_options()) == before
