@@ -13,7 +13,7 @@ from hybrid_transport.kinematics.qp import SOLVERS
 def test_ik_benchmark_reports_all_figures() -> None:
     parser = argparse.ArgumentParser()
     ik.add_arguments(parser)
-    args = parser.parse_args(["--envs", "2", "--steps", "30", "--batch-size", "16"])
+    args = parser.parse_args(["--num-envs", "2", "--steps", "30", "--batch-size", "16"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = ik.run(args)

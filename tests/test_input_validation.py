@@ -166,8 +166,8 @@ CASES = [
     ("unwritable results dir", {"output": {"results_dir": "/proc/hybrid_transport_results"}}, [],
      "'output.results_dir' = '/proc/hybrid_transport_results': cannot write"),
     ("negative video episodes", {"output": {"video_episodes": -1}}, [], "'output.video_episodes'"),
-    ("--trials zero", {}, ["--trials", "0"], "'--trials' = 0"),
-    ("--trials beyond the limit", {}, ["--trials", "1000000"], "'--trials' = 1000000"),
+    ("--trials zero", {}, ["--trials", "0"], "argument --trials: 0 is out of range"),
+    ("--trials beyond the limit", {}, ["--trials", "1000000"], "argument --trials: 1000000 is out of range"),
     ("--controller unknown", {}, ["--controller", "teleop"], "'--controller' names 'teleop'"),
     ("--out climbing out", {}, ["--out", "../outside"], "'--out' = '../outside' leaves the working directory"),
     ("--checkpoint missing", {}, ["--controller", "policy", "--checkpoint", "missing.pt"], "missing.pt does not exist"),
@@ -260,7 +260,7 @@ def _refused(workdir: Workdir, capsys, command: list[str], fragment: str, scenar
     assert message.startswith("error: ") and "\n" not in message, captured.err
     assert "Traceback" not in captured.err and captured.out == ""
     assert fragment in message, message
-    if scenario is not None and not fragment.startswith("'--"):
+    if scenario is not None and not fragment.startswith(("'--", "argument --")):  # a command-line value
         assert str(scenario) in message, message
     assert workdir.built == [], "an environment was built"
     assert _files(workdir.path.parent) == before, "a file was written"
@@ -287,24 +287,24 @@ def test_train_and_evaluate_check_their_command_line(workdir, capsys):
              "experiment key 'budget.steps' = 0 is out of range", None)
     _refused(workdir, capsys, ["train", str(experiment), "--set", "budget.num_envs=100000"],
              "'budget.num_envs' = 100000", None)
-    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--trials", "0"],
-             "'--trials' = 0", None)
-    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", "../x"],
+    _refused(workdir, capsys, ["evaluate", str(scenario), "--checkpoint", "run_folder", "--trials", "0"],
+             "argument --trials: 0 is out of range", None)
+    _refused(workdir, capsys, ["evaluate", str(scenario), "--checkpoint", "run_folder", "--out", "../x"],
              "'--out' = '../x' leaves the working directory", None)
-    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--seed", "-1"],
-             "'--seed' = -1", None)
-    _refused(workdir, capsys, ["evaluate", "missing.pt", "--scenario", str(scenario), "--out", "results/eval"],
-             "argument 'checkpoint': checkpoint missing.pt does not exist", None)
-    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--privilege", "half"],
-             "'--privilege' = half: allowed true, prior, contact", None)
+    _refused(workdir, capsys, ["evaluate", str(scenario), "--checkpoint", "run_folder", "--seed", "-1"],
+             "argument --seed: -1 is out of range", None)
+    _refused(workdir, capsys, ["evaluate", str(scenario), "--checkpoint", "missing.pt", "--out", "results/eval"],
+             "option '--checkpoint' = 'missing.pt': checkpoint missing.pt does not exist", None)
+    _refused(workdir, capsys, ["evaluate", str(scenario), "--checkpoint", "run_folder", "--privilege", "half"],
+             "argument --privilege: invalid choice: 'half'", None)
     _refused(workdir, capsys, ["train", str(experiment), "--out", "../runs"],
              "'--out' = '../runs' leaves the working directory", None)
 
 
 def test_demo_checks_its_command_line(workdir, capsys):
     _refused(workdir, capsys, ["demo", "--object", "teapot"], "'--object' = 'teapot' is not a catalog object", None)
-    _refused(workdir, capsys, ["demo", "--seconds", "nan"], "'--seconds' = nan", None)
-    _refused(workdir, capsys, ["demo", "--seed", "-3"], "'--seed' = -3", None)
+    _refused(workdir, capsys, ["demo", "--seconds", "nan"], "argument --seconds: nan is out of range", None)
+    _refused(workdir, capsys, ["demo", "--seed", "-3"], "argument --seed: -3 is out of range", None)
     _refused(workdir, capsys, ["demo", "--out", "../demo"], "'--out' = '../demo' leaves the working directory", None)
 
 
@@ -461,7 +461,7 @@ def _directory_catalog(work: Path) -> Path:
 
 
 def _evaluate(kind: str):
-    return lambda work: ["evaluate", str(_checkpoint(work, kind)), "--scenario", str(_scenario_text(work))]
+    return lambda work: ["evaluate", str(_scenario_text(work)), "--checkpoint", str(_checkpoint(work, kind))]
 
 
 def _train(*extra: str, text: str = EXPERIMENT):
@@ -514,7 +514,7 @@ HARDENING_CASES = [
     ("sweep --out empty", _sweep("--out", ""), "'--out' is empty"),
     ("bench mpc --solves 0", lambda w: ["bench", "mpc", "--solves", "0"], "argument --solves: 0 is out of range"),
     ("bench mpc --horizon -3", lambda w: ["bench", "mpc", "--horizon", "-3"], "argument --horizon: -3 is out of range"),
-    ("bench env --batch 0", lambda w: ["bench", "env", "--batch", "0"], "argument --batch: 0 is out of range"),
+    ("bench env --num-envs 0", lambda w: ["bench", "env", "--num-envs", "0"], "argument --num-envs: 0 is out of range"),
     ("bench mpc --solves not a number", lambda w: ["bench", "mpc", "--solves", "many"], "'many' is not an integer"),
     ("an unknown option", lambda w: ["run", "scenario.toml", "--colour", "red"], "unrecognized arguments: --colour"),
 ]
@@ -600,8 +600,8 @@ def test_touching_pieces_and_the_shipped_objects_are_one_object(workdir):
 
 def test_evaluate_refuses_an_empty_out(workdir, capsys):
     scenario = write_scenario(workdir.path / "scenario.toml", BASE)
-    _refused(workdir, capsys, ["evaluate", "run_folder", "--scenario", str(scenario), "--out", ""], "'--out' is empty",
-             None)
+    _refused(workdir, capsys, ["evaluate", str(scenario), "--checkpoint", "run_folder", "--out", ""],
+             "'--out' is empty", None)
 
 
 # --- issue 38, part 3: every file an experiment names is checked before the run folder is touched ---

@@ -25,7 +25,7 @@ def test_step_size_bench_compares_rules_from_the_shipped_teacher():
 
 
 def test_encoder_bench_reports_both_read_outs_against_the_trivial_predictor():
-    result = encoder.run(_args(encoder, "--num-envs", "2", "--episodes", "4", "--epochs", "1"))
+    result = encoder.run(_args(encoder, "--num-envs", "2", "--trials", "4", "--epochs", "1"))
     for readout in ("embedding", "privileged"):
         assert {"validation_loss", "trivial_loss", "early_validation_loss", "early_trivial_loss",
                 "loss_ratio_to_trivial"} <= set(result[readout])

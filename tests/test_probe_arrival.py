@@ -133,7 +133,7 @@ def test_the_probe_plays_the_evaluations_episodes_and_ends_at_their_final_errors
 def test_the_command_writes_its_report_and_plot(tmp_path):
     out = tmp_path / "arrival"
     assert main(["probe-arrival", str(scenarios_dir() / "eval_seen.toml"), "--controllers", "scripted",
-                 "--episodes", "1", "--out", str(out), "--no-progress"]) == 0
+                 "--trials", "1", "--out", str(out), "--no-progress"]) == 0
     report = json.loads((out / "goal_arrival.json").read_text())
     assert set(report["controllers"]["scripted"]) == {"bar", "cylinder", "board"}
     assert len(report["records"]["scripted"]) == 3 and (out / "goal_arrival.png").stat().st_size > 0

@@ -90,8 +90,8 @@ def test_run_folders_without_a_student_are_refused_by_name(tmp_path):
 
 def test_probe_belief_command_writes_shares_of_the_training_shapes(tmp_path, capsys):
     out = tmp_path / "belief"
-    code = main(["probe-belief", "checkpoints/table1/dereco_seed0", "--scenario", "scenarios/eval_seen.toml",
-                 "--episodes", "1", "--out", str(out), "--no-progress"])
+    code = main(["probe-belief", "scenarios/eval_seen.toml", "--checkpoint", "checkpoints/table1/dereco_seed0",
+                 "--trials", "1", "--out", str(out), "--no-progress"])
     assert code == 0 and (out / "belief.png").is_file()
     report = json.loads((out / "belief.json").read_text())
     run = report["runs"]["dereco_seed0"]
@@ -101,6 +101,6 @@ def test_probe_belief_command_writes_shares_of_the_training_shapes(tmp_path, cap
         assert entry["episodes"] == 1
         assert sum(entry["early"].values()) == pytest.approx(1.0) and sum(entry["late"].values()) == pytest.approx(1.0)
     assert json.loads(capsys.readouterr().out)["dereco_seed0"]["board"]["late"] == run["objects"]["board"]["late"]
-    assert main(["probe-belief", "checkpoints/table1/dereco_seed0", "--scenario", "scenarios/eval_seen.toml",
-                 "--episodes", "0", "--out", str(tmp_path / "refused")]) == 2
+    assert main(["probe-belief", "scenarios/eval_seen.toml", "--checkpoint", "checkpoints/table1/dereco_seed0",
+                 "--trials", "0", "--out", str(tmp_path / "refused")]) == 2
     assert not (tmp_path / "refused").exists()  # a refused command writes nothing

@@ -11,7 +11,7 @@ def _probe(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_a_folder_without_stage2_is_refused_by_name(tmp_path):
-    result = _probe(str(tmp_path))
+    result = _probe("--checkpoint", str(tmp_path))
     assert result.returncode == 2
     assert "no stage2.pt, experiment.toml in it" in result.stderr
 
@@ -19,5 +19,5 @@ def test_a_folder_without_stage2_is_refused_by_name(tmp_path):
 def test_a_missing_teacher_is_refused_by_name(tmp_path):
     (tmp_path / "stage2.pt").write_bytes(b"")
     (tmp_path / "experiment.toml").write_text("")
-    result = _probe(str(tmp_path))
+    result = _probe("--checkpoint", str(tmp_path))
     assert result.returncode == 2 and "give one with '--stage1'" in result.stderr

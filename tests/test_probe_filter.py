@@ -99,7 +99,7 @@ def test_report_and_cli_write_what_they_say(seen, tmp_path, capsys):
     assert list(oracle["all"]["components"]) == list(COMPONENTS)
     assert report["acceleration_step"] == pytest.approx(acceleration_step(seen).tolist())
     assert main(["probe-filter", str(scenarios_dir() / "eval_seen.toml"), "--controllers", "scripted",
-                 "--episodes", "1", "--out", str(tmp_path / "o"), "--no-progress"]) == 0
+                 "--trials", "1", "--out", str(tmp_path / "o"), "--no-progress"]) == 0
     written = json.loads((tmp_path / "o" / "filter_usage.json").read_text())
     assert written["controllers"]["scripted"]["all"]["episodes"] == 3
     assert (tmp_path / "o" / "filter_usage.png").stat().st_size > 0

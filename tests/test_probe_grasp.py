@@ -80,10 +80,10 @@ def test_the_probe_plays_the_evaluations_episodes(seen):
 
 @pytest.mark.parametrize("argv, message", [
     (["--controllers", "scripted,nobody"], "'--controllers' names 'nobody'"),
-    (["--controllers", "policy"], "a policy: --policy PATH"),
+    (["--controllers", "policy"], "a policy: --checkpoint PATH"),
     ([], "nothing to probe"),
-    (["--controllers", "scripted", "--episodes", "0"], "'--episodes' = 0"),
-    (["--policy", "nowhere/policy.pt"], "option '--policy' = 'nowhere/policy.pt': .*does not exist"),
+    (["--controllers", "scripted", "--trials", "0"], "argument --trials: 0 is out of range"),
+    (["--checkpoint", "nowhere/policy.pt"], "option '--checkpoint' = 'nowhere/policy.pt': .*does not exist"),
 ])
 def test_bad_options_are_refused_before_any_episode(tmp_path, capsys, argv, message):
     assert main(["probe-grasp", str(scenarios_dir() / "eval_seen.toml"), "--out", str(tmp_path / "o"), *argv]) == 2

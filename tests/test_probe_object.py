@@ -69,12 +69,14 @@ def test_a_privileged_actor_holds_the_mass_and_a_blind_one_does_not(tmp_path):
     for uses_priv in (True, False):
         checkpoint = policy_checkpoint(uses_priv=uses_priv, recurrent=False)
         path = save_checkpoint(tmp_path / f"priv{uses_priv}" / "policy.pt", checkpoint)
-        done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-object", str(path), "--scenario",
-                               str(tmp_path / "seen.toml"), "--episodes", "8", "--no-progress"],
+        out = tmp_path / f"probe{uses_priv}"
+        done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-object",
+                               str(tmp_path / "seen.toml"), "--checkpoint", str(path), "--trials", "8",
+                               "--out", str(out), "--no-progress"],
                               capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr[-2000:]
-        report = json.loads((path.parent / "object_probe.json").read_text())
-        assert (path.parent / "object_probe.png").is_file() and report["episodes_per_object"] == 8
+        report = json.loads((out / "object_probe.json").read_text())
+        assert (out / "object_probe.png").is_file() and report["episodes_per_object"] == 8
         scores[uses_priv] = report["loss_ratio_to_trivial"]["all"]
     assert scores[True]["mass"] < 0.3 and scores[True]["identity"] < 0.3
     assert scores[False]["mass"] > 0.8
@@ -84,7 +86,7 @@ def test_bad_options_are_refused_before_any_rollout(tmp_path):
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-object", str(tmp_path / "none.pt"),
-                           "--scenario", "scenarios/eval_seen.toml", "--episodes", "1"],
+    done = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "probe-object", "scenarios/eval_seen.toml",
+                           "--checkpoint", str(tmp_path / "none.pt"), "--trials", "1"],
                           capture_output=True, text=True, timeout=120)
-    assert done.returncode != 0 and "'--episodes' = 1" in done.stderr
+    assert done.returncode == 2 and "argument --trials: 1 is out of range: allowed [2, " in done.stderr

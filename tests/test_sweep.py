@@ -305,9 +305,8 @@ def test_tiny_sweep_finishes_resumes_after_kill_9_is_skipped_when_rerun_and_aggr
     # what the sweep recorded for a shipped policy, `hybrid-transport evaluate` reproduces episode by episode
     import sys
 
-    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate",
-                                str(run.run_dir / "policy.pt"),
-                                "--scenario", str(tmp_path / "seen.toml"), "--trials", "2", "--json"],
+    evaluated = subprocess.run([sys.executable, "-m", "hybrid_transport.cli", "evaluate", str(tmp_path / "seen.toml"),
+                                "--checkpoint", str(run.run_dir / "policy.pt"), "--trials", "2", "--json"],
                                capture_output=True, text=True, timeout=120)
     assert evaluated.returncode == 0, evaluated.stderr[-2000:]
 

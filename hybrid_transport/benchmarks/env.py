@@ -8,9 +8,8 @@ import time
 import numpy as np
 
 from hybrid_transport.benchmarks.calibration import raw_rollout_steps_per_s
-from hybrid_transport.cli.options import int_in
+from hybrid_transport.cli.options import add_num_envs_option, int_in
 from hybrid_transport.config.scenario import load_scenario
-from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 
@@ -19,15 +18,14 @@ NAME = "env"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--batch", type=int_in(1, max_envs(), " environments on this machine"), default=None,
-                        help="parallel envs (default: the scenario's)")
+    add_num_envs_option(parser, "parallel environments (default: the scenario's sim.num_envs)")
     parser.add_argument("--steps", type=int_in(1, 1_000_000), default=100, help="control steps timed")
     parser.add_argument("--no-safety-filter", action="store_true")
 
 
 def run(args: argparse.Namespace) -> dict:
     scenario = load_scenario(args.scenario)
-    env = TransportEnv(scenario, num_envs=args.batch, safety_filter=False if args.no_safety_filter else None)
+    env = TransportEnv(scenario, num_envs=args.num_envs, safety_filter=False if args.no_safety_filter else None)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     action = np.zeros((env.num_envs, 2, 6))

@@ -1,6 +1,6 @@
 """The safety filter in environment episodes: infeasible QPs, fallback rungs, largest acceleration asked.
 
-Runs ``--episodes`` episodes of one object after another of the scenario (default
+Runs ``--trials`` episodes of one object after another of the scenario (default
 ``eval_seen.toml``: bar, cylinder, board) with one controller, as ``evaluate`` does, and counts
 per robot-step the filter's :class:`~hybrid_transport.kinematics.safety_filter.FilterStatus`
 (``OK`` or a fallback rung; every non-``OK`` status is a QP that was infeasible as posed), and
@@ -18,11 +18,10 @@ import argparse
 
 import numpy as np
 
-from hybrid_transport.cli.options import int_in
+from hybrid_transport.cli.options import add_trials_option, int_in
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.evaluation.episodes import controller_commands, object_scenario, tell_object_knowledge
 from hybrid_transport.kinematics.safety_filter import TOLERANCE, FilterStatus
-from hybrid_transport.machine_limits import MAX_TRIALS
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import NUM_AGENTS, VELOCITY_SCALE, TransportEnv
 
@@ -33,8 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "eval_seen.toml"))
     parser.add_argument("--controller", default="scripted", help="scripted, oracle, mpc, random or policy")
     parser.add_argument("--checkpoint", default=None, help="policy checkpoint (controller 'policy')")
-    parser.add_argument("--episodes", type=int_in(1, MAX_TRIALS), default=32,
-                        help="episodes in all, split over the scenario's objects")
+    add_trials_option(parser, "episodes in all, split over the scenario's objects", default=32)
     parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=None,
                         help="default: the scenario's evaluation seed")
 
@@ -48,7 +46,7 @@ def run(args: argparse.Namespace) -> dict:
         options["checkpoint"] = args.checkpoint
     make = controller_factory(args.controller, scenario, options)
     objects = list(dict.fromkeys(scenario.objects.names))
-    per_object = [args.episodes // len(objects) + (k < args.episodes % len(objects)) for k in range(len(objects))]
+    per_object = [args.trials // len(objects) + (k < args.trials % len(objects)) for k in range(len(objects))]
     seed = scenario.evaluation.seed if args.seed is None else args.seed
     status_counts = np.zeros(len(FilterStatus), dtype=np.int64)
     max_accel = np.zeros(5)

@@ -2,7 +2,7 @@
 
 Configuration: the safety filter exactly as ``scenarios/train.toml`` builds it (table half-space
 on for the 12 guard corners of the pads and palm, the scenario's position margin and clearance).
-States: recorded from environment episodes of that scenario (``--envs`` environments, smooth
+States: recorded from environment episodes of that scenario (``--num-envs`` environments, smooth
 random actions, each robot's ``(q, u_ref, u_prev, table offset)`` as the environment handed it
 to the filter, with the arm servos' position targets), so joint, velocity, acceleration and
 table limits are active as often as they are in operation.
@@ -37,19 +37,20 @@ import dataclasses
 import time
 import warnings
 
-import mink
 import mujoco
 import numpy as np
 
 from hybrid_transport.benchmarks.calibration import reference_qp_solve_us
-from hybrid_transport.cli.options import int_in
+from hybrid_transport.cli.options import add_num_envs_option, int_in
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.extras import require
 from hybrid_transport.kinematics.qp import DEFAULT_SOLVER, SOLVERS
 from hybrid_transport.kinematics.robot_model import BASE_JOINTS, FINGER_JOINTS, RobotModel
 from hybrid_transport.kinematics.safety_filter import FilterStatus, SafetyFilter
-from hybrid_transport.machine_limits import max_envs
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
+
+mink = require("mink", "bench", "bench ik")
 
 NAME = "ik"
 REFERENCE_MINK_US = 87.0
@@ -57,7 +58,7 @@ REFERENCE_MINK_US = 87.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=str(scenarios_dir() / "train.toml"))
-    parser.add_argument("--envs", type=int_in(1, max_envs()), default=16, help="environments recorded (2 robots each)")
+    add_num_envs_option(parser, "environments recorded (2 robots each)", default=16)
     parser.add_argument("--steps", type=int_in(1, 100_000), default=125, help="control steps recorded per environment")
     parser.add_argument("--batch-size", type=int_in(1, 100_000), default=64, help="robots per filter_batch call")
     parser.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
@@ -216,7 +217,7 @@ def run(args: argparse.Namespace) -> dict:
     robot = RobotModel()
     config = scenario.safety_filter_config()
     dt = scenario.sim.control_period
-    qs, refs, prevs, offsets, targets = _environment_states(scenario, args.envs, args.steps, args.seed)
+    qs, refs, prevs, offsets, targets = _environment_states(scenario, args.num_envs, args.steps, args.seed)
     n = len(qs)
     default = SafetyFilter(robot, dt=dt, config=config)
     filters = {name: SafetyFilter(robot, dt=dt, config=dataclasses.replace(config, solver=name)) for name in SOLVERS}

@@ -16,8 +16,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from hybrid_transport.cli.options import int_in
-from hybrid_transport.machine_limits import max_envs
+from hybrid_transport.cli.options import add_num_envs_option, int_in
 from hybrid_transport.sim.analytic_grasp import drive, grasp_and_lift
 from hybrid_transport.sim.contact_pairs import candidate_geom_pairs, excluded_geom_pairs, sphere_filtered_pairs
 from hybrid_transport.sim.scene import EpisodeParams, SceneConfig, build_scene
@@ -28,8 +27,8 @@ REFERENCE_STEPS_PER_S_2_THREADS = 100_000.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--batch", type=int_in(1, max_envs(), " states on this machine"), default=64,
-                        help="states rolled out per call")
+    add_num_envs_option(parser, "states rolled out per call (one per environment)", default=64,
+                        unit=" states on this machine")
     parser.add_argument("--nstep", type=int_in(1, 1_000_000), default=50, help="physics steps per rollout")
     parser.add_argument("--repeats", type=int_in(1, 1000), default=7)
     parser.add_argument("--grip-study", action="store_true",
@@ -82,7 +81,7 @@ def run(args: argparse.Namespace) -> dict:
         "benchmark": NAME,
         "scene": "two robots, bar held by both grippers after a 0.3 m lift",
         "timestep_s": model.opt.timestep,
-        "batch": args.batch,
+        "batch": args.num_envs,
         "nstep": args.nstep,
         "contacts_during_grasp": int(data.ncon),
         "contact_pairs_tested": len(candidate_geom_pairs(model)),
@@ -90,7 +89,7 @@ def run(args: argparse.Namespace) -> dict:
         "contact_pairs_sphere_passed": len(sphere_filtered_pairs(model, data, candidate_geom_pairs(model))),
     }
     for threads in (1, 2):
-        per_step = _step_time_us(model, data, args.batch, args.nstep, threads, args.repeats)
+        per_step = _step_time_us(model, data, args.num_envs, args.nstep, threads, args.repeats)
         result[f"step_us_{threads}_thread"] = per_step
         result[f"steps_per_s_{threads}_thread"] = 1e6 / per_step
     result["reference_step_us_1_thread"] = REFERENCE_STEP_US

@@ -11,25 +11,34 @@ from __future__ import annotations
 import argparse
 import json
 from importlib.metadata import entry_points
+from types import ModuleType
 
-from hybrid_transport.cli.options import OneLineParser
+from hybrid_transport.cli.options import HelpFormatter, OneLineParser, add_json_option, plain_text
 
 #: the entry-point group of the benchmark modules (protocol: :mod:`hybrid_transport.cli`)
 BENCHMARKS_GROUP = "hybrid_transport.benchmarks"
+EXAMPLE = "hybrid-transport bench cli --json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("benchmark", choices=sorted(entry_points(group=BENCHMARKS_GROUP).names))
-    parser.add_argument("options", nargs=argparse.REMAINDER, help="the benchmark's own options, e.g. --json")
+    parser.add_argument("benchmark", choices=sorted(entry_points(group=BENCHMARKS_GROUP).names),
+                        help="the benchmark to run")
+    parser.add_argument("options", nargs=argparse.REMAINDER,
+                        help="the benchmark's own options, e.g. --json (bench NAME --help lists them)")
+
+
+def benchmark_parser(name: str) -> tuple[ModuleType, OneLineParser]:
+    """Benchmark ``name``'s module (imported now) and the parser of its options, ``--json`` included."""
+    module = entry_points(group=BENCHMARKS_GROUP)[name].load()
+    parser = OneLineParser(prog=f"hybrid-transport bench {name}",
+                           description=plain_text((module.__doc__ or "").strip()), formatter_class=HelpFormatter)
+    add_json_option(parser, "print the figures as one JSON object")
+    module.add_arguments(parser)
+    return module, parser
 
 
 def run(args: argparse.Namespace) -> int:
-    module = entry_points(group=BENCHMARKS_GROUP)[args.benchmark].load()
-    parser = OneLineParser(
-        prog=f"hybrid-transport bench {args.benchmark}", description=(module.__doc__ or "").strip()
-    )
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    module.add_arguments(parser)
+    module, parser = benchmark_parser(args.benchmark)
     options = parser.parse_args(args.options)
     result = module.run(options)
     if options.json:

@@ -15,15 +15,24 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
-from hybrid_transport.config.schema import InputError
-from hybrid_transport.sim.grasp_feasibility import HSR_MAX_GRIP_FORCE, grasp_feasibility
-from hybrid_transport.sim.object_catalog import ObjectSpec, grasp_geometry, load_catalog
-from hybrid_transport.sim.scene import unit_mass_properties
+from hybrid_transport.cli.options import add_json_option, float_in
+
+if TYPE_CHECKING:
+    from hybrid_transport.sim.object_catalog import ObjectSpec
+
+EXAMPLE = "hybrid-transport catalog --scenario scenarios/eval_unseen.toml --json"
 
 
-def catalog_report(catalog: dict[str, ObjectSpec], grip_force: float = HSR_MAX_GRIP_FORCE) -> dict:
-    """Per object: split, centre of mass and the grasp's feasibility (``GraspFeasibility.as_dict``)."""
+def catalog_report(catalog: dict[str, ObjectSpec], grip_force: float | None = None) -> dict:
+    """Per object: split, centre of mass and the grasp's feasibility (``GraspFeasibility.as_dict``) at
+    ``grip_force`` per pad (default: the HSR's maximum)."""
+    from hybrid_transport.sim.grasp_feasibility import HSR_MAX_GRIP_FORCE, grasp_feasibility
+    from hybrid_transport.sim.object_catalog import grasp_geometry
+    from hybrid_transport.sim.scene import unit_mass_properties
+
+    grip_force = HSR_MAX_GRIP_FORCE if grip_force is None else grip_force
     objects = {}
     for name, spec in catalog.items():
         center_of_mass = unit_mass_properties(spec)[1]
@@ -38,11 +47,13 @@ def catalog_report(catalog: dict[str, ObjectSpec], grip_force: float = HSR_MAX_G
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scenario", help="use this scenario's catalog (its inline objects included)")
-    parser.add_argument("--grip-force", type=float, default=HSR_MAX_GRIP_FORCE,
-                        help=f"squeeze per pad in N (default: the HSR's {HSR_MAX_GRIP_FORCE:.1f})")
-    parser.add_argument("--min-share", type=float, default=0.95, help="least acceptable feasible share")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--scenario", help="use this scenario's catalog, its inline objects included (default: "
+                                           "the shipped catalog)")
+    parser.add_argument("--grip-force", type=float_in(0.0, 100.0, lo_open=True, unit=" N"),
+                        help="squeeze per pad in N (default: the HSR's maximum grip force)")
+    parser.add_argument("--min-share", type=float_in(0.0, 1.0), default=0.95,
+                        help="least acceptable feasible share: a smaller one makes the exit status 1")
+    add_json_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,11 +62,9 @@ def run(args: argparse.Namespace) -> int:
 
         catalog = load_scenario(args.scenario).catalog
     else:
+        from hybrid_transport.sim.object_catalog import load_catalog
+
         catalog = load_catalog()
-    if not 0.0 < args.grip_force <= 100.0:
-        raise InputError(f"option '--grip-force' = {args.grip_force}: allowed (0, 100] N")
-    if not 0.0 <= args.min_share <= 1.0:
-        raise InputError(f"option '--min-share' = {args.min_share}: allowed [0, 1]")
     report = catalog_report(catalog, args.grip_force)
     if args.json:
         print(json.dumps(report))

@@ -1,11 +1,12 @@
 """Compare controllers (safety filter on and off) on paired trials.
 
 ``hybrid-transport compare SCENARIO --controllers A,B`` evaluates several controllers on the same paired trials,
-each with the safety filter on and, unless ``--filter-on-only``, off (labelled ``NAME (filter off)``), and writes
-``results.json``, ``results.png`` and, with ``--video`` or ``output.video``, the filter-on runs' annotated MP4s
-into the scenario's results directory. It prints a per-object table, or the JSON with ``--json``. Everything the
-command reads is checked before the first episode (:mod:`hybrid_transport.cli.evaluation_options`); a bad input
-is one line naming the file and key, and exit status 2.
+each with the safety filter on and off (labelled ``NAME (filter off)``), or only on (``--filter-on-only``) or
+only off (``--no-safety-filter``), and writes ``results.json``, ``results.png`` and, with ``--video`` or
+``output.video``, the filter-on runs' annotated MP4s (the filter-off runs' with ``--no-safety-filter``) into the
+scenario's results directory. It prints a per-object table, or the JSON with ``--json``. Everything the command
+reads is checked before the first episode (:mod:`hybrid_transport.cli.evaluation_options`); a bad input is one
+line naming the file and key, and exit status 2.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import argparse
 
 from hybrid_transport.cli.evaluation_options import (
     add_evaluation_options,
+    check_checkpoint_used,
     controller_factories,
     evaluate_controller,
     load_checked_scenario,
@@ -24,13 +26,13 @@ from hybrid_transport.cli.evaluation_options import (
 from hybrid_transport.config.schema import InputError
 
 FILTER_OFF_SUFFIX = " (filter off)"
+EXAMPLE = "hybrid-transport compare scenarios/eval_seen.toml --controllers scripted,mpc --trials 4"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="scenario TOML file")
+    safety_filter = add_evaluation_options(parser)
     parser.add_argument("--controllers", required=True, help="comma-separated controller names, e.g. scripted,mpc")
-    parser.add_argument("--filter-on-only", action="store_true", help="skip the safety-filter-off runs")
-    add_evaluation_options(parser)
+    safety_filter.add_argument("--filter-on-only", action="store_true", help="skip the safety-filter-off runs")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,12 +42,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             f"option '--controllers' = {args.controllers!r} names no controller: allowed a comma-separated list"
         )
+    check_checkpoint_used(names, args, "--controllers")
     factories = controller_factories(scenario, names, "--controllers", args)
     controllers: dict[str, dict] = {}
     with results_dir(scenario, args) as out:
         for name, make in factories.items():
             video = video_path(scenario, args, out, name)
-            controllers[name] = evaluate_controller(scenario, name, make, args, True, video)
+            if not args.no_safety_filter:
+                controllers[name] = evaluate_controller(scenario, name, make, args, True, video)
             if not args.filter_on_only:
-                controllers[name + FILTER_OFF_SUFFIX] = evaluate_controller(scenario, name, make, args, False, None)
+                controllers[name + FILTER_OFF_SUFFIX] = evaluate_controller(
+                    scenario, name, make, args, False, video if args.no_safety_filter else None)
         return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)

@@ -12,60 +12,98 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import json
 import sys
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from hybrid_transport.config.scenario import OutputSection, Scenario, load_scenario, without_command_filters
+from hybrid_transport.cli.options import (
+    add_checkpoint_option,
+    add_json_option,
+    add_no_progress_option,
+    add_out_option,
+    add_scenario_argument,
+    add_trials_option,
+)
 from hybrid_transport.config.schema import InputError
-from hybrid_transport.machine_limits import MAX_TRIALS
-from hybrid_transport.output_dir import prepare_output_dir
-from hybrid_transport.results_writing import results_lock, write_together
+
+if TYPE_CHECKING:
+    from hybrid_transport.config.scenario import Scenario
 
 #: the most episodes ``--video-episodes`` records: the upper bound of the scenario key ``output.video_episodes``
-MAX_VIDEO_EPISODES = int(
-    next(f for f in dataclasses.fields(OutputSection) if f.name == "video_episodes").metadata["range"][1]
-)
+#: (:class:`~hybrid_transport.config.scenario.OutputSection`, checked equal by the tests)
+MAX_VIDEO_EPISODES = 100
+#: ``--video-episodes failures``: record failed episodes instead of the first ones
+FAILURES = "failures"
 
 
-def add_evaluation_options(parser: argparse.ArgumentParser) -> None:
-    """The options of ``run`` and ``compare`` after their own."""
-    parser.add_argument("--trials", type=int, help="episodes per object (default: the scenario's)")
-    parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
-    parser.add_argument("--out", help="results directory (default: the scenario's output.results_dir)")
-    parser.add_argument("--video", action="store_true", help="record the first episode(s) as MP4")
+@dataclass(frozen=True)
+class VideoChoice:
+    """Which episodes ``--video-episodes`` records: the first ``count`` (of the first object), or with ``failures``
+    the first ``count`` failed ones (over the objects in order)."""
+
+    count: int
+    failures: bool = False
+
+
+def video_choice(text: str) -> VideoChoice:
+    """The argparse type of ``--video-episodes``: ``N``, ``failures`` or ``failures:N`` (module doc)."""
+    head, _, count = text.partition(":")
+    failures = head == FAILURES
+    if failures and not count:
+        return VideoChoice(MAX_VIDEO_EPISODES, True)
+    try:
+        value = int(count if failures else text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: allowed N (the first N episodes), {FAILURES} or {FAILURES}:N (the first N failed ones)"
+        ) from None
+    if not 1 <= value <= MAX_VIDEO_EPISODES:
+        raise argparse.ArgumentTypeError(f"{text!r}: allowed [1, {MAX_VIDEO_EPISODES}] episodes")
+    return VideoChoice(value, failures)
+
+
+def add_evaluation_options(parser: argparse.ArgumentParser) -> argparse._MutuallyExclusiveGroup:
+    """The positional SCENARIO and the options of ``run`` and ``compare``; returns the mutually exclusive group of
+    ``--no-safety-filter``, for a command's options that contradict it."""
+    add_scenario_argument(parser)
+    add_trials_option(parser, "episodes per object (default: the scenario's evaluation.trials)")
+    add_json_option(parser, "print the results as one JSON object")
+    add_out_option(parser, "folder the results are written into (default: the scenario's output.results_dir)")
+    add_no_progress_option(parser)
+    parser.add_argument("--video", action="store_true",
+                        help="record annotated MP4s of the episodes --video-episodes picks")
     parser.add_argument(
-        "--video-episodes", type=int, metavar="N",
-        help="record the first N episodes, one MP4 each (implies --video; default: the scenario's "
-             "output.video_episodes)",
+        "--video-episodes", type=video_choice, metavar="N|failures[:N]",
+        help="which episodes to record (implies --video): N, the first N episodes of the first object; "
+             f"{FAILURES}, every failed episode (up to {MAX_VIDEO_EPISODES}, over all objects); {FAILURES}:N, the "
+             "first N failed ones; default: the first output.video_episodes of the scenario",
     )
-    parser.add_argument("--no-safety-filter", action="store_true", help="run with the safety filter off")
+    safety_filter = parser.add_mutually_exclusive_group()
+    safety_filter.add_argument("--no-safety-filter", action="store_true", help="run with the safety filter off")
     parser.add_argument("--no-command-filters", action="store_true",
                         help="run with the scenario's command pipeline off (chain, zones, emergency stop)")
-    parser.add_argument("--checkpoint", help="trained policy for the 'policy' controller")
+    add_checkpoint_option(parser, "trained policy for the 'policy' controller (default: the scenario's "
+                                  "controller.options_for.policy.checkpoint)")
+    return safety_filter
 
 
 def load_checked_scenario(args: argparse.Namespace) -> Scenario:
     """The scenario file and the values of :func:`add_evaluation_options`, all checked."""
+    from hybrid_transport.config.scenario import load_scenario, without_command_filters
+
     scenario = load_scenario(args.scenario)
-    check_trials(args.trials)
-    check_video_episodes(args.video_episodes)
     return without_command_filters(scenario) if args.no_command_filters else scenario
 
 
-def check_trials(trials: int | None) -> None:
-    """``--trials``, when given, within [1, MAX_TRIALS] (see hybrid_transport.machine_limits)."""
-    if trials is not None and not 1 <= trials <= MAX_TRIALS:
-        raise InputError(f"option '--trials' = {trials}: allowed [1, {MAX_TRIALS}] episodes per object")
-
-
-def check_video_episodes(episodes: int | None) -> None:
-    """``--video-episodes``, when given, within [1, MAX_VIDEO_EPISODES] (the range of ``output.video_episodes``)."""
-    if episodes is not None and not 1 <= episodes <= MAX_VIDEO_EPISODES:
-        raise InputError(f"option '--video-episodes' = {episodes}: allowed [1, {MAX_VIDEO_EPISODES}] episodes")
+def check_checkpoint_used(names: list[str], args: argparse.Namespace, option: str) -> None:
+    """Refuse ``--checkpoint`` when no controller the command runs is ``policy``: it would be ignored."""
+    if args.checkpoint and "policy" not in names:
+        raise InputError(f"option '--checkpoint' is for the 'policy' controller, which {option} = "
+                         f"{','.join(names)!r} does not run: add policy or drop --checkpoint")
 
 
 def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict | None:
@@ -76,8 +114,8 @@ def _options(scenario: Scenario, name: str, args: argparse.Namespace) -> dict | 
     return None
 
 
-def _video_episodes(scenario: Scenario, args: argparse.Namespace) -> int:
-    return args.video_episodes or max(1, scenario.output.video_episodes)
+def _video_choice(scenario: Scenario, args: argparse.Namespace) -> VideoChoice:
+    return args.video_episodes or VideoChoice(max(1, scenario.output.video_episodes))
 
 
 def controller_factories(scenario: Scenario, names: list[str], option: str,
@@ -102,6 +140,9 @@ def controller_factories(scenario: Scenario, names: list[str], option: str,
 def results_dir(scenario: Scenario, args: argparse.Namespace) -> Iterator[Path]:
     """The results directory, created and probed for writing, and held for this run while the block runs
     (:func:`~hybrid_transport.results_writing.results_lock`); once it holds it, the run says where it writes."""
+    from hybrid_transport.output_dir import prepare_output_dir
+    from hybrid_transport.results_writing import results_lock
+
     if args.out is not None:  # an empty --out is refused, not taken for "the scenario's"
         out = prepare_output_dir(args.out, "option '--out'")
     else:
@@ -112,7 +153,8 @@ def results_dir(scenario: Scenario, args: argparse.Namespace) -> Iterator[Path]:
 
 
 def video_path(scenario: Scenario, args: argparse.Namespace, out: Path, name: str) -> Path | None:
-    """Where controller ``name``'s episodes are recorded, or None when the command records none."""
+    """Where controller ``name``'s episodes are recorded (failed ones beside it, named after their object), or None
+    when the command records none."""
     wanted = args.video or args.video_episodes is not None or (
         scenario.output.video and scenario.output.video_episodes > 0
     )
@@ -132,9 +174,11 @@ def evaluate_controller(
     from hybrid_transport.evaluation.episodes import evaluate
 
     started = time.perf_counter()
+    choice = _video_choice(scenario, args)
     result = evaluate(
         scenario, make, trials=args.trials, safety_filter=safety_filter, video_path=video,
-        video_episodes=_video_episodes(scenario, args), description=name,
+        video_episodes=choice.count, video_failures=choice.failures, description=name,
+        progress=not args.no_progress,
     )
     result["safety_filter"] = scenario.safety_filter.enabled if safety_filter is None else safety_filter
     result["command_filters"] = scenario.command_filters.enabled
@@ -147,6 +191,7 @@ def report_results(results: dict, out: Path | None, as_json: bool) -> int:
     (:func:`~hybrid_transport.results_writing.write_together`); print JSON or the table."""
     from hybrid_transport.evaluation.episodes import format_table
     from hybrid_transport.evaluation.plots import plot_results
+    from hybrid_transport.results_writing import write_together
 
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

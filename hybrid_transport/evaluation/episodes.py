@@ -18,7 +18,7 @@ its pool, their records carrying the instance's member and parameters (``shape``
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -119,12 +119,14 @@ def run_episodes(
     safety_filter: bool | None = None,
     video_path: Path | None = None,
     video_episodes: int = 1,
+    video_select: Collection[tuple[int, int]] | None = None,
     video_label: str = "",
     progress: tqdm | None = None,
     observe: Callable[[EnvOutput], None] | None = None,
 ) -> tuple[list[EpisodeRecord], list[Path]]:
     """Run ``trials`` episodes of one object; returns their records and the videos written: with ``video_path``,
-    the first ``video_episodes`` episodes, annotated with ``video_label`` (the controller), see
+    the first ``video_episodes`` episodes, or those of ``video_select`` (pairs of a record's ``env_index`` and
+    ``episode_index``), annotated with ``video_label`` (the controller), see
     :mod:`hybrid_transport.evaluation.video`. ``observe``, when given, is called with the reset's output and then
     with every step's (e.g. :mod:`hybrid_transport.probes.grasp`)."""
     num_envs = max(1, min(scenario.sim.num_envs, trials))
@@ -135,7 +137,7 @@ def run_episodes(
     if video_path is not None:
         from hybrid_transport.evaluation.video import EpisodeRecorder  # rendering only when asked for
 
-        video = EpisodeRecorder(env, video_path, video_episodes, label=video_label)
+        video = EpisodeRecorder(env, video_path, video_episodes, select=video_select, label=video_label)
     completed = False
     try:
         out = env.reset(seed=seed)
@@ -221,15 +223,18 @@ def evaluate(
     safety_filter: bool | None = None,
     video_path: Path | None = None,
     video_episodes: int = 1,
+    video_failures: bool = False,
     description: str = "evaluate",
     progress: bool = True,
 ) -> dict:
     """Evaluate over every object of the scenario; returns the per-object summaries and split averages.
     With ``video_path``, the first ``video_episodes`` episodes of the first object are recorded, labelled
-    with ``description`` (the controller's name)."""
+    with ``description`` (the controller's name); with ``video_failures`` too, the first ``video_episodes`` failed
+    episodes over the objects in order instead (:func:`record_failures`)."""
     trials = trials if trials is not None else scenario.evaluation.trials
     names = evaluation_objects(scenario)
     objects: dict[str, dict] = {}
+    played: dict[str, list[EpisodeRecord]] = {}
     with tqdm(total=trials * len(names), desc=description, unit="episode", disable=not progress) as bar:
         for index, name in enumerate(names):
             seed = scenario.evaluation.object_seed(index)
@@ -240,12 +245,16 @@ def evaluate(
                 trials,
                 seed,
                 safety_filter=safety_filter,
-                video_path=video_path if index == 0 else None,
+                video_path=video_path if index == 0 and not video_failures else None,
                 video_episodes=video_episodes,
                 video_label=description,
                 progress=bar,
             )
+            played[name] = records
             objects[name] = summarize(records, object_split(scenario, name))
+    if video_path is not None and video_failures:
+        record_failures(scenario, make_controller, played, video_path, video_episodes, safety_filter=safety_filter,
+                        label=description)
     result: dict = {"objects": objects}
     for split in (*SPLITS, FAMILY_OBJECT):
         rates = [o["success_rate"] for o in objects.values() if o["split"] == split]
@@ -255,6 +264,36 @@ def evaluate(
     )
     result["interventions_per_episode"] = float(np.mean([o["interventions_per_episode"] for o in objects.values()]))
     return result
+
+
+def record_failures(scenario: Scenario, make_controller: Callable[[], ControllerLike],
+                    played: dict[str, list[EpisodeRecord]], video_path: Path, limit: int, *,
+                    safety_filter: bool | None = None, label: str = "") -> list[Path]:
+    """Record the first ``limit`` failed episodes of ``played`` (records by object, as :func:`evaluate` ran them)
+    by replaying each object's episodes (the same seed, so the same episodes) with those episodes recorded: one
+    MP4 per failure, ``STEM_OBJECT_failed.mp4`` beside ``video_path`` (``..._failed_1.mp4``, ... for several of
+    one object); returns them. The replay must reproduce the records, else the videos are removed and RuntimeError
+    raised (a video would not show the failure)."""
+    videos: list[Path] = []
+    left = limit
+    for index, name in enumerate(evaluation_objects(scenario)):
+        failed = [r for r in played.get(name, []) if r.outcome != "success"][:left]
+        if not failed:
+            continue
+        left -= len(failed)
+        path = video_path.with_name(f"{video_path.stem}_{name}_failed{video_path.suffix}")
+        records, written = run_episodes(scenario, make_controller, name, len(played[name]),
+                                        scenario.evaluation.object_seed(index), safety_filter=safety_filter,
+                                        video_path=path, video_select={(r.env_index, r.episode_index) for r in failed},
+                                        video_label=label)
+        if records != played[name]:
+            for video in videos + written:
+                video.unlink(missing_ok=True)
+            raise RuntimeError(f"the replay of {name}'s episodes did not reproduce them: no failure videos written")
+        videos += written
+        if left == 0:
+            break
+    return videos
 
 
 def format_table(results: dict) -> str:

@@ -2,7 +2,9 @@
 
 :class:`EpisodeRecorder` records the first ``episodes`` episodes that the batch runs: environments
 ``0 .. episodes - 1`` from their first episode on (all start together), and, while fewer than ``episodes``
-recordings have started, the next episode of an environment whose recorded episode ended. Each frame is
+recordings have started, the next episode of an environment whose recorded episode ended; or, given ``select``,
+exactly the episodes it names as pairs (environment, its episode number from 0), as an evaluation record names
+them (``env_index``, ``episode_index``): replaying an evaluation records its failed episodes that way. Each frame is
 rendered at 1280x720 by default from a camera that keeps both robots and the object in view
 (:func:`~hybrid_transport.sim.rendering.framing_camera`), with an overlay: the controller and whether the
 safety filter is on, the object (and its split), mass and friction, the episode time and the outcome
@@ -16,6 +18,7 @@ that no MP4 without its index is left.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Collection
 from pathlib import Path
 
 import mujoco
@@ -47,15 +50,20 @@ class EpisodeRecorder:
         path: str | Path,
         episodes: int = 1,
         *,
+        select: Collection[tuple[int, int]] | None = None,
         label: str = "",
         width: int = VIDEO_WIDTH,
         height: int = VIDEO_HEIGHT,
     ) -> None:
+        self.select = None if select is None else frozenset(select)
+        if self.select is not None:
+            episodes = len(self.select)
         if episodes < 1:
             raise ValueError(f"video episodes must be >= 1, got {episodes}")
         self.env = env
         self.path = Path(path)
         self.episodes = episodes
+        self._episode_index = [0] * env.num_envs  # each environment's current episode, from 0
         self.label = label
         self.fps = max(1, int(round(1.0 / env.control_period)))
         self._size = (width, height)
@@ -74,8 +82,9 @@ class EpisodeRecorder:
 
     def start(self) -> None:
         """Call right after ``env.reset``: start recording the first episodes and render their first frames."""
-        for k in range(min(self.episodes, self.env.num_envs)):
-            self._open(k)
+        for k in range(self.env.num_envs) if self.select is not None else range(min(self.episodes, self.env.num_envs)):
+            if self._wanted(k, 0):
+                self._open(k)
 
     def capture(self, out: EnvOutput) -> None:
         """Call after each ``env.step``: a frame of each recorded episode; close the ones that ended."""
@@ -87,10 +96,17 @@ class EpisodeRecorder:
                 for _ in range(int(round(HOLD_SECONDS * self.fps))):
                     self._writers[k].append(frame)
                 self.written.append(self._writers.pop(k).close())
-                if self._started < self.episodes:
-                    self._open(k)
             else:
                 self._writers[k].append(self._frame(k, self.env._state[k], "running"))
+        for k in np.flatnonzero(out.done):
+            self._episode_index[k] += 1
+            if self._started < self.episodes and self._wanted(int(k), self._episode_index[k]):
+                self._open(int(k))
+
+    def _wanted(self, k: int, episode: int) -> bool:
+        """Whether environment ``k``'s episode number ``episode`` is recorded: one of ``select``, else (the first
+        episodes) any episode while fewer than ``episodes`` recordings have started."""
+        return (k, episode) in self.select if self.select is not None else self._started < self.episodes
 
     def finish(self) -> list[Path]:
         """Close what is still recording (an episode the evaluation did not need to finish) and the renderer."""

@@ -1,2 +1,3 @@
-"""Episode probes: one module per ``hybrid-transport probe-*`` command, sharing one loop over controllers and
-objects (:mod:`hybrid_transport.probes.episodes`)."""
+"""Episode probes: one module per ``hybrid-transport probe-*`` command (whose light command module is
+``hybrid_transport.cli.probe_*``), sharing one loop over controllers and objects
+(:mod:`hybrid_transport.probes.episodes`)."""

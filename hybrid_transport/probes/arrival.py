@@ -45,7 +45,6 @@ episodes, so the outcomes here are those an ``evaluate`` run of the same scenari
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -58,17 +57,14 @@ from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.evaluation.episodes import EpisodeRecord, run_episodes
 from hybrid_transport.probes.episodes import (
     EpisodeProbe,
-    add_probe_arguments,
     play_objects,
     quartiles,
-    run_probe_command,
 )
 from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.observations import OBS_SLICES
 
 REPORT_FILE = "goal_arrival.json"
 PLOT_FILE = "goal_arrival.png"
-DEFAULT_EPISODES = 32
 #: the plot's traces keep every TRACE_STRIDE-th control step (the figures use every step)
 TRACE_STRIDE = 5
 #: outcome colours of the plot
@@ -298,13 +294,6 @@ def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
             for label, per_object in report["controllers"].items()}
 
 
-PROBE = EpisodeProbe(default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+PROBE = EpisodeProbe(report_file=REPORT_FILE, plot_file=PLOT_FILE,
                      compute=probe_goal_arrival, plot=plot_goal_arrival, summarize=_printed_summary)
 
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_probe_arguments(parser, PROBE)
-
-
-def run(args: argparse.Namespace) -> int:
-    return run_probe_command(PROBE, args)

@@ -1,12 +1,11 @@
-"""What the episode probes' commands share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): their arguments,
-which controllers to play and where to write, checked before any episode runs, their run, and the quartiles their
-reports give.
+"""What the episode probes share (``probe-grasp``, ``probe-filter``, ``probe-arrival``): which controllers to play
+and where to write, checked before any episode runs, their run, and the quartiles their reports give.
 
-A probe plays named controllers (``--controllers scripted,oracle``) and trained policies (``--policy PATH``,
-repeatable, each labelled by its folder) on the first ``--episodes`` evaluation episodes of every object of a
-scenario, and writes a report and a plot into ``--out``. A probe module says what it computes in an
-:class:`EpisodeProbe` and is a command (:mod:`hybrid_transport.cli`) whose ``add_arguments`` and ``run`` hand that
-to :func:`add_probe_arguments` and :func:`run_probe_command`.
+A probe plays named controllers (``--controllers scripted,oracle``) and trained policies (``--checkpoint PATH``,
+repeatable, each labelled by its folder) on the first ``--trials`` evaluation episodes of every object of a
+scenario, and writes a report and a plot into ``--out`` (default: a fresh folder under ``runs/``). A probe module
+says what it computes in an :class:`EpisodeProbe`; its command (``hybrid_transport.cli.probe_*``, whose arguments
+are :func:`hybrid_transport.cli.probes.add_probe_arguments`) hands that to :func:`run_probe_command`.
 """
 
 from __future__ import annotations
@@ -30,9 +29,8 @@ from hybrid_transport.config.schema import InputError
 class EpisodeProbe:
     """What one probe computes: ``compute(scenario, factories, episodes, progress)`` returns the report, which is
     written to ``report_file`` and drawn by ``plot(report, path)`` into ``plot_file``; ``summarize(report)`` is
-    printed. ``default_episodes`` is the default of ``--episodes``."""
+    printed."""
 
-    default_episodes: int
     report_file: str
     plot_file: str
     compute: Callable[[Scenario, dict[str, Callable[[], Any]], int, bool], dict[str, Any]]
@@ -40,61 +38,51 @@ class EpisodeProbe:
     summarize: Callable[[dict[str, Any]], dict[str, Any]]
 
 
-def add_probe_arguments(parser: argparse.ArgumentParser, probe: EpisodeProbe) -> None:
-    """The arguments every episode probe takes: a probe module's ``add_arguments``."""
-    parser.add_argument("scenario", help="scenario whose objects and evaluation episodes are probed")
-    parser.add_argument("--controllers", default="", help="comma-separated controller names, e.g. scripted,oracle")
-    parser.add_argument("--policy", action="append", default=[], metavar="CHECKPOINT",
-                        help="a trained policy (.pt), labelled by its folder; repeatable")
-    parser.add_argument("--episodes", type=int, default=probe.default_episodes,
-                        help="episodes per object and controller (default %(default)s)")
-    parser.add_argument("--out", required=True, help=f"folder for {probe.report_file} and {probe.plot_file}")
-    parser.add_argument("--no-progress", action="store_true")
-
-
-def run_probe_command(probe: EpisodeProbe, args: argparse.Namespace) -> int:
-    """A probe module's ``run``: check the options, run the probe, write its report and plot, print its summary
-    as JSON."""
-    scenario, factories, out = probe_factories(args)
-    report = probe.compute(scenario, factories, args.episodes, not args.no_progress)
+def run_probe_command(probe: EpisodeProbe, args: argparse.Namespace, command: str) -> int:
+    """The ``run`` of probe command ``command``: check the options, run the probe, write its report and plot, print
+    its summary as JSON (the whole report with ``--json``)."""
+    scenario, factories, out = probe_factories(args, command)
+    report = probe.compute(scenario, factories, args.trials, not args.no_progress)
     (out / probe.report_file).write_text(json.dumps(report, indent=1))
     probe.plot(report, out / probe.plot_file)
-    print(json.dumps(probe.summarize(report), indent=1))
+    print(json.dumps(report) if args.json else json.dumps(probe.summarize(report), indent=1))
     print(f"wrote {out / probe.report_file} and {out / probe.plot_file}", file=sys.stderr)
     return 0
 
 
-def probe_factories(args: argparse.Namespace) -> tuple[Scenario, dict[str, Callable[[], Any]], Path]:
-    """Check a probe's options (:func:`add_probe_arguments`) and build what it plays: the scenario, the
-    controllers' constructors by label, and the output folder, created only once everything else was accepted.
-    Raises :class:`InputError` naming the option at fault."""
+def probe_factories(args: argparse.Namespace, command: str) -> tuple[Scenario, dict[str, Callable[[], Any]], Path]:
+    """Check a probe's options (:func:`hybrid_transport.cli.probes.add_probe_arguments`) and build what it plays:
+    the scenario, the controllers' constructors by label, and the output folder (``--out``, default a fresh
+    ``runs/COMMAND-SCENARIO``), created only once everything else was accepted. Raises :class:`InputError` naming
+    the option at fault."""
     from controllers.registry import CONTROLLERS, controller_factory
+    from hybrid_transport.cli.options import output_dir_or_fresh
     from hybrid_transport.config.scenario import load_scenario
-    from hybrid_transport.machine_limits import MAX_TRIALS
     from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
 
     scenario = load_scenario(args.scenario)
-    if not 1 <= args.episodes <= MAX_TRIALS:
-        raise InputError(f"option '--episodes' = {args.episodes}: allowed [1, {MAX_TRIALS}]")
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     for name in names:
         if name not in CONTROLLERS or name == "policy":
             allowed = ", ".join(n for n in CONTROLLERS if n != "policy")
-            raise InputError(f"option '--controllers' names {name!r}: allowed {allowed} (a policy: --policy PATH)")
-    if not names and not args.policy:
-        raise InputError("nothing to probe: give '--controllers' and/or '--policy'")
-    resolve_output_dir(args.out, "option '--out'")
+            raise InputError(f"option '--controllers' names {name!r}: allowed {allowed} (a policy: --checkpoint PATH)")
+    if not names and not args.checkpoint:
+        raise InputError("nothing to probe: give '--controllers' and/or '--checkpoint'")
+    out = output_dir_or_fresh(args.out, command, Path(args.scenario).stem)
+    resolve_output_dir(out, "option '--out'")
     factories = {name: controller_factory(name, scenario) for name in names}
-    for checkpoint in args.policy:
+    for checkpoint in args.checkpoint:
         label = Path(checkpoint).parent.name or checkpoint
         if label in factories:
-            raise InputError(f"option '--policy' = {checkpoint!r}: label {label!r} is taken; policies are labelled "
-                             "by their folder")
+            raise InputError(f"option '--checkpoint' = {checkpoint!r}: label {label!r} is taken; policies are "
+                             "labelled by their folder")
         try:
             factories[label] = controller_factory("policy", scenario, {"checkpoint": checkpoint})
         except InputError as error:
-            raise InputError(f"option '--policy' = {checkpoint!r}: {error}") from error
-    return scenario, factories, prepare_output_dir(args.out, "option '--out'")
+            raise InputError(f"option '--checkpoint' = {checkpoint!r}: {error}") from error
+    path = prepare_output_dir(out, "option '--out'")
+    print(f"writing results to {path}", file=sys.stderr)
+    return scenario, factories, path
 
 
 def play_objects(scenario: Scenario, factories: dict[str, Callable[[], Any]], episodes: int,

@@ -30,7 +30,6 @@ component, one bar per controller.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -42,14 +41,13 @@ from tqdm import tqdm
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.evaluation.episodes import run_episodes
 from hybrid_transport.kinematics.safety_filter import COMMAND_DIM, FilterStatus
-from hybrid_transport.probes.episodes import EpisodeProbe, add_probe_arguments, play_objects, run_probe_command
+from hybrid_transport.probes.episodes import EpisodeProbe, play_objects
 from hybrid_transport.task.env import NUM_AGENTS
 from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.rewards import OUTCOMES
 
 REPORT_FILE = "filter_usage.json"
 PLOT_FILE = "filter_usage.png"
-DEFAULT_EPISODES = 16
 #: the command's components, in the filter's order
 COMPONENTS = ("base_vx", "base_vy", "arm_lift", "arm_flex", "wrist_flex")
 #: a component counts as changed, or at its acceleration limit, beyond this (m/s or rad/s)
@@ -237,13 +235,6 @@ def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
             for label, s in report["controllers"].items()}
 
 
-PROBE = EpisodeProbe(default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+PROBE = EpisodeProbe(report_file=REPORT_FILE, plot_file=PLOT_FILE,
                      compute=probe_filter_usage, plot=plot_filter_usage, summarize=_printed_summary)
 
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_probe_arguments(parser, PROBE)
-
-
-def run(args: argparse.Namespace) -> int:
-    return run_probe_command(PROBE, args)

@@ -32,7 +32,6 @@ Episodes: the first ``episodes`` of each object's evaluation episodes (the seeds
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -45,17 +44,14 @@ from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.evaluation.episodes import run_episodes
 from hybrid_transport.probes.episodes import (
     EpisodeProbe,
-    add_probe_arguments,
     play_objects,
     quartiles,
-    run_probe_command,
 )
 from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.rewards import OUTCOMES
 
 REPORT_FILE = "grasp_sites.json"
 PLOT_FILE = "grasp_sites.png"
-DEFAULT_EPISODES = 16
 #: the observation's finger bits (one per finger) in the 27-D local observation
 FINGER_BITS = slice(9, 11)
 
@@ -208,13 +204,6 @@ def _printed_summary(report: dict[str, Any]) -> dict[str, Any]:
             for label, per_object in report["controllers"].items()}
 
 
-PROBE = EpisodeProbe(default_episodes=DEFAULT_EPISODES, report_file=REPORT_FILE, plot_file=PLOT_FILE,
+PROBE = EpisodeProbe(report_file=REPORT_FILE, plot_file=PLOT_FILE,
                      compute=probe_grasp_sites, plot=plot_grasp_sites, summarize=_printed_summary)
 
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_probe_arguments(parser, PROBE)
-
-
-def run(args: argparse.Namespace) -> int:
-    return run_probe_command(PROBE, args)

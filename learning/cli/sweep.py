@@ -21,15 +21,23 @@ from __future__ import annotations
 
 import argparse
 import functools
+import json
 import os
 from pathlib import Path
 
-from hybrid_transport.cli.options import float_in, int_in
-from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.cli.options import (
+    add_json_option,
+    add_no_progress_option,
+    add_out_option,
+    add_trials_option,
+    float_in,
+    int_in,
+)
 from hybrid_transport.config.schema import InputError
-from hybrid_transport.machine_limits import MAX_TRIALS
 from hybrid_transport.output_dir import check_output_dir
 from hybrid_transport.paths import scenarios_dir
+
+EXAMPLE = "hybrid-transport sweep scenarios/experiments/dereco.toml --num-cpus 2"
 
 #: the model-based controllers a sweep can evaluate beside its policies
 MODEL_BASED = ("scripted", "adaptive", "mpc", "oracle")
@@ -44,6 +52,7 @@ def train_and_evaluate(experiment_file: str, overrides: tuple[str, ...], evaluat
     what its actor's features hold of the seen objects (``object_probe.json``, :mod:`learning.diagnostics.object`)."""
     import torch
 
+    from hybrid_transport.config.scenario import load_scenario
     from learning.dereco.stages import run_experiment
     from learning.diagnostics.object import probe_policy
     from learning.runs.checkpoints import compact_finished_run
@@ -71,6 +80,7 @@ def evaluate_model_based(evaluations: tuple[tuple[str, str], ...], trials: int |
     import time
 
     from controllers.registry import controller_factory
+    from hybrid_transport.config.scenario import load_scenario
     from hybrid_transport.evaluation.episodes import evaluate
     from learning.runs.provenance import provenance
 
@@ -101,27 +111,29 @@ def parse_controllers(text: str) -> list[str]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("experiment", help="experiment TOML file (its methods and seeds make the grid)")
-    parser.add_argument("--out", help="sweep folder (default: runs/<experiment name>)")
+    add_out_option(parser, "sweep folder (default: runs/EXPERIMENT_NAME)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
                         help="override an experiment setting for every run (repeatable)")
     parser.add_argument("--seen", default=str(scenarios_dir() / "eval_seen.toml"), help="seen-object evaluation")
     parser.add_argument("--unseen", default=str(scenarios_dir() / "eval_unseen.toml"), help="unseen-object evaluation")
-    parser.add_argument("--trials", type=int_in(1, MAX_TRIALS),
-                        help="evaluation episodes per object (default: the scenarios')")
+    add_trials_option(parser, "evaluation episodes per object (default: the scenarios' evaluation.trials)")
     parser.add_argument("--controllers", default=",".join(MODEL_BASED),
                         help="model-based controllers evaluated on the same episodes, comma-separated "
                              "(default: %(default)s; '' for none)")
-    parser.add_argument("--address", help="Ray cluster address (default: start Ray on this machine)")
-    parser.add_argument("--num-cpus", type=int_in(1, MAX_RAY_CPUS),
+    ray = parser.add_mutually_exclusive_group()  # --num-cpus sizes the embedded Ray, which --address replaces
+    ray.add_argument("--address", help="Ray cluster address (default: start Ray on this machine)")
+    ray.add_argument("--num-cpus", type=int_in(1, MAX_RAY_CPUS),
                         help="CPUs of the embedded Ray (default: this machine's)")
     parser.add_argument("--cpus-per-run", type=float_in(0.0, MAX_RAY_CPUS, lo_open=True),
                         help="CPUs a run takes (default: the scenario's sim.threads)")
     parser.add_argument("--reference", help="method the others are compared with (default: the first)")
     parser.add_argument("--aggregate-only", action="store_true", help="no training: aggregate the finished runs")
-    parser.add_argument("--no-progress", action="store_true")
+    add_json_option(parser, 'print {"runs": [cell summaries], "aggregate": [files]} as one JSON object')
+    add_no_progress_option(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from hybrid_transport.config.scenario import load_scenario
     from learning.dereco.methods import get_method
     from learning.dereco.stages import initial_teacher
     from learning.experiments.sweep import model_based_runs, run_sweep, sweep_runs, write_aggregate
@@ -168,11 +180,16 @@ def run(args: argparse.Namespace) -> int:
     for summary in summaries:
         cell = "model-based" if summary.get("kind") == "model_based" else f"seed {summary['seed']}"
         print(f"{summary['method']} {cell}: {summary.get('status', 'unfinished')} ({summary['run_dir']})")
-    if any("result" in s and s.get("kind") != "model_based" for s in summaries):
-        for path in write_aggregate(summaries, root / "aggregate", args.reference):
-            print(path)
+    for path in aggregate:
+        print(path)
     return 0
 
+    aggregate = []
+    if any("result" in s and s.get("kind") != "model_based" for s in summaries):
+        aggregate = write_aggregate(summaries, root / "aggregate", args.reference)
+    if args.json:
+        print(json.dumps({"runs": summaries, "aggregate": [str(path) for path in aggregate]}, default=str))
+        return 0
 
 def _recorded(run) -> dict:
     """A cell's summary from its result file, without running anything (``--aggregate-only``); an unfinished

@@ -11,22 +11,28 @@ the key.
 from __future__ import annotations
 
 import argparse
+import json
 from typing import Any
 
+from hybrid_transport.cli.options import add_json_option, add_no_progress_option, add_out_option
 from hybrid_transport.config.schema import InputError
 from hybrid_transport.machine_limits import ENVS_PER_CPU, cpu_count, max_envs
 from hybrid_transport.output_dir import check_output_dir
 from learning.dereco.methods import METHODS
 
+EXAMPLE = "hybrid-transport train scenarios/experiments/smoke.toml --no-progress"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("experiment", help="experiment TOML file, e.g. scenarios/experiments/dereco.toml")
-    parser.add_argument("--method", choices=list(METHODS), help="default: the experiment's, if it lists one")
+    parser.add_argument("--method", choices=list(METHODS),
+                        help="method to train (default: the experiment's, if it lists one)")
     parser.add_argument("--seed", type=int, help="run seed (default: the experiment's, if it lists one)")
-    parser.add_argument("--out", help="run folder (default: runs/<experiment>/<method>_seed<seed>)")
+    add_out_option(parser, "run folder, resumed if it holds a run (default: runs/EXPERIMENT/METHOD_seedSEED)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
                         help="override an experiment setting, e.g. --set mappo.actor_lr=3e-4 (repeatable)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_json_option(parser, 'print {"policy": ..., "run_dir": ...} as one JSON object')
+    add_no_progress_option(parser)
 
 
 def _only(values: tuple, given: Any, option: str) -> Any:
@@ -63,5 +69,8 @@ def run(args: argparse.Namespace) -> int:
         raise  # a bad input found before the run folder is touched: one line, exit status 2
     except ValueError as error:
         raise SystemExit(f"error: {error}") from error
-    print(f"trained policy: {policy}")
+    if args.json:
+        print(json.dumps({"policy": str(policy), "run_dir": str(out)}))
+    else:
+        print(f"trained policy: {policy}")
     return 0

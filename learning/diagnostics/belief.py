@@ -29,8 +29,6 @@ with its own recurrent state, as the ``policy`` controller runs it.
 
 from __future__ import annotations
 
-import argparse
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -230,56 +228,28 @@ def plot_beliefs(report: dict[str, Any], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("runs", nargs="+", metavar="RUN",
-                        help="DeReCo run folders (policy.pt, stage1.pt, experiment.toml), labelled by their name")
-    parser.add_argument("--scenario", required=True, help="scenario whose objects and evaluation episodes are probed")
-    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
-                        help="episodes per object and run (default %(default)s)")
-    parser.add_argument("--out", required=True, help=f"folder for {REPORT_FILE} and {PLOT_FILE}")
-    parser.add_argument("--no-progress", action="store_true")
-
-
 def check_belief_runs(paths: Sequence[str]) -> dict[str, Path]:
-    """Run folders by label; :class:`InputError` naming the folder and what it lacks, or a policy that is not a
-    DeReCo student (its encoder must read the observation history alone)."""
+    """Run folders by label (a path to a run's ``policy.pt`` names its folder); :class:`InputError` naming the
+    folder and what it lacks, or a policy that is not a DeReCo student (its encoder must read the observation
+    history alone)."""
     from learning.dereco.methods import actor_from_spec
     from learning.runs.checkpoints import load_checkpoint
 
     runs: dict[str, Path] = {}
     for text in paths:
         run = Path(text)
+        if run.name == "policy.pt" and run.is_file():
+            run = run.parent
         missing = [f for f in ("policy.pt", "stage1.pt", "experiment.toml") if not (run / f).is_file()]
         if missing:
-            raise InputError(f"argument RUN = {text!r}: no {', '.join(missing)} in it (a DeReCo run folder holds "
-                             "policy.pt, stage1.pt and experiment.toml)")
+            raise InputError(f"option '--checkpoint' = {text!r}: no {', '.join(missing)} in it (a DeReCo run "
+                             "folder holds policy.pt, stage1.pt and experiment.toml)")
         actor = actor_from_spec(load_checkpoint(run / "policy.pt")["actor_spec"])
         if not actor.encoder.is_recurrent or actor.encoder.uses_priv:
-            raise InputError(f"argument RUN = {text!r}: its policy.pt is not a DeReCo student (its encoder must be "
-                             "recurrent and read no privileged information)")
+            raise InputError(f"option '--checkpoint' = {text!r}: its policy.pt is not a DeReCo student (its "
+                             "encoder must be recurrent and read no privileged information)")
         if run.name in runs:
-            raise InputError(f"argument RUN: two run folders are named {run.name!r}; labels must differ")
+            raise InputError(f"option '--checkpoint': two run folders are named {run.name!r}; labels must differ")
         runs[run.name] = run
     return runs
 
-
-def run(args: argparse.Namespace) -> int:
-    from hybrid_transport.config.scenario import load_scenario
-    from hybrid_transport.machine_limits import MAX_TRIALS
-    from hybrid_transport.output_dir import prepare_output_dir, resolve_output_dir
-    from learning.runs.experiment import TRAIN_TORCH_THREADS
-
-    scenario = load_scenario(args.scenario)
-    if not 1 <= args.episodes <= MAX_TRIALS:
-        raise InputError(f"option '--episodes' = {args.episodes}: allowed [1, {MAX_TRIALS}]")
-    runs = check_belief_runs(args.runs)
-    resolve_output_dir(args.out, "option '--out'")
-    out = prepare_output_dir(args.out, "option '--out'")
-    torch.set_num_threads(TRAIN_TORCH_THREADS)
-    report = probe_beliefs(scenario, runs, args.episodes, progress=not args.no_progress)
-    (out / REPORT_FILE).write_text(json.dumps(report, indent=1) + "\n")
-    plot_beliefs(report, out / PLOT_FILE)
-    summary = {label: {name: {"early": entry["early"], "late": entry["late"]} for name, entry in run["objects"].items()}
-               for label, run in report["runs"].items()}
-    print(json.dumps(summary, indent=1))
-    return 0

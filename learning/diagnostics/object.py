@@ -31,7 +31,6 @@ object never lifted lies elsewhere than one carried); the early window is the te
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from dataclasses import dataclass
@@ -43,7 +42,6 @@ import torch
 from tqdm import tqdm
 
 from hybrid_transport.config.scenario import Scenario
-from hybrid_transport.config.schema import InputError
 from hybrid_transport.evaluation.episodes import controller_commands, object_scenario
 from hybrid_transport.task.env import TransportEnv
 
@@ -244,18 +242,6 @@ def plot_probe(report: dict[str, Any], path: str | Path) -> Path:
     return save_figure(figure, path, dpi=120)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("checkpoint", help="policy checkpoint (.pt) or run folder")
-    parser.add_argument("--scenario", required=True, help="scenario whose objects are probed, e.g. "
-                                                          "scenarios/eval_seen.toml")
-    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
-                        help="episodes per object (default %(default)s)")
-    parser.add_argument("--early-steps", type=int, default=40, help="first steps reported apart (default 40)")
-    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the probe's episodes")
-    parser.add_argument("--out", help=f"folder for {PROBE_FILE} and {PLOT_FILE} (default: the checkpoint's folder)")
-    parser.add_argument("--no-progress", action="store_true")
-
-
 def probe_policy(policy_path: str | Path, scenario: Scenario, out: str | Path, *, episodes: int = DEFAULT_EPISODES,
                  seed: int = DEFAULT_SEED, early_steps: int = 40, progress: bool = True) -> dict[str, Any]:
     """Probe the policy at ``policy_path`` on ``scenario``; write ``object_probe.json`` and ``object_probe.png``
@@ -275,19 +261,3 @@ def probe_policy(policy_path: str | Path, scenario: Scenario, out: str | Path, *
     plot_probe(report, out / PLOT_FILE)
     return report
 
-
-def run(args: argparse.Namespace) -> int:
-    from hybrid_transport.config.scenario import load_scenario
-    from learning.runs.checkpoints import resolve_policy_path
-    from learning.runs.experiment import TRAIN_TORCH_THREADS
-
-    if args.episodes < 2 or args.early_steps < 1:
-        raise InputError(f"options '--episodes' = {args.episodes} (at least 2) and '--early-steps' = "
-                         f"{args.early_steps} (at least 1)")
-    scenario = load_scenario(args.scenario)
-    policy_path = resolve_policy_path(args.checkpoint)
-    torch.set_num_threads(TRAIN_TORCH_THREADS)
-    report = probe_policy(policy_path, scenario, args.out or policy_path.parent, episodes=args.episodes,
-                          seed=args.seed, early_steps=args.early_steps, progress=not args.no_progress)
-    print(json.dumps({key: report[key] for key in ("policy", "scenario", "loss_ratio_to_trivial")}, indent=1))
-    return 0

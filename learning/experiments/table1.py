@@ -30,10 +30,10 @@ the true p after, is the most its student could know, recorded by runs since tha
 on its student's rollouts as a fraction of the trivial predictor g(o_t, mean p) over whole episodes
 (``encoder_loss_ratio``) and over their first 40 control steps (``encoder_early_loss_ratio``), and the student's success
 before stage 3 (``student_before_stage3``). Where a run folder holds ``object_probe.json`` (the sweep writes it; by hand
-``hybrid-transport probe-object RUN --scenario scenarios/eval_seen.toml``), any method also gets what a linear probe
-reads of the object from its actor's features (:mod:`learning.diagnostics.object`, probe MSE over trivial MSE,
-1 = nothing): ``probe_identity_early`` (first 40 control steps), ``probe_identity_late``, ``probe_mass_late``,
-``probe_friction_late``.
+``hybrid-transport probe-object scenarios/eval_seen.toml --checkpoint RUN --out RUN``), any method also gets
+what a linear probe reads of the object from its actor's features (:mod:`learning.diagnostics.object`, probe MSE
+over trivial MSE, 1 = nothing): ``probe_identity_early`` (first 40 control steps), ``probe_identity_late``,
+``probe_mass_late``, ``probe_friction_late``.
 
 The paper's Table I (success rate, five seeds, 1,000 trials per policy): DeReCo 0.91 seen / 0.80 unseen; MAPPO
 w/o PI 0.70 / 0.58; w/o PI + LSTM 0.42 / 0.36; w/o AE 0.82 / 0.68; w/o AE + LSTM 0.55 / 0.40; w PI 0.91 / 0.45.

@@ -70,11 +70,11 @@ def scenario_prior(scenario: Scenario) -> np.ndarray:
 
 
 def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int | None = None,
-                     safety_filter: bool | None = None, privilege: str = "true") -> dict:
+                     safety_filter: bool | None = None, privilege: str = "true", progress: bool = True) -> dict:
     """Evaluate a checked policy on ``scenario``: ``{"scenario", "controllers": {label: results}}``. ``privilege``
     (:data:`PRIVILEGE_MODES`) is what a policy reading p is given: the true p, the scenario's prior E[p]
     (:class:`~learning.runs.held_out.FixedPrivController`) or the prior until a hand probes the object
-    (:class:`~learning.runs.held_out.ContactRevealController`)."""
+    (:class:`~learning.runs.held_out.ContactRevealController`); ``progress``: the evaluation's progress bar."""
     from hybrid_transport.evaluation.episodes import evaluate
     from learning.policy_controller import PolicyController
     from learning.runs.held_out import ContactRevealController, FixedPrivController
@@ -94,7 +94,8 @@ def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int |
             return FixedPrivController(policy.state, prior, name=policy.label)
         return PolicyController(policy.state, seed=policy.seed, name=policy.label)
 
-    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=policy.label)
+    result = evaluate(scenario, make, trials=trials, safety_filter=safety_filter, description=policy.label,
+                      progress=progress)
     state = policy.state
     result.update(checkpoint=repo_relative(policy.path), method=state["method"], stage=state["stage"],
                   env_steps=int(state.get("total_env_steps", state.get("env_steps", 0))),
