@@ -177,6 +177,12 @@ def run(args: argparse.Namespace) -> int:
                                    resolved, args.trials)
         summaries = run_sweep(runs, run_fn, **ray_options)
     summaries = [s | {"kind": "model_based"} for s in controller_summaries] + summaries
+    aggregate = []
+    if any("result" in s and s.get("kind") != "model_based" for s in summaries):
+        aggregate = write_aggregate(summaries, root / "aggregate", args.reference)
+    if args.json:
+        print(json.dumps({"runs": summaries, "aggregate": [str(path) for path in aggregate]}, default=str))
+        return 0
     for summary in summaries:
         cell = "model-based" if summary.get("kind") == "model_based" else f"seed {summary['seed']}"
         print(f"{summary['method']} {cell}: {summary.get('status', 'unfinished')} ({summary['run_dir']})")
@@ -184,12 +190,6 @@ def run(args: argparse.Namespace) -> int:
         print(path)
     return 0
 
-    aggregate = []
-    if any("result" in s and s.get("kind") != "model_based" for s in summaries):
-        aggregate = write_aggregate(summaries, root / "aggregate", args.reference)
-    if args.json:
-        print(json.dumps({"runs": summaries, "aggregate": [str(path) for path in aggregate]}, default=str))
-        return 0
 
 def _recorded(run) -> dict:
     """A cell's summary from its result file, without running anything (``--aggregate-only``); an unfinished
