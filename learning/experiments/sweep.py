@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_transport.extras import require
 from learning.experiments.statistics import interval_cell, mean_interval, pm_cell, success_rate
 
 RESULT_FILE = "sweep_result.json"
@@ -156,16 +157,17 @@ def run_sweep(
     """Run every unfinished cell of ``runs`` as a Ray task (module docstring); returns :func:`execute_run`'s
     summaries in the order of ``runs``. ``run_fn`` must be picklable (a module-level function or a
     ``functools.partial`` of one). Embedded Ray gets ``num_cpus`` (default: this machine's) unless ``address``
-    names a cluster."""
+    names a cluster. Without Ray installed (the extra ``sweep``), :class:`~hybrid_transport.extras.MissingExtra`
+    before any cell runs."""
     if not cpus_per_run > 0:
         raise ValueError(f"cpus_per_run must be > 0, got {cpus_per_run}")
+    ray = require("ray", "sweep", "sweep")
     summaries: dict[int, dict] = {}
     pending = [k for k, run in enumerate(runs) if not run.finished]
     for k, run in enumerate(runs):
         if k not in pending:
             summaries[k] = execute_run(run_fn, run)
     if pending:
-        import ray
         from tqdm import tqdm
 
         if address is not None:
