@@ -136,7 +136,13 @@ def run(args: argparse.Namespace) -> int:
     from hybrid_transport.config.scenario import load_scenario
     from learning.dereco.methods import get_method
     from learning.dereco.stages import initial_teacher
-    from learning.experiments.sweep import model_based_runs, run_sweep, sweep_runs, write_aggregate
+    from learning.experiments.sweep import (
+        check_cluster_address,
+        model_based_runs,
+        run_sweep,
+        sweep_runs,
+        write_aggregate,
+    )
     from learning.runs.experiment import load_experiment
 
     controllers = parse_controllers(args.controllers)
@@ -160,6 +166,8 @@ def run(args: argparse.Namespace) -> int:
                          f"CPUs (--num-cpus): allowed (0, {embedded}]")
     if any(get_method(method).staged for method in experiment.methods):
         initial_teacher(experiment)  # stage1.init_from is a usable teacher before any run starts
+    if args.address is not None and not args.aggregate_only:
+        check_cluster_address(args.address)  # a closed port in one line, before the sweep folder is touched
     root = check_output_dir(args.out if args.out is not None else str(Path("runs") / experiment.name),
                             "option '--out'")
     runs = sweep_runs(experiment.methods, experiment.seeds, root)
