@@ -17,7 +17,24 @@ files as they stood when it started, both of them, never code imported for an ea
 since. Ray runs embedded on the local machine by default, as many runs at once as ``num_cpus / cpus_per_run``
 allows; ``address`` connects to an existing cluster instead (``ray start --head`` on one machine, ``ray
 start --address=...`` on the others, then ``hybrid-transport sweep ... --address auto``); the run folders
-must then lie on storage every node sees.
+must then lie on storage every node sees. Each run's summary names the Ray node that ran it (``node``).
+
+Ray on the loopback address: by itself Ray takes ``127.0.0.1`` to mean this machine's network address (the
+interface of its route to 8.8.8.8) and binds its servers to every interface, unless its cluster mode is off. Every
+sweep imports and starts Ray with ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` and usage statistics off
+(:data:`RAY_ENVIRONMENT`, :func:`import_ray`), so the embedded Ray (node ``127.0.0.1``, no dashboard) advertises
+and listens on 127.0.0.1 alone: its GCS, raylet, workers and agents. A cluster's nodes take their addresses when
+they start; one on a single machine stays on the loopback address with its head started as
+``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 ray start --head --node-ip-address 127.0.0.1``; ``ray start --address``
+refuses that variable and without it turns ``--node-ip-address 127.0.0.1`` into the network address, so a second
+node on the same machine needs Ray's lookup of its node address answered with 127.0.0.1
+(``tests/test_ray_cluster.py`` starts such a two-node cluster). Joining a cluster, the driver takes
+``127.0.0.1:PORT`` for that address, not for the network one.
+
+An unreachable cluster fails fast, in one line (:class:`ClusterUnreachable`, an ``InputError``): the address must
+accept a connection within :data:`CONNECT_TIMEOUT_S` (:func:`check_cluster_address`; a closed port is refused at
+once), and Ray's own connection to the cluster's GCS, where something else answers, is bounded by
+:data:`RAY_CONNECT_ENVIRONMENT`: one attempt of about 6 s instead of Ray's 20 attempts, over a minute.
 
 Model-based controllers (``scripted``, ``mpc``, ``oracle``) have no training seed: each is one cell,
 :func:`model_based_runs`, in ``<root>/model_based/<name>`` with the same result file and lock, evaluated once
@@ -36,17 +53,21 @@ Markdown table. A model-based controller's interval is over its trials instead (
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import json
 import os
-from collections.abc import Callable, Sequence
+import socket
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
+from hybrid_transport.config.schema import InputError
 from hybrid_transport.extras import require
 from learning.experiments.statistics import interval_cell, mean_interval, pm_cell, success_rate
 
@@ -58,6 +79,24 @@ SPLITS = ("seen", "unseen")
 PAPER_FAILURE_METHODS = ("mappo_wo_pi", "mappo_wo_ae", "mappo_w_pi", "dereco")
 
 RunFunction = Callable[[str, int, Path], dict]
+
+#: the address every process of the embedded Ray takes, and advertises
+LOOPBACK = "127.0.0.1"
+#: the environment Ray is imported and started with (module docstring): cluster mode off, so that Ray keeps
+#: ``127.0.0.1`` for itself instead of this machine's network address (Ray's ``services.get_node_ip_address``),
+#: and no usage statistics
+RAY_ENVIRONMENT = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+#: Ray's own bounds on connecting to a cluster's GCS, where the environment does not set them: attempts (Ray's
+#: ``node.py`` counts one a second, default 20) and the seconds each may wait for the connection and for the
+#: cluster's answer (``ray_config_def.h``, defaults 5 and 30). Ray reads the last two when it is first imported.
+RAY_CONNECT_ENVIRONMENT = {"RAY_gcs_server_port_wait_time_s": "1", "RAY_gcs_rpc_server_connect_timeout_s": "2",
+                           "RAY_py_gcs_connect_timeout_s": "2"}
+#: seconds a cluster address may take to accept a connection (:func:`check_cluster_address`)
+CONNECT_TIMEOUT_S = 3.0
+
+
+class ClusterUnreachable(InputError):
+    """No Ray cluster answers at the address a sweep was given; one line (the command line prints it, exit 2)."""
 
 
 @dataclass(frozen=True)
@@ -145,6 +184,89 @@ def execute_run(run_fn: RunFunction, run: SweepRun) -> dict:
     return summary | {"status": "finished", "result": result}
 
 
+@contextlib.contextmanager
+def _ray_environment(address: str | None) -> Iterator[None]:
+    """:data:`RAY_ENVIRONMENT` (and, to join the cluster at ``address``, :data:`RAY_CONNECT_ENVIRONMENT` where the
+    environment does not set it) in ``os.environ`` while the block runs, the environment as it was after it: what
+    Ray starts inside the block inherits the settings, nothing started later does."""
+    settings = dict(RAY_ENVIRONMENT)
+    if address is not None:
+        settings |= {name: os.environ.get(name, value) for name, value in RAY_CONNECT_ENVIRONMENT.items()}
+    before = {name: os.environ.get(name) for name in settings}
+    os.environ.update(settings)
+    try:
+        yield
+    finally:
+        for name, value in before.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def import_ray(address: str | None = None) -> ModuleType:
+    """The ``ray`` module, imported with the sweep's settings (:func:`_ray_environment`; Ray reads its cluster mode
+    and its GCS connection timeouts when it is first imported). Without Ray installed (the extra ``sweep``),
+    :class:`~hybrid_transport.extras.MissingExtra`; RuntimeError if Ray was imported before with its cluster mode
+    on, since it would then take this machine's network address for the loopback one."""
+    with _ray_environment(address):
+        ray = require("ray", "sweep", "sweep")
+    from ray._private import ray_constants  # the setting has no public accessor
+
+    if ray_constants.ENABLE_RAY_CLUSTER:
+        raise RuntimeError("ray was imported before learning.experiments.sweep.import_ray with its cluster mode on, "
+                           "so it would advertise this machine's network address; import it through import_ray, or "
+                           "set RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 before importing it")
+    return ray
+
+
+def check_cluster_address(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """:class:`ClusterUnreachable` unless something accepts a connection at ``address`` (``HOST:PORT``, or
+    ``ray://HOST:PORT``) within ``timeout_s``; ``auto`` (Ray finds a cluster started on this machine) is left to
+    Ray. Milliseconds where the port is closed, where Ray would retry for over a minute."""
+    if address == "auto":
+        return
+    host, colon, port = address.split("://", 1)[-1].rpartition(":")
+    if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ClusterUnreachable(f"Ray cluster address {address!r}: expected HOST:PORT (or auto)")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as error:
+        raise ClusterUnreachable(
+            f"no Ray cluster answers at {address} ({error.strerror or error}, waited up to {timeout_s:g} s): start "
+            "one (ray start --head) or give the address of a running one") from None
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> Iterator[ModuleType]:
+    """Ray for one sweep, shut down when the block ends; yields the ``ray`` module. Joined to the cluster at
+    ``address`` (:class:`ClusterUnreachable` when nothing answers there, or what answers is no Ray cluster), or
+    started on this machine with ``num_cpus`` (default: its cores), no dashboard, every process on
+    :data:`LOOPBACK` (module docstring). ``progress`` passes the workers' output on to this process."""
+    ray = import_ray(address)
+    with _ray_environment(address):
+        if address is None:
+            ray.init(num_cpus=num_cpus if num_cpus is not None else os.cpu_count() or 1, include_dashboard=False,
+                     _node_ip_address=LOOPBACK, log_to_driver=progress)
+        else:
+            check_cluster_address(address)
+            try:
+                ray.init(address=address, log_to_driver=progress)
+            except ConnectionError as error:  # something answers, but no Ray cluster's GCS
+                raise ClusterUnreachable(f"Ray cluster address {address}: {error}") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _execute_on_node(run_fn: RunFunction, run: SweepRun) -> dict:
+    """:func:`execute_run` as a Ray task: its summary also names the Ray node that ran it (``node``, its ID)."""
+    import ray
+
+    return execute_run(run_fn, run) | {"node": ray.get_runtime_context().get_node_id()}
+
+
 def run_sweep(
     runs: Sequence[SweepRun],
     run_fn: RunFunction,
@@ -155,13 +277,13 @@ def run_sweep(
     progress: bool = True,
 ) -> list[dict]:
     """Run every unfinished cell of ``runs`` as a Ray task (module docstring); returns :func:`execute_run`'s
-    summaries in the order of ``runs``. ``run_fn`` must be picklable (a module-level function or a
-    ``functools.partial`` of one). Embedded Ray gets ``num_cpus`` (default: this machine's) unless ``address``
-    names a cluster. Without Ray installed (the extra ``sweep``), :class:`~hybrid_transport.extras.MissingExtra`
-    before any cell runs."""
+    summaries in the order of ``runs``, each cell run now naming its Ray ``node``. ``run_fn`` must be picklable (a
+    module-level function or a ``functools.partial`` of one). Embedded Ray gets ``num_cpus`` (default: this
+    machine's) unless ``address`` names a cluster (:func:`ray_session`). Without Ray installed (the extra
+    ``sweep``), :class:`~hybrid_transport.extras.MissingExtra` before any cell runs."""
     if not cpus_per_run > 0:
         raise ValueError(f"cpus_per_run must be > 0, got {cpus_per_run}")
-    ray = require("ray", "sweep", "sweep")
+    import_ray(address)
     summaries: dict[int, dict] = {}
     pending = [k for k, run in enumerate(runs) if not run.finished]
     for k, run in enumerate(runs):
@@ -170,16 +292,13 @@ def run_sweep(
     if pending:
         from tqdm import tqdm
 
-        if address is not None:
-            ray.init(address=address, log_to_driver=progress)
-        else:
-            cpus = num_cpus if num_cpus is not None else os.cpu_count() or 1
-            if cpus < cpus_per_run:
-                raise ValueError(f"a run needs {cpus_per_run} CPUs, the sweep has {cpus}")
-            ray.init(num_cpus=cpus, include_dashboard=False, log_to_driver=progress)
-        try:
+        if address is None:
+            num_cpus = num_cpus if num_cpus is not None else os.cpu_count() or 1
+            if num_cpus < cpus_per_run:
+                raise ValueError(f"a run needs {cpus_per_run} CPUs, the sweep has {num_cpus}")
+        with ray_session(address, num_cpus, progress) as ray:
             # a fresh worker process per run (module docstring)
-            task = ray.remote(num_cpus=cpus_per_run, max_calls=1)(execute_run)
+            task = ray.remote(num_cpus=cpus_per_run, max_calls=1)(_execute_on_node)
             handles = {task.remote(run_fn, runs[k]): k for k in pending}
             with tqdm(total=len(runs), initial=len(runs) - len(pending), desc="sweep", unit="run",
                       disable=not progress) as bar:
@@ -188,8 +307,6 @@ def run_sweep(
                     done, remaining = ray.wait(remaining, num_returns=1)
                     summaries[handles[done[0]]] = ray.get(done[0])
                     bar.update(1)
-        finally:
-            ray.shutdown()
     return [summaries[k] for k in range(len(runs))]
 
 
