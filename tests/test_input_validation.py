@@ -111,7 +111,7 @@ CASES = [
     ("inline pads into the table", {"objects": {"inline": {"low": _inline(grasp_z=-0.01)}}}, [],
      "above the object's lowest point"),
     ("missing catalog file", {"objects": {"catalog": "no_such_catalog.toml"}}, [],
-     "'objects.catalog' = 'no_such_catalog.toml' is no file"),
+     "'objects.catalog' = 'no_such_catalog.toml': no file"),
     ("NaN inside a safety filter list",
      {"safety_filter": {"options": {"max_acceleration": [0.5, 0.5, NAN, 2.5, 3.0]}}}, [],
      "'safety_filter.options.max_acceleration[2]'"),

@@ -3,8 +3,8 @@
 ``hybrid-transport probe-filter SCENARIO`` plays the controllers of ``--controllers`` and the policies of
 ``--checkpoint`` on the first ``--trials`` evaluation episodes of each of the scenario's objects, with the safety
 filter on, and measures per command component how often and how much the filter changes the controller's
-command, and which limit was active; it writes ``filter_usage.json`` and ``filter_usage.png``
-(:mod:`hybrid_transport.probes.filter`).
+command, how often its acceleration limit was what bound it, and which fallback rungs it used; it writes
+``filter_usage.json`` and ``filter_usage.png`` (:mod:`hybrid_transport.probes.filter`).
 """
 
 from __future__ import annotations
