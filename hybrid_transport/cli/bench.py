@@ -21,7 +21,7 @@ EXAMPLE = "hybrid-transport bench cli --json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("benchmark", choices=sorted(entry_points(group=BENCHMARKS_GROUP).names),
+    parser.add_argument("benchmark", metavar="BENCHMARK", choices=sorted(entry_points(group=BENCHMARKS_GROUP).names),
                         help="the benchmark to run")
     parser.add_argument("options", nargs=argparse.REMAINDER,
                         help="the benchmark's own options, e.g. --json (bench NAME --help lists them)")

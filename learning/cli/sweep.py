@@ -110,7 +110,8 @@ def parse_controllers(text: str) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("experiment", help="experiment TOML file (its methods and seeds make the grid)")
+    parser.add_argument("experiment", metavar="EXPERIMENT",
+                        help="experiment TOML file (its methods and seeds make the grid)")
     add_out_option(parser, "sweep folder (default: runs/EXPERIMENT_NAME)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="overrides",
                         help="override an experiment setting for every run (repeatable)")

@@ -24,7 +24,8 @@ EXAMPLE = "hybrid-transport train scenarios/experiments/smoke.toml --no-progress
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("experiment", help="experiment TOML file, e.g. scenarios/experiments/dereco.toml")
+    parser.add_argument("experiment", metavar="EXPERIMENT",
+                        help="experiment TOML file, e.g. scenarios/experiments/dereco.toml")
     parser.add_argument("--method", choices=list(METHODS),
                         help="method to train (default: the experiment's, if it lists one)")
     parser.add_argument("--seed", type=int, help="run seed (default: the experiment's, if it lists one)")
