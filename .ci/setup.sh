@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Set up a fresh machine for hybrid_transport: system packages, then the virtual
 # environment at .venv in the checkout (created if missing) with the project installed
-# in editable mode with its test dependencies and the skrl training example. Safe to run again:
+# in editable mode with the extras CI and the README's commands use: the test tools (dev), the skrl
+# training example (skrl), Ray for sweeps (sweep), mink for the IK benchmark (bench) and the documentation
+# site's tools (docs), every package at the exact version of constraints.txt. Safe to run again:
 # it only adds what is missing. Every step says what it installs; the last line says it is ready.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,9 +30,10 @@ else
 fi
 say "upgrading pip"
 .venv/bin/python -m pip install -q --upgrade pip
-# torch is pinned to 2.13.0 in pyproject.toml: pip takes the CPU build when one is on disk.
-EXTRAS="dev,skrl"
-say "installing hybrid_transport (editable) with the extras [$EXTRAS]: the pinned packages of pyproject.toml"
-.venv/bin/python -m pip install -q -e ".[$EXTRAS]"
-say "installed: $(.venv/bin/python -m pip list --format=freeze 2>/dev/null | grep -i -E '^(hybrid.transport|mujoco|pin|torch|gymnasium|pettingzoo|skrl|pytest)==' | tr '\n' ' ')"
+# pyproject.toml holds compatible ranges, constraints.txt the tested versions (.ci/write_constraints.py writes
+# it; keep its EXTRAS equal to these). torch is pinned to 2.13.0: pip takes the CPU build when one is on disk.
+EXTRAS="dev,skrl,sweep,bench,docs"
+say "installing hybrid_transport (editable) with the extras [$EXTRAS] at the versions of constraints.txt"
+.venv/bin/python -m pip install -q -c constraints.txt -e ".[$EXTRAS]"
+say "installed: $(.venv/bin/python -m pip list --format=freeze 2>/dev/null | grep -i -E '^(hybrid.transport|mujoco|pin|torch|gymnasium|pettingzoo|skrl|ray|mink|mkdocs|pytest)==' | tr '\n' ' ')"
 say "ready: .venv/bin/hybrid-transport --help lists the commands; .venv/bin/python -m pytest -q runs the tests"
