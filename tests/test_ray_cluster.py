@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import importlib.util
 import ipaddress
 import json
 import os
@@ -38,7 +39,9 @@ from learning.experiments.sweep import (
     sweep_runs,
 )
 
-pytestmark = pytest.mark.ray_cluster
+# a check, not an import: Ray imported before import_ray would keep its cluster mode on (import_ray refuses that)
+pytestmark = [pytest.mark.ray_cluster,
+              pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="needs the 'sweep' extra (Ray)")]
 
 LOOPBACK = ipaddress.ip_network("127.0.0.0/8")
 ITERATIONS = 1  # of 2 environments x 10 steps per run
