@@ -6,10 +6,12 @@
      "packages": {"torch": "2.13.0", "mujoco": "4.0.1", ...},
      "scenario": {"path": "scenarios/train.toml", "sha256": "..."},
      "experiment": {"path": "scenarios/experiments/dereco.toml", "sha256": "...", "digest": "..."},
-     "deployment": {"path": "scenarios/real_robot.toml", "sha256": "..."}}
+     "deployment": {"path": "scenarios/real_robot.toml", "sha256": "..."},
+     "command": ["hybrid-transport", "compare", "scenarios/quickstart.toml", "--controllers", "oracle,mpc"]}
 
 ``deployment`` is the scenario whose chain and sensors a domain-randomized training run took (the experiment's
-``domain_randomization.deployment``), only where there is one.
+``domain_randomization.deployment``), only where there is one; ``command`` the command line that produced the
+result (its program's name, then its arguments), only where one is given.
 
 Paths are relative to the repository (the folder holding ``models/`` and ``scenarios/``, see
 :func:`hybrid_transport.paths.data_root`) when they lie inside it, so that a shipped checkpoint or result cites
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
+from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -67,7 +70,8 @@ def file_record(path: str | Path) -> dict[str, str]:
 
 
 def provenance(*, scenario_file: str | Path | None = None, experiment_file: str | Path | None = None,
-               experiment_digest: str | None = None, deployment_file: str | Path | None = None) -> dict[str, Any]:
+               experiment_digest: str | None = None, deployment_file: str | Path | None = None,
+               command: Sequence[str] | None = None) -> dict[str, Any]:
     """The record of the module doc; files that do not exist (e.g. an in-memory scenario) are left out."""
     status = _git("status", "--porcelain", "--untracked-files=no")
     record: dict[str, Any] = {
@@ -81,4 +85,6 @@ def provenance(*, scenario_file: str | Path | None = None, experiment_file: str 
         record["experiment"] = {**file_record(experiment_file), "digest": experiment_digest}
     if deployment_file and Path(deployment_file).is_file():
         record["deployment"] = file_record(deployment_file)
+    if command is not None:
+        record["command"] = [Path(command[0]).name, *command[1:]] if command else []
     return record

@@ -10,11 +10,11 @@ from test_policy_controller import policy_checkpoint
 
 from hybrid_transport.config.scenario import load_scenario
 from hybrid_transport.paths import data_root, scenarios_dir
+from hybrid_transport.provenance import provenance, repo_relative
 from learning.dereco.stages import encoder_from_state
 from learning.policy_controller import PolicyController
 from learning.runs.checkpoints import load_checkpoint, save_checkpoint
 from learning.runs.policy_evaluation import evaluate_policy
-from learning.runs.provenance import provenance, repo_relative
 
 RECORD_KEYS = {"object_name", "seed", "env_index", "episode_index", "mass", "friction", "table_height", "outcome",
                "final_error_m", "interventions", "limit_violations", "episode_return", "shape"}

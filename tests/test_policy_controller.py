@@ -143,7 +143,8 @@ def test_evaluation_runs_a_pi_policy_on_unseen_shapes_and_the_registry_builds_it
     assert hexagon["success_rate"] + sum(hexagon["failures"].values()) == pytest.approx(1.0)
 
     results = evaluate_policy(path, scenario, trials=2, name="w PI")
-    assert list(results) == ["scenario", "controllers"] and list(results["controllers"]) == ["w PI"]
+    assert list(results) == ["scenario", "provenance", "controllers"] and list(results["controllers"]) == ["w PI"]
+    assert (results["controllers"]["w PI"]["controller"], results["controllers"]["w PI"]["label"]) == ("policy", "w PI")
     assert results["controllers"]["w PI"]["objects"]["hexagon"]["trials"] == 2
     assert results["controllers"]["w PI"]["privilege"] == "true"
     contact = evaluate_policy(path, scenario, trials=2, name="w PI", privilege="contact")

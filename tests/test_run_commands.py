@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from hybrid_transport.cli.main import main
+from hybrid_transport.provenance import file_sha256
 
 TINY = Path(__file__).parent / "data" / "tiny.toml"
 
@@ -24,12 +25,18 @@ def _check_controller_block(block: dict, objects: set[str]) -> None:
     assert "seen_avg" in block and "unseen_avg" in block
 
 
-def test_run_writes_results_json_and_plot(tmp_path, capsys):
-    assert main(["run", str(TINY), "--trials", "2", "--out", str(tmp_path), "--json"]) == 0
+def test_run_writes_results_json_and_plot(tmp_path, capsys, monkeypatch):
+    argv = ["run", str(TINY), "--trials", "2", "--out", str(tmp_path), "--json"]
+    monkeypatch.setattr("sys.argv", ["/venv/bin/hybrid-transport", *argv])
+    assert main(argv) == 0
     printed = json.loads(capsys.readouterr().out)
     written = json.loads((tmp_path / "results.json").read_text())
     assert printed == written
     assert written["scenario"] == "tiny"
+    assert written["provenance"]["scenario"] == {"path": "tests/data/tiny.toml", "sha256": file_sha256(TINY)}
+    assert written["provenance"]["command"] == ["hybrid-transport", *argv]
+    assert {key: written["controllers"]["scripted"][key] for key in ("controller", "safety_filter", "label")} == {
+        "controller": "scripted", "safety_filter": True, "label": "scripted"}
     _check_controller_block(written["controllers"]["scripted"], {"bar", "hexagon"})
     assert written["controllers"]["scripted"]["objects"]["bar"]["success_rate"] == 1.0
     assert (tmp_path / "results.png").stat().st_size > 10_000
@@ -39,13 +46,14 @@ def test_compare_pairs_controllers_and_safety_filter(tmp_path, capsys):
     args = ["compare", str(TINY), "--controllers", "scripted,random", "--trials", "2", "--out", str(tmp_path), "--json"]
     assert main(args) == 0
     results = json.loads(capsys.readouterr().out)
-    names = set(results["controllers"])
-    assert names == {"scripted", "scripted (filter off)", "random", "random (filter off)"}
+    assert {key: block["label"] for key, block in results["controllers"].items()} == {
+        "scripted": "scripted", "scripted:filter_off": "scripted (filter off)",
+        "random": "random", "random:filter_off": "random (filter off)"}
     for block in results["controllers"].values():
         _check_controller_block(block, {"bar", "hexagon"})
     # The random controller drives joints into their limits only without the safety filter.
     assert results["controllers"]["random"]["limit_violations_per_episode"] == 0.0
-    assert results["controllers"]["random (filter off)"]["limit_violations_per_episode"] > 0.0
+    assert results["controllers"]["random:filter_off"]["limit_violations_per_episode"] > 0.0
 
 
 def test_malformed_scenario_is_refused_before_running(tmp_path, capsys):

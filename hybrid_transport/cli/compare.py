@@ -1,7 +1,8 @@
 """Compare controllers (safety filter on and off) on paired trials.
 
 ``hybrid-transport compare SCENARIO --controllers A,B`` evaluates several controllers on the same paired trials,
-each with the safety filter on and off (labelled ``NAME (filter off)``), or only on (``--filter-on-only``) or
+each with the safety filter on and off (keyed ``NAME:filter_off`` and labelled ``NAME (filter off)``,
+:mod:`hybrid_transport.evaluation.results_document`), or only on (``--filter-on-only``) or
 only off (``--no-safety-filter``), and writes ``results.json``, ``results.png`` and, with ``--video`` or
 ``output.video``, the filter-on runs' annotated MP4s (the filter-off runs' with ``--no-safety-filter``) into the
 scenario's results directory. It prints a per-object table, or the JSON with ``--json``. Everything the command
@@ -12,6 +13,7 @@ line naming the file and key, and exit status 2.
 from __future__ import annotations
 
 import argparse
+import sys
 
 from hybrid_transport.cli.evaluation_options import (
     add_evaluation_options,
@@ -25,7 +27,6 @@ from hybrid_transport.cli.evaluation_options import (
 )
 from hybrid_transport.config.schema import InputError
 
-FILTER_OFF_SUFFIX = " (filter off)"
 EXAMPLE = "hybrid-transport compare scenarios/eval_seen.toml --controllers scripted,mpc --trials 4"
 
 
@@ -36,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hybrid_transport.evaluation.results_document import results_document, run_entry
+
     scenario = load_checked_scenario(args)
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     if not names:
@@ -44,13 +47,13 @@ def run(args: argparse.Namespace) -> int:
         )
     check_checkpoint_used(names, args, "--controllers")
     factories = controller_factories(scenario, names, "--controllers", args)
-    controllers: dict[str, dict] = {}
+    runs = []
     with results_dir(scenario, args) as out:
         for name, make in factories.items():
             video = video_path(scenario, args, out, name)
             if not args.no_safety_filter:
-                controllers[name] = evaluate_controller(scenario, name, make, args, True, video)
+                runs.append(run_entry(name, evaluate_controller(scenario, name, make, args, True, video)))
             if not args.filter_on_only:
-                controllers[name + FILTER_OFF_SUFFIX] = evaluate_controller(
-                    scenario, name, make, args, False, video if args.no_safety_filter else None)
-        return report_results({"scenario": scenario.name, "controllers": controllers}, out, args.json)
+                runs.append(run_entry(name, evaluate_controller(
+                    scenario, name, make, args, False, video if args.no_safety_filter else None)))
+        return report_results(results_document(scenario, runs, sys.argv), out, args.json)

@@ -12,6 +12,7 @@ status 2.
 from __future__ import annotations
 
 import argparse
+import sys
 
 from hybrid_transport.cli.evaluation_options import (
     add_evaluation_options,
@@ -33,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hybrid_transport.evaluation.results_document import results_document, run_entry
+
     scenario = load_checked_scenario(args)
     name = args.controller or scenario.controller.name
     check_checkpoint_used([name], args, "--controller")
@@ -40,4 +43,4 @@ def run(args: argparse.Namespace) -> int:
     safety = False if args.no_safety_filter else None
     with results_dir(scenario, args) as out:
         result = evaluate_controller(scenario, name, make, args, safety, video_path(scenario, args, out, name))
-        return report_results({"scenario": scenario.name, "controllers": {name: result}}, out, args.json)
+        return report_results(results_document(scenario, [run_entry(name, result)], sys.argv), out, args.json)

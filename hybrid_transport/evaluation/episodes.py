@@ -297,7 +297,8 @@ def record_failures(scenario: Scenario, make_controller: Callable[[], Controller
 
 
 def format_table(results: dict) -> str:
-    """A plain-text per-object table of one or more controllers' results: successes of trials and the success
+    """A plain-text per-object table of the runs of a results document
+    (:mod:`hybrid_transport.evaluation.results_document`), each by its label: successes of trials and the success
     rate, failure rates by type, the final error's mean and standard deviation (m), filter interventions and
     limit violations per episode."""
     lines = []
@@ -307,7 +308,8 @@ def format_table(results: dict) -> str:
     )
     lines.append(header)
     lines.append("-" * len(header))
-    for controller, result in results["controllers"].items():
+    for result in results["controllers"].values():
+        controller = result["label"]
         for name, o in result["objects"].items():
             f = o["failures"]
             count = f"{o['successes']}/{o['trials']}"

@@ -5,7 +5,7 @@
 evaluation seeds that the command checks are disjoint from the checkpoint's training seeds; ``--privilege
 prior|contact`` gives a policy that reads privileged information the prior E[p] instead of the true p, throughout
 or until a hand probes the object. The evaluation results name the checkpoint relative to the repository and carry
-its provenance and the evaluation's own (:mod:`learning.runs.provenance`). It prints a per-object table, or the
+its provenance and the evaluation's own (:mod:`hybrid_transport.provenance`). It prints a per-object table, or the
 JSON with ``--json``; ``--out`` also writes ``results.json`` and ``results.png``.
 """
 
@@ -76,5 +76,5 @@ def run(args: argparse.Namespace) -> int:
             print(f"writing results to {out}", file=sys.stderr)
         results = evaluate_checked(policy, scenario, trials=args.trials,
                                    safety_filter=False if args.no_safety_filter else None, privilege=args.privilege,
-                                   progress=not args.no_progress)
+                                   progress=not args.no_progress, command=sys.argv)
         return report_results(results, out, args.json)

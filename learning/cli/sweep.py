@@ -82,7 +82,7 @@ def evaluate_model_based(evaluations: tuple[tuple[str, str], ...], trials: int |
     from controllers.registry import controller_factory
     from hybrid_transport.config.scenario import load_scenario
     from hybrid_transport.evaluation.episodes import evaluate
-    from learning.runs.provenance import provenance
+    from hybrid_transport.provenance import provenance
 
     documents = {}
     for split, path in evaluations:

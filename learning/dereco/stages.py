@@ -62,6 +62,7 @@ from typing import Any
 import torch
 
 from hybrid_transport.config.scenario import DEPLOYMENT_SECTIONS, Scenario, load_scenario
+from hybrid_transport.provenance import provenance, repo_relative
 from hybrid_transport.results_writing import results_lock
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
@@ -91,7 +92,6 @@ from learning.runs.checkpoints import (
 from learning.runs.experiment import Experiment, default_settings
 from learning.runs.held_out import evaluate_held_out
 from learning.runs.mappo_stage import run_mappo_stage
-from learning.runs.provenance import provenance, repo_relative
 from learning.runs.run_context import RunContext
 from learning.runs.seeds import (
     EXPERT_START_SEED_OFFSET,

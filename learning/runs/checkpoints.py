@@ -27,7 +27,7 @@ A run folder (``hybrid-transport train ... --out DIR``) holds::
 A *policy checkpoint* (``stage1.pt``, ``policy.pt``, and ``latest.pt`` too) is a dict with at least
 ``format``, ``method``, ``stage``, ``actor`` (state dict), ``actor_spec`` (how to rebuild the actor: see
 :func:`learning.dereco.methods.actor_spec`), ``one_hot_shapes``, ``priv_dim``, ``seed``, ``scenario`` and ``env_steps``;
-checkpoints written since issue 12 add ``provenance`` (:mod:`learning.runs.provenance`) and, where the iterate was
+checkpoints written since issue 12 add ``provenance`` (:mod:`hybrid_transport.provenance`) and, where the iterate was
 evaluated on held-out seeds, ``held_out`` (its summary). Older checkpoints (the format string is unchanged) load
 as before: every key added since is optional for a reader.
 """

@@ -6,7 +6,7 @@ scenario's evaluation seeds unused in the checkpoint's training (:func:`seed_ove
 ``privilege`` (:data:`PRIVILEGE_MODES`) ``prior`` or ``contact``, a policy that reads privileged information is
 given the prior E[p] instead of the true p, throughout or until a hand probes the object. The results name the
 checkpoint relative to the repository and carry its provenance and the evaluation's own
-(:mod:`learning.runs.provenance`).
+(:mod:`hybrid_transport.provenance`).
 """
 
 from __future__ import annotations
@@ -70,15 +70,19 @@ def scenario_prior(scenario: Scenario) -> np.ndarray:
 
 
 def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int | None = None,
-                     safety_filter: bool | None = None, privilege: str = "true", progress: bool = True) -> dict:
-    """Evaluate a checked policy on ``scenario``: ``{"scenario", "controllers": {label: results}}``. ``privilege``
+                     safety_filter: bool | None = None, privilege: str = "true", progress: bool = True,
+                     command: Sequence[str] | None = None) -> dict:
+    """Evaluate a checked policy on ``scenario``: the results document
+    (:mod:`hybrid_transport.evaluation.results_document`) of one run of controller ``policy`` named by the policy's
+    label, ``command`` its command line (None: not recorded). ``privilege``
     (:data:`PRIVILEGE_MODES`) is what a policy reading p is given: the true p, the scenario's prior E[p]
     (:class:`~learning.runs.held_out.FixedPrivController`) or the prior until a hand probes the object
     (:class:`~learning.runs.held_out.ContactRevealController`); ``progress``: the evaluation's progress bar."""
     from hybrid_transport.evaluation.episodes import evaluate
+    from hybrid_transport.evaluation.results_document import results_document, run_entry
+    from hybrid_transport.provenance import provenance, repo_relative
     from learning.policy_controller import PolicyController
     from learning.runs.held_out import ContactRevealController, FixedPrivController
-    from learning.runs.provenance import provenance, repo_relative
 
     if privilege not in PRIVILEGE_MODES:
         raise ValueError(f"privilege must be one of {', '.join(PRIVILEGE_MODES)}, got {privilege!r}")
@@ -103,7 +107,7 @@ def evaluate_checked(policy: CheckedPolicy, scenario: Scenario, *, trials: int |
                   command_filters=scenario.command_filters.enabled, privilege=privilege,
                   checkpoint_provenance=state.get("provenance"),
                   provenance=provenance(scenario_file=scenario.source or None))
-    return {"scenario": scenario.name, "controllers": {policy.label: result}}
+    return results_document(scenario, [run_entry("policy", result, policy.label)], command)
 
 
 def evaluate_policy(checkpoint: str | Path, scenario: Scenario, *, trials: int | None = None,
