@@ -47,3 +47,23 @@ def test_a_student_that_snaps_to_a_training_shape_is_nearest_to_it():
     assert summary["late_nearest_reference"] == {"true object": 0.0, "cylinder": 1.0}
     # scale only changes the distances, not which reference is nearest; errors stay in physical units
     assert summary["late"]["estimate_abs_error"]["grasp_x"] == pytest.approx(0.02)
+
+
+def _run_folder(root, name: str, scenario: str):
+    run = root / name
+    run.mkdir()
+    (run / "experiment.toml").write_text(f'name = "{name}"\ndescription = "a test run"\nscenario = "{scenario}"\n'
+                                         'methods = ["dereco"]\nseeds = [0]\n')
+    return run
+
+
+def test_probe_belief_takes_the_mode_from_the_runs_and_refuses_a_mix(tmp_path):
+    from hybrid_transport.config.schema import InputError
+    from learning.cli.probe_belief import descriptor_mode
+
+    one_hot = _run_folder(tmp_path, "paper", "train.toml")
+    descriptor = _run_folder(tmp_path, "procedural", "train_procedural.toml")
+    assert descriptor_mode({"procedural": descriptor}) is True
+    assert descriptor_mode({"paper": one_hot}) is False
+    with pytest.raises(InputError, match="paper \\(one_hot\\), procedural \\(descriptor\\)"):
+        descriptor_mode({"paper": one_hot, "procedural": descriptor})

@@ -21,7 +21,7 @@ and window (the first ``early_steps`` control steps, before the hands touch the 
   interpolates is nearest to the truth. This is the descriptor-mode counterpart of ``probe-belief``'s shares.
 
 Per bin of ``bin_steps`` steps the mean estimate of the quantities that decide the grasp (own grasp x, section
-width, length) beside their true values (``descriptor.png``).
+width, length) beside their true values (:func:`plot_descriptor_estimates`).
 
 Episodes: the first ``episodes`` evaluation episodes of each object of the scenario (the seeds of
 :func:`hybrid_transport.evaluation.episodes.evaluate`), the scenario switched to descriptor privileged information
@@ -44,7 +44,6 @@ from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.observations import DESCRIPTOR_DIM, DESCRIPTOR_NAMES
 
 REPORT_FILE = "descriptor.json"
-PLOT_FILE = "descriptor.png"
 EARLY_STEPS = 40
 BIN_STEPS = 20
 #: the descriptor's geometric part (grasp points, section, length, centre of mass), used for nearest references
