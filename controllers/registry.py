@@ -11,6 +11,10 @@
     the scripted plan with a probe-and-regrasp rule on each robot's own observation: reopens and moves its grasp
     point inward after closing on air, outward after landing on a top face, squeezes harder after a slip
     (:mod:`controllers.adaptive`);
+``estimated``
+    the oracle's plan on a learned estimate of the object from each robot's own observation history, re-planning
+    the grasp when the estimate moves after contact (:mod:`controllers.estimated`); option ``checkpoint`` names the
+    estimator (default: the shipped ``checkpoints/estimated/estimator.pt``, :mod:`learning.estimator.controller`);
 ``random``
     smoothed uniform random actions;
 ``policy``
@@ -41,6 +45,7 @@ CONTROLLERS = {
     "scripted": "controllers.scripted:ScriptedController",
     "oracle": "controllers.oracle:OracleController",
     "adaptive": "controllers.adaptive:AdaptiveController",
+    "estimated": "learning.estimator.controller:LearnedEstimatedController",
     "mpc": "controllers.mpc:MPCController",
     "random": "controllers.random_policy:RandomController",
     "policy": "learning.policy_controller:PolicyController",
