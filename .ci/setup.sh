@@ -12,6 +12,7 @@ say() { echo "setup: $*"; }
 
 need_apt=()
 ldconfig -p | grep -q 'libOSMesa\.so' || need_apt+=(libosmesa6)
+command -v xvfb-run >/dev/null || need_apt+=(xvfb)  # a virtual display for the viewer's tests
 if [ ${#need_apt[@]} -gt 0 ]; then
   say "installing system packages: ${need_apt[*]} (offscreen OpenGL for the videos)"
   if [ "$(id -u)" -eq 0 ]; then SUDO=""; else SUDO="sudo"; fi

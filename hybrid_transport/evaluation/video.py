@@ -35,6 +35,7 @@ from hybrid_transport.sim.rendering import (
 from hybrid_transport.sim.scene import EpisodeParams
 from hybrid_transport.task.env import TransportEnv
 from hybrid_transport.task.env_api import FINAL_STATE_KEY, EnvOutput
+from hybrid_transport.task.env_rendering import framed_bodies
 from hybrid_transport.task.rewards import OUTCOMES
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -67,11 +68,8 @@ class EpisodeRecorder:
         self.label = label
         self.fps = max(1, int(round(1.0 / env.control_period)))
         self._size = (width, height)
-        model = env.models[0]
-        self._data = mujoco.MjData(model)  # every environment's model has the same sizes
-        prefixes = tuple(robot.prefix for robot in env.scene.robots)
-        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or "" for b in range(model.nbody)]
-        self._bodies = [b for b, name in enumerate(names) if name.startswith(prefixes)] + [env.scene.object_body]
+        self._data = mujoco.MjData(env.models[0])  # every environment's model has the same sizes
+        self._bodies = framed_bodies(env)
         # one renderer per recorded environment: each has its own model (object shape, table height)
         self._renderers: dict[int, FrameRenderer] = {}
         self._writers: dict[int, VideoWriter] = {}

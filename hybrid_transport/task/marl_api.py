@@ -37,6 +37,16 @@ privileged p         shape one-hot [0, 1], mass and friction within the scenario
 action               [-1, 1]: base vx, vy, arm_lift, arm_flex, wrist_flex rates, gripper torque
 ===================  ==================================================================================
 
+Rendering (``render_mode`` in the constructors, :data:`RENDER_MODES`; :mod:`hybrid_transport.task.env_rendering`):
+``"rgb_array"`` makes ``render()`` return (height, width, 3) uint8 frames from the videos' renderer and camera (no
+overlay; ``width`` and ``height`` default to the videos' 1280x720): the parallel env's one environment (after the
+episode's last step, its final state), the vector env a tuple with one frame per sub-environment as Gymnasium's
+vector wrappers expect (both robots of an environment share its frame; every environment is rendered).
+``"human"`` shows environment 0 in MuJoCo's interactive viewer at every ``reset`` and ``step``, paced to the
+control period, and ``render()`` returns None; it needs a display, refused at construction without one
+(:class:`~hybrid_transport.config.schema.InputError`). With no render mode, ``render()`` warns and returns None, as
+the libraries' own environments do. ``metadata["render_fps"]`` is the control rate.
+
 Infos carry every key of the environment's ``info`` (success, the outcome, safety-filter interventions and
 solver failures, joint-limit violations, divergence, episode totals; keys the environment gains pass through
 too), per agent: an array whose leading dimensions are (environments, agents) gives each agent its own entry,
@@ -58,8 +68,10 @@ from pettingzoo import ParallelEnv
 
 from hybrid_transport.config.scenario import Scenario, load_scenario
 from hybrid_transport.kinematics.robot_model import ACT_DIM
+from hybrid_transport.sim.rendering import VIDEO_HEIGHT, VIDEO_WIDTH
 from hybrid_transport.task.env import NUM_AGENTS, TransportEnv
 from hybrid_transport.task.env_api import FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY, EnvOutput
+from hybrid_transport.task.env_rendering import EnvironmentFrames, EnvironmentViewer, require_display
 from hybrid_transport.task.observations import DESCRIPTOR_DIM, DESCRIPTOR_NAMES, OBS_DIM, OBS_SLICES
 from hybrid_transport.task.rewards import OUTCOMES
 
@@ -67,6 +79,8 @@ AGENTS = tuple(f"robot_{i}" for i in range(NUM_AGENTS))
 RUNNING = "running"
 #: the environment's autoreset keys: the adapters return them in their own API's form
 _FINAL_KEYS = ("final_obs", FINAL_CRITIC_OBS_KEY, FINAL_STATE_KEY)
+#: the adapters' render modes (module docstring)
+RENDER_MODES = ("human", "rgb_array")
 
 
 def _as_scenario(scenario: Scenario | str | Path) -> Scenario:
@@ -145,14 +159,69 @@ def _translated_info(info: dict[str, Any], num_envs: int) -> tuple[dict[str, Any
     return out, batched
 
 
+def _check_render_mode(mode: str | None) -> None:
+    """Refuse a render mode that is not one of :data:`RENDER_MODES` (ValueError), and ``"human"`` without a display
+    (:class:`~hybrid_transport.config.schema.InputError`): before the environment is built."""
+    if mode is not None and mode not in RENDER_MODES:
+        raise ValueError(f"render_mode = {mode!r} is not a render mode: allowed None, "
+                         f"{', '.join(repr(m) for m in RENDER_MODES)}")
+    if mode == "human":
+        require_display("render_mode='human'")
+
+
+class _Rendering:
+    """An adapter's ``render_mode`` (module docstring, checked by :func:`_check_render_mode`): the viewer of
+    environment 0 (``"human"``), offscreen frames of environments ``shown`` (``"rgb_array"``), or nothing (None)."""
+
+    def __init__(self, env: TransportEnv, mode: str | None, shown: range, width: int, height: int) -> None:
+        self.mode = mode
+        self.viewer = EnvironmentViewer(env, what="render_mode='human'") if mode == "human" else None
+        self.frames = ([EnvironmentFrames(env, k, width=width, height=height) for k in shown]
+                       if mode == "rgb_array" else [])
+
+    def new_episodes(self, mask: np.ndarray | None = None) -> None:
+        """The environments where ``mask`` (default: all) started an episode."""
+        for view in ([self.viewer] if self.viewer is not None else []) + self.frames:
+            if mask is None or mask[view.k]:
+                view.new_episode()
+
+    def show(self, state: np.ndarray | None = None) -> None:
+        """In ``"human"`` mode, show environment 0 in ``state`` (default: its current state)."""
+        if self.viewer is not None:
+            self.viewer.show(state)
+
+    def render(self, state: np.ndarray | None = None) -> list[np.ndarray] | None:
+        """One frame per shown environment in ``"rgb_array"`` mode (``state`` for the first, default: the current
+        ones); None otherwise, with a warning without a render mode."""
+        if self.mode is None:
+            gymnasium.logger.warn("You are calling render method without specifying any render mode. "
+                                  "You can specify the render_mode at initialization, e.g. render_mode='rgb_array'")
+            return None
+        if self.mode == "human":
+            return None
+        return [view.render(state if i == 0 else None) for i, view in enumerate(self.frames)]
+
+    def close(self) -> None:
+        if self.viewer is not None:
+            self.viewer.close()
+        for view in self.frames:
+            view.close()
+
+
 class TransportParallelEnv(ParallelEnv):
     """PettingZoo parallel API over one :class:`TransportEnv` environment (module docstring)."""
 
-    metadata = {"name": "hybrid_transport_v0", "render_modes": []}
+    metadata = {"name": "hybrid_transport_v0", "render_modes": list(RENDER_MODES)}
 
-    def __init__(self, scenario: Scenario | str | Path, *, safety_filter: bool | None = None) -> None:
+    def __init__(self, scenario: Scenario | str | Path, *, safety_filter: bool | None = None,
+                 render_mode: str | None = None, width: int = VIDEO_WIDTH, height: int = VIDEO_HEIGHT) -> None:
+        _check_render_mode(render_mode)
         self.scenario = _as_scenario(scenario)
         self.env = TransportEnv(self.scenario, safety_filter=safety_filter, num_envs=1)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.env.control_period}
+        self._rendering = _Rendering(self.env, render_mode, range(1), width, height)
+        self.render_mode = render_mode
+        self._final_state: np.ndarray | None = None
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         obs_low, obs_high = observation_bounds()
@@ -179,6 +248,9 @@ class TransportParallelEnv(ParallelEnv):
         out = self.env.reset(seed=seed)
         self.agents = list(AGENTS)
         self._state = out.critic_obs[0, 0]
+        self._final_state = None
+        self._rendering.new_episodes()
+        self._rendering.show()
         return self._by_agent(out.obs[0]), {agent: {} for agent in AGENTS}
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
@@ -197,8 +269,10 @@ class TransportParallelEnv(ParallelEnv):
         obs, state = out.obs[0], out.critic_obs[0, 0]
         if done:  # the environment has already reset: report the finished episode's last observation
             obs, state = out.info["final_obs"][0], out.info[FINAL_CRITIC_OBS_KEY][0, 0]
+            self._final_state = out.info[FINAL_STATE_KEY][0]
             self.agents = []
         self._state = state
+        self._rendering.show(self._final_state)
         truncated = bool(out.truncated[0])
         terminated = done and not truncated
         info, batched = _translated_info(out.info, 1)
@@ -217,7 +291,14 @@ class TransportParallelEnv(ParallelEnv):
             raise RuntimeError("call reset() before state()")
         return self._state
 
+    def render(self) -> np.ndarray | None:
+        """The current frame in ``"rgb_array"`` mode (after the episode's last step, its final state); None in
+        ``"human"`` mode (each step is shown) and, with a warning, without a render mode."""
+        frames = self._rendering.render(self._final_state)
+        return None if frames is None else frames[0]
+
     def close(self) -> None:
+        self._rendering.close()
         self.env.close()
 
     @staticmethod
@@ -228,13 +309,18 @@ class TransportParallelEnv(ParallelEnv):
 class TransportVectorEnv(VectorEnv):
     """Gymnasium vector API over the batched :class:`TransportEnv`, one sub-environment per robot (module doc)."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": list(RENDER_MODES)}
 
     def __init__(
-        self, scenario: Scenario | str | Path, *, safety_filter: bool | None = None, num_envs: int | None = None
+        self, scenario: Scenario | str | Path, *, safety_filter: bool | None = None, num_envs: int | None = None,
+        render_mode: str | None = None, width: int = VIDEO_WIDTH, height: int = VIDEO_HEIGHT,
     ) -> None:
+        _check_render_mode(render_mode)
         self.scenario = _as_scenario(scenario)
         self.env = TransportEnv(self.scenario, safety_filter=safety_filter, num_envs=num_envs)
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.env.control_period}
+        self._rendering = _Rendering(self.env, render_mode, range(self.env.num_envs), width, height)
+        self.render_mode = render_mode
         self.num_envs = self.env.num_envs * NUM_AGENTS
         self.single_observation_space = _box(*observation_bounds())
         self.single_action_space = _action_space()
@@ -247,6 +333,8 @@ class TransportVectorEnv(VectorEnv):
         """Start new episodes everywhere (``seed`` and ``options`` as for the parallel env);
         ``info["critic_obs"]`` (num_envs, C) is each robot's critic input concat(o_i, o_j, p_i)."""
         out = self.env.reset(seed=seed)
+        self._rendering.new_episodes()
+        self._rendering.show()
         return self._obs(out), self._with_masks({"critic_obs": self._critic_obs(out)})
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
@@ -257,6 +345,10 @@ class TransportVectorEnv(VectorEnv):
                              f"got {actions.shape}")
         out = self.env.step(actions.reshape(self.env.num_envs, NUM_AGENTS, ACT_DIM))
         n = self.env.num_envs
+        if out.done[0]:  # environment 0's final state in the model it ran in, then its next episode's
+            self._rendering.show(out.info[FINAL_STATE_KEY][0])
+        self._rendering.new_episodes(out.done)
+        self._rendering.show()
         done = _per_agent(out.done, n)
         truncated = _per_agent(out.truncated, n)
         translated, _ = _translated_info(out.info, n)
@@ -273,7 +365,14 @@ class TransportVectorEnv(VectorEnv):
                          "final_info": final_info, "_final_info": done.copy()})
         return self._obs(out), _per_agent(out.reward, n).astype(np.float64), done & ~truncated, truncated, info
 
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """In ``"rgb_array"`` mode, one frame per sub-environment (robot ``i`` of environment ``k`` shows environment
+        ``k``, the same array for both robots); None in ``"human"`` mode and, with a warning, without a render mode."""
+        frames = self._rendering.render()
+        return None if frames is None else tuple(frame for frame in frames for _ in range(NUM_AGENTS))
+
     def close_extras(self, **kwargs: Any) -> None:
+        self._rendering.close()
         self.env.close()
 
     def _obs(self, out: EnvOutput) -> np.ndarray:
@@ -288,14 +387,20 @@ class TransportVectorEnv(VectorEnv):
         return {**info, **{f"_{key}": mask.copy() for key in info}}
 
 
-def parallel_env(scenario: Scenario | str | Path, *, safety_filter: bool | None = None) -> TransportParallelEnv:
-    """The scenario's task as a PettingZoo parallel environment (one environment, two agents)."""
-    return TransportParallelEnv(scenario, safety_filter=safety_filter)
+def parallel_env(scenario: Scenario | str | Path, *, safety_filter: bool | None = None, render_mode: str | None = None,
+                 width: int = VIDEO_WIDTH, height: int = VIDEO_HEIGHT) -> TransportParallelEnv:
+    """The scenario's task as a PettingZoo parallel environment (one environment, two agents), rendered as
+    ``render_mode`` says (module docstring)."""
+    return TransportParallelEnv(scenario, safety_filter=safety_filter, render_mode=render_mode, width=width,
+                                height=height)
 
 
 def vector_env(
-    scenario: Scenario | str | Path, *, safety_filter: bool | None = None, num_envs: int | None = None
+    scenario: Scenario | str | Path, *, safety_filter: bool | None = None, num_envs: int | None = None,
+    render_mode: str | None = None, width: int = VIDEO_WIDTH, height: int = VIDEO_HEIGHT,
 ) -> TransportVectorEnv:
     """The scenario's batched task as a Gymnasium vector environment of 2 * ``num_envs`` robots
-    (``num_envs`` defaults to the scenario's ``sim.num_envs``)."""
-    return TransportVectorEnv(scenario, safety_filter=safety_filter, num_envs=num_envs)
+    (``num_envs`` defaults to the scenario's ``sim.num_envs``), rendered as ``render_mode`` says (module
+    docstring)."""
+    return TransportVectorEnv(scenario, safety_filter=safety_filter, num_envs=num_envs, render_mode=render_mode,
+                              width=width, height=height)
