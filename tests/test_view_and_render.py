@@ -119,6 +119,14 @@ def test_view_without_a_display_is_refused_in_one_line(capsys, no_display):
     assert "hybrid-transport run SCENARIO --video" in message
 
 
+def test_view_with_a_display_it_cannot_open_is_refused_in_one_line(capsys, monkeypatch):
+    monkeypatch.setenv("DISPLAY", ":4321")  # no X server there
+    assert main(["view", str(QUICKSTART)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert "\n" not in message
+    assert message.startswith("error: hybrid-transport view needs a display (GLFW cannot open the display ':4321')")
+
+
 def test_view_takes_the_scenario_positionally_and_a_controller_or_checkpoint():
     parser = build_parser()
     args = parser.parse_args(["view", "s.toml", "--controller", "mpc", "--trials", "3", "--fast"])
