@@ -40,7 +40,7 @@ def test_the_board_needs_object_knowledge(seen):
 
 def test_oracle_grips_harder_and_lifts_gentler_for_a_heavy_slippery_triangle(catalog):
     """Its grip follows the grasp's need (tilted flanks, weight share, friction); the blind plan's never changes."""
-    from controllers.oracle import OracleOptions, OracleRobot
+    from controllers.oracle import OracleOptions, OracleRobot, describe
     from controllers.transport_plan import PlanParameters
     from hybrid_transport.sim.scene import unit_mass_properties
     from hybrid_transport.task.env_api import ObjectKnowledge
@@ -51,7 +51,7 @@ def test_oracle_grips_harder_and_lifts_gentler_for_a_heavy_slippery_triangle(cat
 
     def plan(mass, friction):
         knowledge = ObjectKnowledge(spec, spec.grasp_points, unit_mass_properties(spec)[1], mass, friction)
-        return robot.plan_for(knowledge)
+        return robot.plan_for(describe(knowledge, 0))
 
     light, heavy = plan(0.2, 1.0), plan(1.0, 0.5)
     assert light.grip == 0.6 and heavy.grip == 1.0

@@ -203,3 +203,17 @@ def test_the_shipped_quickstart_names_its_policy_from_its_own_folder(tmp_path, m
     monkeypatch.chdir(tmp_path)
     checkpoint = scenario_options(load_scenario(scenarios_dir() / "quickstart.toml"), "policy")["checkpoint"]
     assert checkpoint == str(scenarios_dir().parent / "checkpoints" / "table1" / "dereco_seed0" / "policy.pt")
+
+
+def test_every_safety_filter_option_a_scenario_may_set_is_a_field_of_the_filter_config():
+    """safety_filter.options lists SafetyFilterConfig fields by name: a stale name would pass validation and then
+    fail inside the filter's constructor."""
+    import dataclasses
+
+    from hybrid_transport.config.scenario import SAFETY_FILTER_OPTIONS
+    from hybrid_transport.kinematics.safety_filter import SafetyFilterConfig
+
+    fields = {f.name for f in dataclasses.fields(SafetyFilterConfig)}
+    assert set(SAFETY_FILTER_OPTIONS) <= fields, set(SAFETY_FILTER_OPTIONS) - fields
+    with pytest.raises(ScenarioError, match="intervention_tol"):
+        parse_scenario({"name": "stale", "safety_filter": {"options": {"intervention_tol": 0.1}}})

@@ -155,9 +155,7 @@ def field_rows(cls: type, *, keys: Mapping[str, Mapping[str, Any]] | None = None
     rows = []
     for name in names:
         if name not in fields:
-            rows.append(f"| `{prefix}{name}` | - | - | - | listed as allowed, but not a field of `{cls.__name__}`: a "
-                        "file that gives it fails with an internal error (a known fault, not a usable key) |")
-            continue
+            raise ValueError(f"key '{prefix}{name}' is listed as allowed but is not a field of {cls.__name__}")
         metadata = keys[name] if keys is not None else fields[name].metadata
         limits = "; ".join(part for part in (allowed(metadata), (checked or {}).get(name, "")) if part)
         doc = key_doc(cls, name, f"{prefix}{name}", controller)

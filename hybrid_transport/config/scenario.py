@@ -256,10 +256,8 @@ SAFETY_FILTER_OPTIONS = {
     "twist_weight": _range(0.0, math.inf, length=6),
     "joint_weight": _range(0.0, math.inf, lo_open=True, length=5),
     "max_acceleration": _range(0.0, math.inf, lo_open=True, length=5),
-    "acceleration_yields": {},
     "position_gain": _range(0.0, 1.0, lo_open=True),
     "position_margin": _range(0.0, 0.2),
-    "intervention_tol": _range(0.0, 1.0),
     #: "compiled" (numba kernels, the default) or "numpy" (the reference array path)
     "backend": one_of(*BACKENDS),
 }

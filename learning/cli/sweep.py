@@ -5,9 +5,10 @@
 :func:`learning.runs.checkpoints.compact_finished_run` (no latest or best-iterate files, no optimizer states: the
 folder is what the repository ships), then the paper's evaluation of its shipped policy on the seen and the
 unseen evaluation scenarios; :mod:`learning.experiments.sweep` runs the cells as Ray tasks and marks each finished
-run with its results. Before the grid, the model-based controllers of ``--controllers`` (default scripted, mpc,
-oracle) are evaluated once on the same scenarios and trials, so every policy and controller meets the same
-episodes (``<out>/model_based/<name>``). Then one aggregate over all finished runs goes to ``<out>/aggregate/``:
+run with its results. Before the grid, the model-based controllers of ``--controllers`` (default all of them:
+scripted, adaptive, estimated, mpc, oracle) are evaluated once on the same scenarios and trials, so every
+policy and controller meets the same episodes (``<out>/model_based/<name>``). Then one aggregate over all
+finished runs goes to ``<out>/aggregate/``:
 ``aggregate.json``, ``table.md`` (success, mean and 95 % confidence interval over seeds per object and method;
 paired differences to ``--reference``; the controllers' rates), Table I's ``summary.json`` and ``table1.md``,
 learning curves with their spread and failure bars. The run folders are ``<out>/<method>_seed<seed>``, the ones
@@ -40,7 +41,7 @@ from hybrid_transport.paths import scenarios_dir
 EXAMPLE = "hybrid-transport sweep scenarios/experiments/dereco.toml --num-cpus 2"
 
 #: the model-based controllers a sweep can evaluate beside its policies
-MODEL_BASED = ("scripted", "adaptive", "mpc", "oracle")
+MODEL_BASED = ("scripted", "adaptive", "estimated", "mpc", "oracle")
 #: the most logical CPUs ``--num-cpus`` and ``--cpus-per-run`` may name: Ray's CPUs are counters, not cores, so the
 #: bound is only against typos (a thousand runs at once is beyond any machine this runs on)
 MAX_RAY_CPUS = 1024
