@@ -47,6 +47,7 @@ nav:
       - results/index.md
       - Table I: results/table1.md
       - Seed-0 ablations: results/ablations.md
+      - The procedural training family: results/procedural.md
       - Sim-to-real: results/sim-to-real.md
   - Commands: commands.md
   - Scenario-file reference: scenario-reference.md
