@@ -14,12 +14,12 @@ need_apt=()
 ldconfig -p | grep -q 'libOSMesa\.so' || need_apt+=(libosmesa6)
 command -v xvfb-run >/dev/null || need_apt+=(xvfb)  # a virtual display for the viewer's tests
 if [ ${#need_apt[@]} -gt 0 ]; then
-  say "installing system packages: ${need_apt[*]} (offscreen OpenGL for the videos)"
+  say "installing system packages: ${need_apt[*]} (libosmesa6: offscreen OpenGL for the videos; xvfb: a virtual display for the viewer's tests)"
   if [ "$(id -u)" -eq 0 ]; then SUDO=""; else SUDO="sudo"; fi
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_apt[@]}"
 else
-  say "system packages present: libosmesa6 (offscreen OpenGL for the videos)"
+  say "system packages present: libosmesa6 (offscreen OpenGL for the videos), xvfb (a virtual display for the viewer's tests)"
 fi
 
 PYTHON=${PYTHON:-python3}
