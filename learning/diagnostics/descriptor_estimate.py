@@ -69,6 +69,7 @@ class DescriptorTracker:
         self.rows: dict[int, list[np.ndarray]] = {}  # episode -> per step (2, 2, P): [estimate, truth] per robot
         self.ended: list[int] = []
         self._estimate: np.ndarray | None = None
+        self._truth = np.zeros((0, 2, DESCRIPTOR_DIM))  # the true p of the observation the next estimate reads
         self._episode = np.zeros(0, dtype=np.int64)
         self._next_episode = 0
         self._handle = history.register_forward_hook(self._read_estimate)
@@ -145,21 +146,20 @@ def probe_descriptor_estimates(scenario: Scenario, run: Path, episodes: int, pro
     evaluation episodes of each of ``scenario``'s objects: the report (module doc)."""
     from hybrid_transport.evaluation.episodes import run_episodes
     from hybrid_transport.task.env import EpisodeParams, TransportEnv
+    from learning.dereco.methods import actor_from_spec
     from learning.policy_controller import PolicyController
     from learning.ppo.input_norm import NORM_EPS
     from learning.runs.checkpoints import load_checkpoint
     from learning.runs.experiment import load_experiment
 
     teacher_state = load_checkpoint(run / "stage1.pt")
-    norm = {key.removeprefix("priv_norm."): value for key, value in teacher_state["actor"].items()
-            if key.startswith("priv_norm.")}
-    if not norm:
+    teacher = actor_from_spec(teacher_state["actor_spec"])
+    teacher.load_state_dict(teacher_state["actor"])
+    if teacher.priv_norm is None:
         raise InputError(f"{run / 'stage1.pt'}: the teacher kept no input statistics for p (normalize_inputs off); "
                          "the student's read-out cannot be mapped back to physical units")
-    count = float(norm["count"])
-    mean = norm["running_mean"].double().numpy()
-    variance = norm["running_m2"].double().numpy() / count if count > 0 else np.ones(DESCRIPTOR_DIM)
-    scale = np.sqrt(variance + NORM_EPS)  # as RunningNorm standardizes
+    mean = teacher.priv_norm.running_mean.double().numpy()
+    scale = torch.sqrt(teacher.priv_norm.var + NORM_EPS).double().numpy()  # as RunningNorm standardizes
     training = load_experiment(run / "experiment.toml").load_scenario()
     if training.objects.privileged != "descriptor":
         raise InputError(f"{run}: trained with objects.privileged = {training.objects.privileged!r}; this probe is "
