@@ -54,6 +54,7 @@ def test_omitted_keys_take_the_training_defaults():
         ({"mappo": {"rollout_length": 15}}, "mappo.chunk_length"),  # the recurrent chunk must divide it
         ({"stage2": {"readout": "both"}}, "stage2.readout"),
         ({"stage1": {"delayed_priv_reveal": "later"}}, "stage1.delayed_priv_reveal"),
+        ({"expert_starts": {"expert": "mpc"}}, "expert_starts.expert"),
         ({"stage3": {"warmup_iterations": -1}}, "stage3.warmup_iterations"),
         ({"budget": {"steps": 0}}, "budget.steps"),
         ({"budget": {"stage3_fraction": 1.0}}, "budget.stage3_fraction"),

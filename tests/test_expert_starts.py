@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.adaptive import AdaptiveController
 from controllers.oracle import OracleController
 from hybrid_transport.evaluation.episodes import tell_object_knowledge
 from hybrid_transport.task.env import TransportEnv
@@ -80,3 +81,12 @@ def test_recorded_starts_come_from_successful_episodes_and_are_left_out_of_the_s
         monitor.close()
     assert stats["episodes"] == 0 and np.isnan(stats["success"])
     assert stats["snapshot_episodes"] >= 2
+
+
+def test_the_adaptive_controller_records_start_states_driven_as_evaluation_drives_it(scenario):
+    # the blind adaptive controller declares the probe events and the applied command: recorded through
+    # controller_commands it succeeds on the seen objects as it does in evaluation, and its states are kept
+    snapshots, stats = record_expert_starts(scenario, AdaptiveController(scenario.sim.control_period), 4, seed=8,
+                                            every=20, num_envs=4)
+    assert stats["success"] >= 0.75
+    assert len(snapshots) == stats["snapshots"] == round(4 * stats["success"]) * (scenario.episode_steps // 20 - 1)

@@ -86,6 +86,26 @@ def test_the_papers_seen_shapes_are_members(catalog):
         np.testing.assert_allclose(instance.spec.grasp_points[:, 2], shipped.grasp_points[:, 2], atol=0.0021)
 
 
+@pytest.mark.parametrize("flank_deg", [5.0, 12.0, 20.0])
+def test_a_tapered_bars_pads_meet_flanks_tilted_by_its_flank_angle(flank_deg):
+    # two 0.02 x 0.06 walls leaning together: the section narrows upwards, and the pads' lower edges land on the
+    # outer flanks (not the walls' bottom corners), which stand flank_deg from vertical
+    instance = build_instance("tapered_bar", {"length": 0.6, "wall": 0.02, "height": 0.06, "flank_deg": flank_deg})
+    flank = np.radians(flank_deg)
+    lowest, highest = instance.spec.bounds()
+    np.testing.assert_allclose(lowest[2], -highest[2], atol=1e-12)
+    np.testing.assert_allclose(highest[2], 0.01 * np.sin(flank) + 0.03 * np.cos(flank), atol=1e-12)
+    for pair in grasp_feasibility(instance.spec, 0.0).contacts:
+        for contact in pair:
+            assert contact.tilt == pytest.approx(flank, abs=0.01)
+            # the outer flank at the contact's height: y = wall cos + height sin at the bottom corner, inwards
+            # by tan(flank) per metre up
+            corner_z = 0.01 * np.sin(flank) - 0.03 * np.cos(flank)
+            expected = 0.02 * np.cos(flank) / 2 + 0.06 * np.sin(flank) / 2 + 0.03 * np.sin(flank) \
+                - (contact.z - corner_z) * np.tan(flank)
+            assert abs(contact.y) == pytest.approx(expected, abs=2e-4)
+
+
 def _tensor(inertia, quat):
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, quat)

@@ -4,7 +4,7 @@ Three training shapes are three points: no mapping from geometry to "where and h
 them. The family replaces them with a continuous set of objects, built from boxes and round bars so that every
 instance is a resize of a few primitive geoms (:mod:`hybrid_transport.sim.scene` keeps a fixed set of *slot* geoms
 in the object body and writes each instance's sizes, poses and inertia at reset, as it writes mass and friction;
-meshes cannot be resized after compilation, so prisms are left to the evaluation sets).
+meshes cannot be resized after compilation, so a section that narrows upwards is built from two leaning boxes).
 
 Members (lengths in m; the object frame as the catalog's: x along the long axis, z up, the main bar centred at the
 origin). Each draws its parameters uniformly from :class:`FamilySettings`' ranges:
@@ -18,6 +18,9 @@ origin). Each draws its parameters uniformly from :class:`FamilySettings`' range
                     (along x), flush with the bar's end on ``side`` (-1: the -x end, +1: the +x end)
 ``t_shape``         a bar with a cross-piece ``cross_width`` long (along y, centred) and ``cross_thickness`` wide,
                     flush with one end (``ends = 1``, on ``side``) or both (``ends = 2``: a flanged bar)
+``tapered_bar``     two walls ``length x wall x height`` leaning together (an A-frame), each turned
+                    ``flank_deg`` about x so that their centre lines meet at the top: a section that narrows
+                    upwards, whose outer flanks stand ``flank_deg`` from vertical (the prisms' tilted flanks)
 ==================  ===========================================================================================
 
 Every member may carry a ballast: a share ``ballast`` of the mass as a point at ``ballast_x`` times the main bar's
@@ -28,6 +31,9 @@ Grasp points, by the catalog's rules (:func:`hybrid_transport.sim.object_catalog
 centre line (y = 0), :data:`GRASP_INSET` inside the graspable section's end on each side (the bar's end, or the
 inner face of a leg or a cross-piece; a board's handle at its centre), at height ``max(0, lowest +`` 
 :data:`GRASP_HEIGHT_ABOVE_LOWEST` ``)`` so that the pads clear the table by 1 mm more than the catalog's minimum.
+A tapered bar rests on its walls' inner bottom edges, and its flanks begin at the outer ones,
+``wall sin(flank)`` higher: its grasp height puts the pads' lower edge :data:`TAPER_FLANK_MARGIN` above them, so
+that the pads meet the tilted flanks (as they meet a triangle's) rather than the walls' bottom corners.
 An instance is used only if it passes the catalog's rules and :func:`grasp_feasibility` holds it over the
 scenario's (mass, friction) box in at least :data:`MIN_FEASIBLE_SHARE` of it at the HSR's grip force, as every
 shipped object does.
@@ -63,7 +69,14 @@ import mujoco
 import numpy as np
 
 from hybrid_transport.sim.grasp_feasibility import FRICTION_RANGE, MASS_RANGE, cross_section, grasp_feasibility
-from hybrid_transport.sim.object_catalog import PAD_CLEARANCE, CatalogError, ObjectSpec, Piece, parse_object
+from hybrid_transport.sim.object_catalog import (
+    PAD_CLEARANCE,
+    PAD_HALF_HEIGHT,
+    CatalogError,
+    ObjectSpec,
+    Piece,
+    parse_object,
+)
 from hybrid_transport.sim.quaternions import quat_to_matrix
 
 #: m: each grasp point lies this far inside the end of the section it holds (the catalog's bar and cylinder)
@@ -72,6 +85,8 @@ GRASP_INSET = 0.05
 GRASP_HEIGHT_ABOVE_LOWEST = PAD_CLEARANCE + 0.001
 #: an instance must be liftable in at least this share of the (mass, friction) box (as every catalog object)
 MIN_FEASIBLE_SHARE = 0.95
+#: m: a tapered bar's pads reach this far above the bottom of its flanks (module doc)
+TAPER_FLANK_MARGIN = 0.002
 #: the largest number of box and of cylinder pieces a member has: the scene's slot geoms
 MAX_BOX_PIECES = 5
 MAX_CYLINDER_PIECES = 1
@@ -91,6 +106,9 @@ DEFAULT_RANGES: MappingProxyType[str, MappingProxyType[str, tuple[float, float]]
     "t_shape": MappingProxyType({
         "length": (0.40, 0.80), "width": (0.03, 0.06), "height": (0.03, 0.06),
         "cross_width": (0.15, 0.30), "cross_thickness": (0.03, 0.08), "ends": (1, 2), "side": (-1, 1),
+    }),
+    "tapered_bar": MappingProxyType({
+        "length": (0.30, 0.80), "wall": (0.015, 0.03), "height": (0.05, 0.08), "flank_deg": (5.0, 20.0),
     }),
 })
 MEMBERS = tuple(DEFAULT_RANGES)
@@ -225,6 +243,17 @@ def member_table(member: str, p: dict[str, float]) -> dict:
         # on a side with a leg or cross-piece, the grasp goes inside its inner face
         reach = {s: half - (thickness if s in sides else 0.0) - GRASP_INSET for s in (-1, 1)}
         grasp_x, z = (reach[-1], reach[1]), _grasp_height(p["height"])
+    elif member == "tapered_bar":
+        half, wall, height = p["length"] / 2, p["wall"], p["height"]
+        flank = math.radians(p["flank_deg"])
+        # a wall on side s turned by s * flank about x leans its top towards y = 0; its centre line's top
+        # (local (0, height / 2)) lands on the centre plane; the whole section is symmetric about z = 0
+        centre_y = height / 2 * math.sin(flank)
+        pieces = [dict(_box((p["length"], wall, height), (0.0, s * centre_y, 0.0)), euler=[s * flank, 0.0, 0.0])
+                  for s in (-1.0, 1.0)]
+        outer_bottom_z = wall / 2 * math.sin(flank) - height / 2 * math.cos(flank)
+        grasp_x = (half - GRASP_INSET, half - GRASP_INSET)
+        z = outer_bottom_z + PAD_HALF_HEIGHT + TAPER_FLANK_MARGIN
     else:
         raise ValueError(f"unknown family member '{member}'; allowed: {', '.join(MEMBERS)}")
     return {

@@ -10,11 +10,13 @@ from the first iteration, and the values learned there reach back to the earlier
 distribution of training changes: the policy is still trained by MAPPO from its own experience, no action
 of the expert is imitated, and evaluation starts every episode from the scene's initial state.
 
-:func:`record_expert_starts` runs ``expert`` (the training pipeline uses the object-aware ``oracle``: the
-blind scripted controller cannot hold the board, so it would leave that object without start states) on
-``episodes`` episodes of
-the scenario, snapshots every environment every ``every`` control steps (:meth:`TransportEnv.snapshot`) and
-keeps the snapshots of the episodes that ended in success.
+:func:`record_expert_starts` runs ``expert`` (the experiment's ``expert_starts.expert``: by default the
+object-aware ``oracle``, since the blind scripted controller cannot hold the board and would leave that object
+without start states; or the ``adaptive`` controller, whose probe-and-regrasp episodes pass through the states of a
+robot that acts on the prior until contact) on ``episodes`` episodes of the scenario, driven as evaluation drives it
+(:func:`~hybrid_transport.evaluation.episodes.controller_commands`: the applied previous command and the probe
+events for the controllers that declare them), snapshots every environment every ``every`` control steps
+(:meth:`TransportEnv.snapshot`) and keeps the snapshots of the episodes that ended in success.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 
 from controllers.base import Controller
 from hybrid_transport.config.scenario import Scenario
-from hybrid_transport.evaluation.episodes import tell_object_knowledge
+from hybrid_transport.evaluation.episodes import controller_commands, tell_object_knowledge
 from hybrid_transport.task.env import EpisodeSnapshot, TransportEnv
 
 
@@ -55,7 +57,7 @@ def record_expert_starts(
         started = n
         elapsed = np.zeros(n, dtype=np.int64)  # control steps into each environment's episode
         while finished < episodes:
-            output = env.step(np.asarray(expert.act(output.obs)))
+            output = env.step(np.asarray(controller_commands(expert, output)))
             assert output.done is not None and output.info is not None
             elapsed += 1
             for k in np.flatnonzero(~output.done & counted & (elapsed % every == 0)):

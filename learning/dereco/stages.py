@@ -244,17 +244,18 @@ def use_expert_starts(context: RunContext, enabled: bool) -> tuple[tuple[int, in
     if not enabled or settings.fraction == 0.0:
         env.set_start_states((), 0.0)
         return ()
-    from controllers.oracle import OracleController
+    from controllers.registry import controller_factory
     from learning.dereco.expert_starts import record_expert_starts
 
     seed_range = expert_start_seed_range(context.seed_base)
-    snapshots, stats = record_expert_starts(context.scenario, OracleController(context.scenario.sim.control_period),
-                                            settings.episodes, seed_range[0], num_envs=env.num_envs)
+    expert = controller_factory(settings.expert, context.scenario, options={})()
+    snapshots, stats = record_expert_starts(context.scenario, expert, settings.episodes, seed_range[0],
+                                            num_envs=env.num_envs)
     if not snapshots:
-        raise RuntimeError(f"the oracle controller succeeded in none of {settings.episodes} episodes: "
+        raise RuntimeError(f"the {settings.expert} controller succeeded in none of {settings.episodes} episodes: "
                            "no expert start states to train from")
-    context.log(f"expert start states: {len(snapshots)} snapshots from {stats['success']:.2f} successful oracle "
-                f"episodes; {settings.fraction:.2f} of the training episodes start from one")
+    context.log(f"expert start states: {len(snapshots)} snapshots from {stats['success']:.2f} successful "
+                f"{settings.expert} episodes; {settings.fraction:.2f} of the training episodes start from one")
     env.set_start_states(snapshots, settings.fraction)
     return (seed_range,)
 

@@ -140,16 +140,26 @@ class ModelSection:
     normalize_inputs: bool = True
 
 
+#: controllers that may record expert start states (model-based, needing no trained checkpoint)
+EXPERT_START_CONTROLLERS = ("oracle", "adaptive")
+
+
 @dataclass(frozen=True)
 class ExpertStartsSection:
     # Share of the episodes of a MAPPO stage trained from scratch (the end-to-end baselines, recurrent ones included,
-    # and DeReCo stage 1) that start from states along successful oracle episodes (learning/dereco/expert_starts.py).
+    # and DeReCo stage 1) that start from states along an expert's successful episodes
+    # (learning/dereco/expert_starts.py).
     # With 0.5, the init log-std above and the squeeze-based grasp reward, the stage-1 policy of
     # checkpoints/dereco_seed0 succeeded in 0.90 of 30 deterministic seen-object episodes after 1.7 M steps; without
     # them, none in 6.4 M (and MAPPO w/o PI + LSTM none in 3.1 M: see learning/dereco/stages.py).
     fraction: float = field(default=0.5, metadata=bounded(0.0, 1.0))
-    #: oracle episodes recorded for the start states
+    #: episodes of the expert recorded for the start states
     episodes: int = field(default=64, metadata=bounded(1, 100_000))
+    #: the model-based controller whose successful episodes give the start states: "oracle" (told the object: it
+    #: grasps where the object is held, first time), "adaptive" (blind until contact: its probe-and-regrasp
+    #: episodes hold the states a teacher acting on the prior until contact passes through, an air close, a
+    #: regrasp inwards or along the object)
+    expert: str = field(default="oracle", metadata=one_of(*EXPERT_START_CONTROLLERS))
 
 
 STAGE1_SELECTIONS = ("true_priv", "contact_reveal")
