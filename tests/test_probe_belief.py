@@ -64,7 +64,7 @@ def test_a_student_that_reproduces_one_shapes_embedding_believes_that_shape():
         tracker.observe(EnvOutput(obs=obs, priv=priv, critic_obs=obs, reward=np.zeros((envs, 2)),
                                   done=np.ones(envs, dtype=bool), truncated=np.ones(envs, dtype=bool)))
         tracker.close()
-        assert tracker.ended == [0, 1, 2, 3]
+        assert tracker.episodes.ended == [0, 1, 2, 3]
         assert [row[2] for row in tracker.rows] == [believed] * (envs * 2)  # every robot of every episode
         assert all(row[1] == 0 and row[3] > 1.0 for row in tracker.rows)  # step 0; the nearest strictly nearest
 

@@ -40,6 +40,7 @@ from tqdm import tqdm
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.config.schema import InputError
 from hybrid_transport.task.env_api import EnvOutput
+from learning.diagnostics.episode_numbering import EpisodeNumbering
 
 REPORT_FILE = "belief.json"
 PLOT_FILE = "belief.png"
@@ -64,13 +65,10 @@ class BeliefTracker:
         self.column = mass_friction_column
         self.out_dim = student.encoder.out_dim
         self.rows: list[tuple[int, int, int, float]] = []  # (episode, step, k*, margin), both robots
-        self.ended: list[int] = []  # episodes in the order they ended
+        self.episodes = EpisodeNumbering()
         self._obs: torch.Tensor | None = None
         self._priv: np.ndarray | None = None
         self._pending: dict[int, list[tuple[int, int, int, float]]] = {}
-        self._episode = np.zeros(0, dtype=np.int64)
-        self._step = np.zeros(0, dtype=np.int64)
-        self._next_episode = 0
         self._handles = [student.register_forward_pre_hook(self._read_obs),
                          student.trunk.register_forward_hook(self._read_embedding)]
 
@@ -94,28 +92,21 @@ class BeliefTracker:
         nearest = torch.topk(distance, k=min(2, len(priv)), dim=0, largest=False)
         margin = (nearest.values[1] / nearest.values[0].clamp_min(1e-12) if len(priv) > 1
                   else torch.ones(rows))
+        episode, step = self.episodes.current, self.episodes.step
         for row in range(rows):
             env = row // 2
-            self._pending[int(self._episode[env])].append(
-                (int(self._episode[env]), int(self._step[env]), int(nearest.indices[0, row]), float(margin[row])))
+            self._pending[int(episode[env])].append(
+                (int(episode[env]), int(step[env]), int(nearest.indices[0, row]), float(margin[row])))
 
     def observe(self, out: EnvOutput) -> None:
         """``run_episodes``' callback: the reset's output, then every step's."""
         self._priv = out.priv
         if out.done is None:  # the reset: every environment starts an episode
-            n = out.obs.shape[0]
-            self._episode = np.arange(n)
-            self._next_episode = n
-            self._step = np.zeros(n, dtype=np.int64)
-            self._pending = {int(e): [] for e in self._episode}
+            self._pending = {int(e): [] for e in self.episodes.start(out.obs.shape[0])}
             return
-        self._step += 1
-        for k in np.flatnonzero(out.done):
-            self.rows += self._pending.pop(int(self._episode[k]))
-            self.ended.append(int(self._episode[k]))
-            self._episode[k], self._step[k] = self._next_episode, 0
-            self._pending[self._next_episode] = []
-            self._next_episode += 1
+        for _, ended, started in self.episodes.advance(out.done):
+            self.rows += self._pending.pop(ended)
+            self._pending[started] = []
 
 
 def shape_privileged_information(teacher_scenario: Scenario) -> np.ndarray:
@@ -192,7 +183,7 @@ def probe_beliefs(scenario: Scenario, runs: dict[str, Path], episodes: int, prog
                                  scenario.evaluation.object_seed(index), progress=bar, observe=tracker.observe)
                 finally:
                     tracker.close()
-                kept = set(tracker.ended[:episodes])  # the episodes run_episodes keeps: the first to end
+                kept = set(tracker.episodes.ended[:episodes])  # the episodes run_episodes keeps: the first to end
                 rows = [row for row in tracker.rows if row[0] in kept]
                 entry["objects"][name] = belief_summary(rows, shapes, scenario.episode_steps)
             report["runs"][label] = entry

@@ -42,6 +42,7 @@ from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.config.schema import InputError
 from hybrid_transport.task.env_api import EnvOutput
 from hybrid_transport.task.observations import DESCRIPTOR_DIM, DESCRIPTOR_NAMES
+from learning.diagnostics.episode_numbering import EpisodeNumbering
 
 REPORT_FILE = "descriptor.json"
 EARLY_STEPS = 40
@@ -67,11 +68,9 @@ class DescriptorTracker:
                              "trained with objects.privileged = 'descriptor' and stage2.readout = 'privileged')")
         self.mean, self.scale = mean, scale
         self.rows: dict[int, list[np.ndarray]] = {}  # episode -> per step (2, 2, P): [estimate, truth] per robot
-        self.ended: list[int] = []
+        self.episodes = EpisodeNumbering()
         self._estimate: np.ndarray | None = None
         self._truth = np.zeros((0, 2, DESCRIPTOR_DIM))  # the true p of the observation the next estimate reads
-        self._episode = np.zeros(0, dtype=np.int64)
-        self._next_episode = 0
         self._handle = history.register_forward_hook(self._read_estimate)
 
     def close(self) -> None:
@@ -86,21 +85,15 @@ class DescriptorTracker:
         """``run_episodes``' callback: the reset's output, then every step's. The estimate read at a step was
         made from the observation before it, as was the action; it is paired with that observation's truth."""
         if out.done is None:
-            n = out.obs.shape[0]
-            self._episode = np.arange(n)
-            self._next_episode = n
-            self.rows = {int(e): [] for e in self._episode}
+            self.rows = {int(e): [] for e in self.episodes.start(out.obs.shape[0])}
             self._truth = np.asarray(out.priv, dtype=float)
             return
         if self._estimate is not None:
-            for k, episode in enumerate(self._episode):
+            for k, episode in enumerate(self.episodes.current):
                 self.rows[int(episode)].append(np.stack([self._estimate[k], self._truth[k]]))
         self._truth = np.asarray(out.priv, dtype=float)
-        for k in np.flatnonzero(out.done):
-            self.ended.append(int(self._episode[k]))
-            self._episode[k] = self._next_episode
-            self.rows[self._next_episode] = []
-            self._next_episode += 1
+        for _, _, started in self.episodes.advance(out.done):
+            self.rows[started] = []
 
 
 def descriptor_summary(episodes: list[np.ndarray], prior: np.ndarray, references: dict[str, np.ndarray],
@@ -191,7 +184,7 @@ def probe_descriptor_estimates(scenario: Scenario, run: Path, episodes: int, pro
                              scenario.evaluation.object_seed(index), progress=bar, observe=tracker.observe)
             finally:
                 tracker.close()
-            kept = [np.asarray(tracker.rows[e]) for e in tracker.ended[:episodes] if tracker.rows[e]]
+            kept = [np.asarray(tracker.rows[e]) for e in tracker.episodes.ended[:episodes] if tracker.rows[e]]
             references_here = {k: v for k, v in references.items() if k != name}
             report["objects"][name] = descriptor_summary(kept, prior, references_here, scale)
     return report

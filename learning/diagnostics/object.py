@@ -44,6 +44,7 @@ from tqdm import tqdm
 from hybrid_transport.config.scenario import Scenario
 from hybrid_transport.evaluation.episodes import controller_commands, object_scenario
 from hybrid_transport.task.env import TransportEnv
+from learning.diagnostics.episode_numbering import EpisodeNumbering
 
 PROBE_FILE = "object_probe.json"
 PLOT_FILE = "object_probe.png"
@@ -74,7 +75,7 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
     hook = controller.actor.trunk.register_forward_hook(lambda module, inputs, output: captured.append(inputs[0]))
     rows: dict[str, list[np.ndarray]] = {"features": [], "targets": [], "step": [], "episode": []}
     bar = tqdm(total=episodes_per_object * len(names), desc="probe rollouts", unit="episode", disable=not progress)
-    next_episode = 0
+    numbering = EpisodeNumbering()
     try:
         for j, name in enumerate(names):
             num_envs = max(1, min(scenario.sim.num_envs, episodes_per_object))
@@ -83,10 +84,7 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
             try:
                 out = env.reset(seed=seed + 1000 * j)
                 controller.reset(num_envs)
-                episode = np.arange(next_episode, next_episode + num_envs)
-                next_episode += num_envs
-                step = np.zeros(num_envs, dtype=np.int64)
-                pending: dict[int, list[tuple]] = {int(e): [] for e in episode}
+                pending: dict[int, list[tuple]] = {int(e): [] for e in numbering.start(num_envs)}
                 completed = 0
                 while completed < episodes_per_object:
                     captured.clear()
@@ -96,19 +94,16 @@ def collect_probe_data(scenario: Scenario, controller, episodes_per_object: int,
                     target[:, :, j] = 1.0
                     target[:, :, len(names):] = out.priv[:, :, shapes:shapes + 2]
                     for k in range(num_envs):
-                        pending[int(episode[k])].append((z[k], target[k], int(step[k])))
+                        pending[int(numbering.current[k])].append((z[k], target[k], int(numbering.step[k])))
                     out = env.step(actions)
-                    step += 1
-                    for k in np.flatnonzero(out.done):
+                    for _, ended, started in numbering.advance(out.done):
                         if completed < episodes_per_object:
-                            _keep(rows, pending.pop(int(episode[k])), int(episode[k]))
+                            _keep(rows, pending.pop(ended), ended)
                             completed += 1
                             bar.update(1)
                         else:
-                            pending.pop(int(episode[k]))
-                        episode[k], step[k] = next_episode, 0
-                        pending[next_episode] = []
-                        next_episode += 1
+                            pending.pop(ended)
+                        pending[started] = []
                     if out.done.any():
                         controller.reset(num_envs, out.done)
             finally:
