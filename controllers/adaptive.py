@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controllers.base import RobotController
-from controllers.local_view import LocalView, local_view
+from controllers.local_view import LocalView, local_view, squeeze_felt
 from controllers.scripted import ScriptedController, ScriptedOptions, ScriptedRobot
 from controllers.transport_plan import PlanParameters
 from hybrid_transport.config.schema import bounded
@@ -52,8 +52,6 @@ from hybrid_transport.task.observations import OBS_SLICES
 
 #: m: a descent slower than this per landing_time is a stall
 STALL_DESCENT = 0.002
-#: indices in the force signal (left pad x, y, z, right pad x, y, z) of the two pads' closing axes
-_LEFT_Y, _RIGHT_Y = 1, 4
 
 
 @dataclass(frozen=True)
@@ -128,7 +126,6 @@ class AdaptiveRobot(ScriptedRobot):
     def _observe(self, view: LocalView, obs: np.ndarray) -> None:
         o = self.options
         plan = self.plan
-        force = obs[OBS_SLICES["force_ternary"]]
         can_regrasp = self.regrasps < o.max_regrasps
         if plan.phase == "descend":
             ee_z = float(view.ee.translation[2])
@@ -141,7 +138,7 @@ class AdaptiveRobot(ScriptedRobot):
                 if can_regrasp and stalled and ee_z - grasp_z > o.landing_gap:
                     self.regrasp(+1.0, o.outward_step)
         elif plan.phase == "close":
-            self._squeezed |= bool(force[_LEFT_Y] > 0 or force[_RIGHT_Y] < 0)
+            self._squeezed |= squeeze_felt(obs)
             if can_regrasp and plan.phase_time >= plan.params.close_time and not self._squeezed:
                 self.regrasp(-1.0, o.inward_step)
         elif plan.phase == "carry":

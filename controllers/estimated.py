@@ -14,11 +14,17 @@ One robot, per episode::
     approach:   follow the plan; the estimate is updated but not used (no contact yet, nothing to learn from)
     descend, close (contact):
         d = plan_for(estimate)
-        if |d.grasp - plan.grasp| > replan_distance for confirm_time in a row, regrasps < max_regrasps, and
-           the grasp is not holding (descending, or closing with both fingers closed: nothing between the pads):
-            reopen and go for d.grasp: inward (nearer the centre) sliding in at the grasp height, its open fingers
-            passing either side of the section; outward from regrasp_height above it (clearing a top face);
-            the plan restarts at its approach phase
+        if the close has run its close_time with no squeeze felt (the fingers closed on air: the adaptive
+        controller's evidence, controllers.local_view.squeeze_felt), regrasps < max_regrasps:
+            remember the point as a failed close; go for d.grasp moved along the object to at least air_step
+            from the point (towards the estimate)
+        elif |d.grasp - plan.grasp| > replan_distance for confirm_time in a row, regrasps < max_regrasps, and
+           the grasp is not holding (descending, or closing with both fingers closed):
+            remember a close's point as a failed close; go for d.grasp
+        a regrasp's point never lies within air_step of a failed close (then air_step inside the innermost)
+        a regrasp goes inward (nearer the centre) sliding in at the grasp height, its open fingers passing either
+        side of the section, outward from regrasp_height above it (clearing a top face); the plan restarts at its
+        approach phase
         grip  <- max(grip, d.grip)                             (never relaxes once planned)
         speed <- min(speed, d.carry_speed)
     carry, hold: grip and speed as above; the grasp point stays (the object is in the hand)
@@ -29,7 +35,12 @@ threshold: a learned estimate is a conditional mean that keeps moving by small a
 regrasp costs seconds of a 12 s episode, so only a move larger than the pads' reach along the object
 (``replan_distance``, default 4 cm, more than the pad length and the tracking error) is worth one, and only once it
 has lasted ``confirm_time`` (the estimate swings while the hand moves onto the object and the pads settle; acting on
-a swing sends the hand away from a grasp that was about to hold). Why only while the grasp is not holding: once
+a swing sends the hand away from a grasp that was about to hold). Why an air close moves the hand whatever the
+estimate: it is hard evidence that nothing is there, while the estimate, a conditional mean, stops short of an
+object far from the prior (on the 0.28 m thick bar it settled 1 to 3 cm from where the fingers had just closed on
+air, inside the replan distance, and was pulled back out towards the prior after a second air close: 9 of 16
+episodes failed so, `probe-grasp`); the step follows the estimate's direction rather than always inwards, since a
+frame's hole is air with the object outwards. Why only while the grasp is not holding: once
 the fingers have stopped on something, the pads hold the object there, and a grasp that holds is what the plan
 needs, whether or not it is the catalog's point; the estimate, a conditional mean over every object the histories
 fit, keeps pulling towards the average of those (in the training rollouts before this gate, the cylinder regrasped
@@ -50,7 +61,7 @@ from typing import Protocol
 import numpy as np
 
 from controllers.base import RobotController
-from controllers.local_view import local_view
+from controllers.local_view import local_view, squeeze_felt
 from controllers.oracle import (
     DESCRIPTION_DIM,
     GraspDescription,
@@ -92,6 +103,9 @@ class EstimatedOptions(OracleOptions):
     max_regrasps: int = field(default=3, metadata=bounded(0, 100))
     #: m: an outward regrasp comes back this high above the new grasp point (the plan's approach_height first)
     regrasp_height: float = field(default=0.05, metadata=bounded(0.0, 1.0, lo_open=True))
+    #: m: after the fingers close on air the grasp point moves at least this far along the object (towards the
+    #: estimate), and never back within this distance of a point where they closed on air
+    air_step: float = field(default=0.04, metadata=bounded(0.0, 0.5, lo_open=True))
 
 
 class EstimatedRobot(OracleRobot):
@@ -108,6 +122,8 @@ class EstimatedRobot(OracleRobot):
         self.plan.params = self.base_plan
         self.regrasps = 0
         self._away_time = 0.0  # how long the estimated grasp point has been farther than replan_distance
+        self._squeezed = False  # whether the pads have felt the object during this close
+        self.failed_reaches: list[float] = []  # |x| of the grasp points where a close held nothing
         self._prior: GraspDescription | None = None
 
     def start(self, prior: GraspDescription) -> None:
@@ -123,8 +139,26 @@ class EstimatedRobot(OracleRobot):
         self.plan.params = dataclasses.replace(params,
                                                approach_height=self.options.regrasp_height if outward else 0.0)
         self.regrasps += 1
-        self._away_time = 0.0
+        self._away_time, self._squeezed = 0.0, False
         self.plan.reset()
+
+    def clear_of_failed_closes(self, reach: float) -> float:
+        """``reach`` (distance from the object's centre along its axis), unless it lies within ``air_step`` of a
+        point where a close held nothing (:attr:`failed_reaches`): then ``air_step`` inside the innermost of them."""
+        step = self.options.air_step
+        if any(abs(reach - failed) < step - 1e-9 for failed in self.failed_reaches):  # a step exactly will do
+            reach = min(self.failed_reaches) - step
+        return max(reach, step)
+
+    def air_regrasp_reach(self, current: float, estimate: float) -> float:
+        """Where to hold next after the fingers closed on air at ``current`` (already in :attr:`failed_reaches`),
+        the estimate saying ``estimate`` (module doc): the estimate, moved to ``current +- air_step`` (towards it;
+        inwards if equal) if nearer than that, and clear of the failed closes."""
+        step = self.options.air_step
+        reach = estimate
+        if abs(reach - current) < step:
+            reach = current + step if estimate > current else current - step
+        return self.clear_of_failed_closes(reach)
 
     def act_estimated(self, obs: np.ndarray, estimate: GraspDescription) -> np.ndarray:
         """The action for this step's observation, acting on ``estimate`` as the module doc says."""
@@ -138,8 +172,22 @@ class EstimatedRobot(OracleRobot):
             failing = plan.phase == "descend" or (plan.phase == "close" and bool(view.fingers_closed.all()))
             away = failing and math.dist(wanted.grasp_offset, current.grasp_offset) > self.options.replan_distance
             self._away_time = self._away_time + self.dt if away else 0.0
-            if away and self._away_time >= self.options.confirm_time and self.regrasps < self.options.max_regrasps:
-                self.regrasp(dataclasses.replace(wanted, grip=grip, carry_speed=speed))
+            if plan.phase == "close":
+                self._squeezed |= squeeze_felt(obs)
+            on_air = plan.phase == "close" and plan.phase_time >= current.close_time and not self._squeezed
+            can_regrasp = self.regrasps < self.options.max_regrasps
+            here, there = abs(float(current.grasp_offset[0])), abs(float(wanted.grasp_offset[0]))
+            reach = None
+            if on_air and can_regrasp:
+                self.failed_reaches.append(here)
+                reach = self.air_regrasp_reach(here, there)
+            elif away and self._away_time >= self.options.confirm_time and can_regrasp:
+                if plan.phase == "close":  # the fingers closed with nothing between them: a failed close
+                    self.failed_reaches.append(here)
+                reach = self.clear_of_failed_closes(there)
+            if reach is not None:
+                point = (math.copysign(reach, current.grasp_offset[0]), *wanted.grasp_offset[1:])
+                self.regrasp(dataclasses.replace(wanted, grasp_offset=point, grip=grip, carry_speed=speed))
             elif (grip, speed) != (current.grip, current.carry_speed):
                 plan.params = dataclasses.replace(current, grip=grip, carry_speed=speed)
         return self.act_on(view)

@@ -19,6 +19,9 @@ from hybrid_transport.task.observations import OBS_SLICES
 
 #: finger opening used for the configuration the controllers reason with (the fingers are outside the QP)
 NOMINAL_FINGER = 0.03
+#: the ternary force signal's components on the left and the right pad's closing axes (their y)
+_LEFT_CLOSING = OBS_SLICES["force_ternary"].start + 1
+_RIGHT_CLOSING = OBS_SLICES["force_ternary"].start + 4
 
 
 @dataclass(frozen=True)
@@ -56,3 +59,10 @@ def local_view(robot: RobotModel, obs: np.ndarray) -> LocalView:
         fingers_closed=obs[OBS_SLICES["fingers_closed"]] > 0.5,
         prev_action=obs[OBS_SLICES["prev_action"]].copy(),
     )
+
+
+def squeeze_felt(obs: np.ndarray) -> bool:
+    """Whether something between the pads pushed them apart at this step: the ternary force signal
+    (:func:`hybrid_transport.task.observations.ternary_force`) rises across the pads, +1 on the left pad's closing
+    axis or -1 on the right one's. Fingers that close on air feel no such event."""
+    return bool(obs[_LEFT_CLOSING] > 0 or obs[_RIGHT_CLOSING] < 0)

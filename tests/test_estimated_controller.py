@@ -114,6 +114,10 @@ def confirm_steps() -> int:
     return int(round(EstimatedOptions().confirm_time / DT))
 
 
+def close_steps() -> int:
+    return int(round(PlanParameters().close_time / DT))
+
+
 def test_an_estimate_that_moves_after_contact_regrasps_there_once_it_lasts(robot_model):
     robot = started(robot_model, "descend")
     inward = dataclasses.replace(PRIOR, grasp_point=(-0.15, 0.0, 0.008))
@@ -141,10 +145,39 @@ def test_an_estimate_that_moves_after_contact_regrasps_there_once_it_lasts(robot
     assert robot.plan.params.approach_height == EstimatedOptions().regrasp_height  # outward: from above
 
 
+def test_closing_on_air_moves_the_grasp_at_least_a_step_and_never_back_to_air(robot_model):
+    step = EstimatedOptions().air_step
+    obs = home_observation(robot_model)
+    closed_on_air = obs.copy()
+    closed_on_air[OBS_SLICES["fingers_closed"]] = 1.0
+    # the estimate moved 2 cm inward only (less than replan_distance), and the close ran its time with no squeeze
+    # felt: the air close alone moves the hand a step
+    robot = started(robot_model, "close")
+    near = dataclasses.replace(PRIOR, grasp_point=(-0.23, 0.0, 0.008))
+    steps = 0
+    while robot.regrasps == 0 and steps < 3 * close_steps():
+        robot.act_estimated(closed_on_air, near)
+        steps += 1
+    assert close_steps() <= steps <= close_steps() + 1  # once the close has run its close_time
+    assert robot.regrasps == 1 and robot.failed_reaches == [0.25]
+    assert robot.plan.params.grasp_offset == pytest.approx((-(0.25 - step), 0.0, 0.008))
+    # the reach rule: towards the estimate by at least a step; never within a step of an air point
+    robot.failed_reaches = [0.243, 0.156]
+    assert robot.air_regrasp_reach(0.156, 0.14) == pytest.approx(0.156 - step)
+    assert robot.air_regrasp_reach(0.156, 0.242) == pytest.approx(0.156 - step)  # pulled back out: refused
+    assert robot.air_regrasp_reach(0.156, 0.05) == pytest.approx(0.05)
+    robot.failed_reaches = [0.25]
+    assert robot.air_regrasp_reach(0.25, 0.31) == pytest.approx(0.31)  # outwards, where the estimate says
+    assert robot.air_regrasp_reach(0.25, 0.26) == pytest.approx(0.25 + step)  # at least a step, outwards
+
+
 def test_a_grasp_that_holds_is_kept_whatever_the_estimate(robot_model):
     """Closing with the fingers stopped on something (not closed): the pads hold the object, no regrasp."""
     robot = started(robot_model, "close")
-    for _ in range(2 * confirm_steps()):
+    squeezed = home_observation(robot_model)
+    squeezed[OBS_SLICES["force_ternary"].start + 1] = 1.0  # the left pad pushed open: the squeeze of a hold
+    robot.act_estimated(squeezed, PRIOR)
+    for _ in range(close_steps() + 2 * confirm_steps()):
         robot.act_estimated(home_observation(robot_model), dataclasses.replace(PRIOR, grasp_point=(-0.35, 0.0, 0.008)))
     assert robot.regrasps == 0 and robot.plan.params.grasp_offset == PRIOR.grasp_point
 
