@@ -104,7 +104,7 @@ class EstimatedOptions(OracleOptions):
     #: m: an outward regrasp comes back this high above the new grasp point (the plan's approach_height first)
     regrasp_height: float = field(default=0.05, metadata=bounded(0.0, 1.0, lo_open=True))
     #: m: after the fingers close on air the grasp point moves at least this far along the object (towards the
-    #: estimate), and never back within this distance of a point where they closed on air
+    #: estimate), and no regrasp goes back within this distance of a point where a close held nothing
     air_step: float = field(default=0.04, metadata=bounded(0.0, 0.5, lo_open=True))
 
 

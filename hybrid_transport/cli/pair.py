@@ -14,8 +14,7 @@ import argparse
 
 from hybrid_transport.cli.options import add_json_option
 
-EXAMPLE = ("hybrid-transport pair checkpoints/estimated/eval_unseen checkpoints/table1/dereco_seed0 "
-           "--controller-b DeReCo")
+EXAMPLE = "hybrid-transport pair checkpoints/estimated/eval_unseen checkpoints/table1/dereco_seed0"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
