@@ -5,7 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from controllers.oracle import OracleController
 from hybrid_transport.config.scenario import load_scenario
+from hybrid_transport.evaluation.episodes import tell_object_knowledge
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
@@ -121,3 +123,25 @@ def test_contact_reveal_shows_p_from_the_first_probe_on_and_never_by_waiting(env
     assert np.all(hidden[EPISODE_STEPS:, :])
     with pytest.raises(ValueError, match="reveal must be one of random, contact"):
         DelayedPrivilege(RolloutMonitor(env), env, fraction=0.5, max_steps=5, reveal="later")
+
+
+def test_contact_reveal_shows_p_from_the_first_step_of_an_episode_started_after_a_probe(scenario):
+    # an expert snapshot taken in the grasp: a student starting there would remember the contact, so its teacher
+    # sees the true p from the episode's first step; one taken before any contact starts with the prior
+    controller = OracleController(scenario.sim.control_period)
+    with TransportEnv(scenario, num_envs=1) as expert_env:
+        out = expert_env.reset(seed=4)
+        controller.reset(1)
+        tell_object_knowledge(controller, expert_env, None)
+        snapshots = []
+        for step in range(1, 61):
+            out = expert_env.step(controller.act(out.obs))
+            if step in (5, 60):
+                snapshots.append(expert_env.snapshot(0))
+    assert [s.probed for s in snapshots] == [False, True]
+    with TransportEnv(scenario, num_envs=2) as env:
+        for snapshot in snapshots:
+            env.set_start_states([snapshot], 1.0)
+            wrapped = DelayedPrivilege(RolloutMonitor(env), env, fraction=1.0, max_steps=1, reveal="contact")
+            hidden, shown = _hidden_and_shown(wrapped.reset(seed=0), wrapped.prior, env.obs_dim)
+            assert np.all(shown) if snapshot.probed else np.all(hidden)

@@ -90,3 +90,27 @@ def test_the_adaptive_controller_records_start_states_driven_as_evaluation_drive
                                             every=20, num_envs=4)
     assert stats["success"] >= 0.75
     assert len(snapshots) == stats["snapshots"] == round(4 * stats["success"]) * (scenario.episode_steps // 20 - 1)
+
+
+def test_a_snapshot_records_whether_a_hand_had_probed_the_object_and_a_restored_episode_keeps_it(scenario):
+    controller = OracleController(scenario.sim.control_period)
+    with TransportEnv(scenario, num_envs=2) as env:
+        out = env.reset(seed=4)
+        controller.reset(2)
+        tell_object_knowledge(controller, env, None)
+        probed_so_far = np.zeros(2, dtype=bool)
+        snapshots = []
+        for step in range(1, 61):  # from the home pose into the grasp
+            out = env.step(controller.act(out.obs))
+            probed_so_far |= out.info["hand_probes_object"].any(axis=1)
+            np.testing.assert_array_equal(env.episode_probed, probed_so_far)
+            if step in (5, 60):
+                snapshots.append(env.snapshot(0))
+        assert [s.probed for s in snapshots] == [False, True]  # at home nothing probed; in the grasp it has
+        for snapshot in snapshots:
+            env.set_start_states([snapshot], 1.0)
+            env.reset(seed=1)
+            np.testing.assert_array_equal(env.episode_probed, [snapshot.probed] * 2)
+        env.set_start_states((), 0.0)
+        env.reset(seed=1)
+        assert not env.episode_probed.any()  # a fresh episode has probed nothing

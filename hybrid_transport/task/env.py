@@ -77,8 +77,10 @@ from the scene's initial state (robots at home, object at rest on the table). Gi
 :class:`EpisodeSnapshot` (an episode captured at some control step, e.g. along a model-based
 controller's run, see :mod:`learning.dereco.expert_starts`), a fraction of the episodes instead starts
 from a snapshot drawn uniformly from it: its object, mass, friction and table height, its physics
-state, the previous action and command, the elapsed steps (the episode keeps its 12 s limit) and
-whether the object had been lifted. Evaluation never sets a bank.
+state, the previous action and command, the elapsed steps (the episode keeps its 12 s limit), whether the
+object had been lifted and whether a hand had probed it (:attr:`TransportEnv.episode_probed`: a teacher
+whose privileged information is revealed at contact starts such an episode with it shown, as its student, who
+remembers the contact, would). Evaluation never sets a bank.
 """
 
 from __future__ import annotations
@@ -142,7 +144,8 @@ class EpisodeSnapshot:
 
     ``state`` and ``measured`` are MuJoCo full-physics state vectors (now, and the state the sensors saw),
     ``sensors`` the sensor data; ``prev_action`` (2, 6), ``prev_force`` (2, 6) and ``prev_command`` (2, 5)
-    the per-robot memories the observations and the safety filter keep; ``steps`` the control steps elapsed.
+    the per-robot memories the observations and the safety filter keep; ``steps`` the control steps elapsed;
+    ``probed`` whether either hand had probed the object by then (:attr:`TransportEnv.episode_probed`).
     """
 
     params: EpisodeParams
@@ -155,6 +158,7 @@ class EpisodeSnapshot:
     steps: int
     lifted: bool
     dropped: bool
+    probed: bool = False
 
 
 def _norm(vectors: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
@@ -315,6 +319,7 @@ class TransportEnv:
         self._start_states: tuple[EpisodeSnapshot, ...] = ()
         self._start_fraction = 0.0
         self._from_snapshot = np.zeros(n, dtype=bool)
+        self._probed = np.zeros(n, dtype=bool)
 
     # ------------------------------------------------------------------------------ public API
     def reset(self, seed: int | None = None) -> EnvOutput:
@@ -411,6 +416,7 @@ class TransportEnv:
         self._prev_action = actions
         kin = self._kinematics()
         self._outcomes.update(kin["height_above_rest"], kin["squeeze"].all(axis=1))
+        self._probed |= kin["probing"].any(axis=1)
         obs = self._observe(kin)
         reward, terms = self._reward(kin)
         self._steps += 1
@@ -491,6 +497,14 @@ class TransportEnv:
             ))
         return knowledge
 
+    @property
+    def episode_probed(self) -> np.ndarray:
+        """(N,) bool: whether either hand has probed the object (``info["hand_probes_object"]``) in each
+        environment's current episode so far; an episode started from a snapshot carries the snapshot's flag.
+        Read after :meth:`reset` or :meth:`step`, it describes the episodes running now (a done environment's
+        next one)."""
+        return self._probed.copy()
+
     def snapshot(self, k: int) -> EpisodeSnapshot:
         """Environment ``k``'s episode as it is now (see :class:`EpisodeSnapshot`)."""
         if not self._seeded:
@@ -505,6 +519,7 @@ class TransportEnv:
             sensors=self._sensors[k].copy(), prev_action=self._prev_action[k].copy(),
             prev_force=self._prev_force[k].copy(), prev_command=self._prev_command[rows].copy(),
             steps=int(self._steps[k]), lifted=bool(self._outcomes.lifted[k]), dropped=bool(self._outcomes.dropped[k]),
+            probed=bool(self._probed[k]),
         )
 
     def set_start_states(self, snapshots: Sequence[EpisodeSnapshot], fraction: float) -> None:
@@ -576,8 +591,10 @@ class TransportEnv:
         if self.zone_monitor is not None:
             self.zone_monitor.reset(mask)
         self._from_snapshot[mask] = False
+        self._probed[mask] = False
         for k, snap in restored:
             self._from_snapshot[k] = True
+            self._probed[k] = snap.probed
             self._state[k], self._measured[k], self._sensors[k] = snap.state, snap.measured, snap.sensors
             self._prev_action[k], self._prev_force[k] = snap.prev_action, snap.prev_force
             self._prev_command[k * NUM_AGENTS : (k + 1) * NUM_AGENTS] = snap.prev_command

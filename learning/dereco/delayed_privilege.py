@@ -27,6 +27,12 @@ the object from contact needs. Two rules draw ``k`` (``reveal``):
   student's own observations can tell the objects apart. Waiting never brings p; a grasp tried under the prior
   does, as it brings the student its evidence. ``max_steps`` is not used. (Per environment: both robots' actors
   get p when either hand probes; in the scripted and oracle episodes both hands probe at the same step.)
+  An episode that starts from an expert's snapshot taken after a hand had probed the object
+  (:attr:`~hybrid_transport.task.env.TransportEnv.episode_probed`) starts with p shown: a student there would
+  have its evidence in memory. Before this rule such episodes started hidden, so the second procedural recipe's
+  teacher (``checkpoints/procedural/sweep/dereco_seed0``) practised the adaptive controller's regrasps along the
+  board's top towards its handles with the prior, not the board, in its input; it held the board in 0.75 of 16
+  episodes with the true p and in 0.02 of 50 under contact reveal.
   Measured by continuing that random-reveal teacher 1.5 M steps this way
   (``checkpoints/ablations/dereco_seed0_contact_teacher``): the same evaluation rose to 0.713 and the final
   student from 0.640 to 0.753.
@@ -75,6 +81,7 @@ class DelayedPrivilege:
         if max_steps < 1:
             raise ValueError(f"delayed privilege max_steps must be at least 1, got {max_steps}")
         self.env = env
+        self.transport_env = transport_env
         self.fraction, self.max_steps, self.reveal = fraction, max_steps, reveal
         self.prior = prior_privileged_information(transport_env)
         if self.prior.shape != (env.num_agents, env.priv_dim):
@@ -94,7 +101,7 @@ class DelayedPrivilege:
         delayed = self._rng.random(count) < self.fraction
         steps = self._rng.integers(1, self.max_steps + 1, size=count)
         self._reveal_step[mask] = np.where(delayed, steps, 0)
-        self._revealed[mask] = ~delayed
+        self._revealed[mask] = ~delayed | self.transport_env.episode_probed[mask]
         self._step[mask] = 0
 
     def _shown(self, output: EnvOutput) -> EnvOutput:
