@@ -163,7 +163,7 @@ def test_best_and_last_are_kept_evaluated_and_the_choice_logged(dereco_run):
     assert "kept the" in (run_dir / "run.log").read_text()
 
 
-def test_tensorboard_logs_beside_the_csv(dereco_run):
+def test_tensorboard_logs_beside_the_csv(dereco_run, tiny_scenario):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run_dir, _ = dereco_run
@@ -173,6 +173,8 @@ def test_tensorboard_logs_beside_the_csv(dereco_run):
     assert {"train/tracking_reward", "train/success", "loss/policy_loss", "loss/value_loss", "loss/entropy",
             "ppo/approx_kl", "ppo/clip_fraction", "ppo/actor_lr", "speed/env_steps_per_s",
             "held_out/success"} <= tags
+    assert {f"held_out/success_{name}" for name in tiny_scenario.objects.names} <= tags  # each object's too
+    assert "stage1 iteration 4: held-out success" in (run_dir / "run.log").read_text()
     assert [e.step for e in events.Scalars("loss/value_loss")] == [20 * i for i in range(1, 9)]
     stage2 = EventAccumulator(str(run_dir / "tensorboard" / "stage2"))
     stage2.Reload()

@@ -180,6 +180,10 @@ def run_mappo_stage(
                                  held_out_time_s=time.perf_counter() - begin,
                                  calibration_raw_rollout_steps_per_s=raw_rollout_steps_per_s(
                                      _transport_env(env), CALIBRATION_STEPS))
+                    per_object = summary["per_object"]
+                    stats.update({f"held_out_success_{name}": rate for name, rate in per_object.items()})
+                    context.log(f"{stage} iteration {trainer.iteration}: held-out success {summary['success']:.3f} ("
+                                + ", ".join(f"{name} {rate:.2f}" for name, rate in per_object.items()) + ")")
                     if better(summary, best):
                         best = summary
                         save_checkpoint(best_path, snapshot(held_out=summary))

@@ -4,7 +4,8 @@ Every numeric entry of a stage's per-iteration statistics is written as the scal
 global step = the stage's environment steps (``train/`` for rollout statistics: rewards, success, failure
 types; ``loss/`` for the policy and value losses and the entropy; ``ppo/`` for the approximate KL (per minibatch and of
 the whole update), the clip fraction, the learning rates, gradient norms and the log-std; ``speed/`` for env-steps/s and
-timings; ``held_out/`` for the evaluations during training). Stage 2 writes its epochs at global step = epoch.
+timings; ``held_out/`` for the evaluations during training, ``held_out/success_<object>`` each object's
+success). Stage 2 writes its epochs at global step = epoch.
 
 Resuming: a writer opened with ``purge_after=S`` makes TensorBoard drop the events of steps > S written
 before the kill (``purge_step``), so that every step appears once, as in the CSV log. Each stage has its own
