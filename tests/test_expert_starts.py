@@ -114,3 +114,17 @@ def test_a_snapshot_records_whether_a_hand_had_probed_the_object_and_a_restored_
         env.set_start_states((), 0.0)
         env.reset(seed=1)
         assert not env.episode_probed.any()  # a fresh episode has probed nothing
+
+
+def test_after_probe_starts_are_the_steps_that_follow_each_episodes_first_probe(scenario):
+    snapshots, stats = record_expert_starts(scenario, AdaptiveController(scenario.sim.control_period), 4, seed=8,
+                                            after_probe_steps=5, num_envs=4)
+    successes = round(4 * stats["success"])
+    assert successes >= 3 and len(snapshots) == stats["snapshots"] == 5 * successes
+    assert all(s.probed for s in snapshots)  # each taken once a hand had probed: a teacher starts there with p
+    for start in range(0, len(snapshots), 5):  # five consecutive control steps of one episode each
+        steps = [s.steps for s in snapshots[start : start + 5]]
+        assert steps == list(range(steps[0], steps[0] + 5)) and steps[0] > 1
+    with pytest.raises(ValueError, match="after_probe_steps"):
+        record_expert_starts(scenario, AdaptiveController(scenario.sim.control_period), 4, seed=8,
+                             after_probe_steps=-1)

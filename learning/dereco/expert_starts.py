@@ -17,6 +17,14 @@ robot that acts on the prior until contact) on ``episodes`` episodes of the scen
 (:func:`~hybrid_transport.evaluation.episodes.controller_commands`: the applied previous command and the probe
 events for the controllers that declare them), snapshots every environment every ``every`` control steps
 (:meth:`TransportEnv.snapshot`) and keeps the snapshots of the episodes that ended in success.
+
+With ``after_probe_steps = K > 0`` it snapshots instead at every control step of the ``K`` that follow the
+episode's first probe of the object (:attr:`TransportEnv.episode_probed`; the probe's own step first): the moments
+when a robot that acted on the prior learns what it holds, and must recover from where the prior sent it (on the
+board's top, past a short object's end). Why: the second procedural recipe's teacher, under contact reveal, landed
+both hands on the board's top where the prior sends them (0.24 m from its centre, the handles at 0.35) and stayed
+there for 40 and more control steps with the board's descriptor shown (8 episodes,
+``checkpoints/procedural/README.md``); start states spread along whole episodes hold few such moments.
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ def record_expert_starts(
     seed: int,
     *,
     every: int = 10,
+    after_probe_steps: int = 0,
     num_envs: int | None = None,
 ) -> tuple[list[EpisodeSnapshot], dict[str, float]]:
     """Snapshots along ``expert``'s successful episodes (module doc) and statistics: ``episodes`` run,
@@ -44,6 +53,8 @@ def record_expert_starts(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if every < 1:
         raise ValueError(f"every must be >= 1, got {every}")
+    if after_probe_steps < 0:
+        raise ValueError(f"after_probe_steps must be >= 0, got {after_probe_steps}")
     n = min(episodes, num_envs if num_envs is not None else scenario.sim.num_envs)
     kept: list[EpisodeSnapshot] = []
     successes = 0
@@ -56,11 +67,18 @@ def record_expert_starts(
         counted = np.ones(n, dtype=bool)  # episodes started beyond `episodes` are run out but not counted
         started = n
         elapsed = np.zeros(n, dtype=np.int64)  # control steps into each environment's episode
+        since_probe = np.full(n, -1, dtype=np.int64)  # control steps since the episode's first probe; -1: none yet
         while finished < episodes:
             output = env.step(np.asarray(controller_commands(expert, output)))
             assert output.done is not None and output.info is not None
             elapsed += 1
-            for k in np.flatnonzero(~output.done & counted & (elapsed % every == 0)):
+            probed = output.info["hand_probes_object"].any(axis=1) | (since_probe >= 0)
+            since_probe = np.where(probed, since_probe + 1, -1)  # 0 at the first probe's step
+            if after_probe_steps > 0:
+                due = (since_probe >= 0) & (since_probe < after_probe_steps)
+            else:
+                due = elapsed % every == 0
+            for k in np.flatnonzero(~output.done & counted & due):
                 running[k].append(env.snapshot(k))
             for k in np.flatnonzero(output.done):
                 if counted[k]:
@@ -70,6 +88,7 @@ def record_expert_starts(
                         kept.extend(running[k])
                 running[k] = []
                 elapsed[k] = 0
+                since_probe[k] = -1
                 counted[k] = started < episodes
                 started += 1
             if output.done.any():

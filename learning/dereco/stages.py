@@ -250,7 +250,7 @@ def use_expert_starts(context: RunContext, enabled: bool) -> tuple[tuple[int, in
     seed_range = expert_start_seed_range(context.seed_base)
     expert = controller_factory(settings.expert, context.scenario, options={})()
     snapshots, stats = record_expert_starts(context.scenario, expert, settings.episodes, seed_range[0],
-                                            num_envs=env.num_envs)
+                                            after_probe_steps=settings.after_probe_steps, num_envs=env.num_envs)
     if not snapshots:
         raise RuntimeError(f"the {settings.expert} controller succeeded in none of {settings.episodes} episodes: "
                            "no expert start states to train from")

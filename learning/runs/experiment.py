@@ -160,6 +160,10 @@ class ExpertStartsSection:
     #: episodes hold the states a teacher acting on the prior until contact passes through, an air close, a
     #: regrasp inwards or along the object)
     expert: str = field(default="oracle", metadata=one_of(*EXPERT_START_CONTROLLERS))
+    #: 0: start states every 10 control steps along the expert's episodes; K > 0: at every one of the K control
+    #: steps that follow the episode's first probe of the object (learning/dereco/expert_starts.py: where a robot
+    #: that acted on the prior learns the object and must recover, e.g. on the board's top)
+    after_probe_steps: int = field(default=0, metadata=bounded(0, 10_000))
 
 
 STAGE1_SELECTIONS = ("true_priv", "contact_reveal")
