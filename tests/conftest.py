@@ -9,10 +9,25 @@ import pytest
 import torch
 
 from hybrid_transport.config.scenario import Scenario, load_scenario
+from hybrid_transport.evaluation.episodes import tell_object_knowledge
 from hybrid_transport.kinematics.robot_model import RobotModel
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.sim.object_catalog import load_catalog
 from hybrid_transport.sim.scene import SceneConfig, build_scene
+
+
+def drive_oracle(env, steps: int, seed: int = 4):
+    """Yield ``(step, output)`` for ``step = 1 .. steps`` as the object-aware oracle drives every environment of
+    ``env`` (a TransportEnv) from a reset at ``seed``."""
+    from controllers.oracle import OracleController
+
+    controller = OracleController(env.scenario.sim.control_period)
+    out = env.reset(seed=seed)
+    controller.reset(env.num_envs)
+    tell_object_knowledge(controller, env, None)
+    for step in range(1, steps + 1):
+        out = env.step(controller.act(out.obs))
+        yield step, out
 
 
 @pytest.fixture(scope="session")

@@ -4,10 +4,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import drive_oracle
 
-from controllers.oracle import OracleController
 from hybrid_transport.config.scenario import load_scenario
-from hybrid_transport.evaluation.episodes import tell_object_knowledge
 from hybrid_transport.paths import scenarios_dir
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.delayed_privilege import DelayedPrivilege, prior_privileged_information
@@ -128,16 +127,8 @@ def test_contact_reveal_shows_p_from_the_first_probe_on_and_never_by_waiting(env
 def test_contact_reveal_shows_p_from_the_first_step_of_an_episode_started_after_a_probe(scenario):
     # an expert snapshot taken in the grasp: a student starting there would remember the contact, so its teacher
     # sees the true p from the episode's first step; one taken before any contact starts with the prior
-    controller = OracleController(scenario.sim.control_period)
     with TransportEnv(scenario, num_envs=1) as expert_env:
-        out = expert_env.reset(seed=4)
-        controller.reset(1)
-        tell_object_knowledge(controller, expert_env, None)
-        snapshots = []
-        for step in range(1, 61):
-            out = expert_env.step(controller.act(out.obs))
-            if step in (5, 60):
-                snapshots.append(expert_env.snapshot(0))
+        snapshots = [expert_env.snapshot(0) for step, _ in drive_oracle(expert_env, 60) if step in (5, 60)]
     assert [s.probed for s in snapshots] == [False, True]
     with TransportEnv(scenario, num_envs=2) as env:
         for snapshot in snapshots:

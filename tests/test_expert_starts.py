@@ -4,23 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import drive_oracle
 
 from controllers.adaptive import AdaptiveController
 from controllers.oracle import OracleController
-from hybrid_transport.evaluation.episodes import tell_object_knowledge
 from hybrid_transport.task.env import TransportEnv
 from learning.dereco.expert_starts import record_expert_starts
 from learning.runs.training_log import RolloutMonitor
 
 
 def test_restored_snapshot_continues_the_episode_identically(scenario):
-    controller = OracleController(scenario.sim.control_period)
     with TransportEnv(scenario, num_envs=2) as original, TransportEnv(scenario, num_envs=2) as restored:
-        out = original.reset(seed=4)
-        controller.reset(2)
-        tell_object_knowledge(controller, original, None)
-        for _ in range(60):  # into the grasp: the object is held, the fingers feel forces
-            out = original.step(controller.act(out.obs))
+        for _ in drive_oracle(original, 60):  # into the grasp: the object is held, the fingers feel forces
+            pass
         snapshot = original.snapshot(1)
         assert snapshot.steps == 60
         restored.set_start_states([snapshot], 1.0)
@@ -36,13 +32,9 @@ def test_restored_snapshot_continues_the_episode_identically(scenario):
 
 
 def test_restored_episode_keeps_its_time_limit_and_history(scenario):
-    controller = OracleController(scenario.sim.control_period)
     with TransportEnv(scenario, num_envs=1) as env:
-        out = env.reset(seed=4)
-        controller.reset(1)
-        tell_object_knowledge(controller, env, None)
-        for _ in range(env.episode_steps - 3):
-            out = env.step(controller.act(out.obs))
+        for _ in drive_oracle(env, env.episode_steps - 3):
+            pass
         snapshot = env.snapshot(0)
         assert snapshot.lifted  # the oracle has lifted the object by now
         env.set_start_states([snapshot], 1.0)
@@ -93,15 +85,10 @@ def test_the_adaptive_controller_records_start_states_driven_as_evaluation_drive
 
 
 def test_a_snapshot_records_whether_a_hand_had_probed_the_object_and_a_restored_episode_keeps_it(scenario):
-    controller = OracleController(scenario.sim.control_period)
     with TransportEnv(scenario, num_envs=2) as env:
-        out = env.reset(seed=4)
-        controller.reset(2)
-        tell_object_knowledge(controller, env, None)
         probed_so_far = np.zeros(2, dtype=bool)
         snapshots = []
-        for step in range(1, 61):  # from the home pose into the grasp
-            out = env.step(controller.act(out.obs))
+        for step, out in drive_oracle(env, 60):  # from the home pose into the grasp
             probed_so_far |= out.info["hand_probes_object"].any(axis=1)
             np.testing.assert_array_equal(env.episode_probed, probed_so_far)
             if step in (5, 60):

@@ -72,8 +72,7 @@ def record_expert_starts(
             output = env.step(np.asarray(controller_commands(expert, output)))
             assert output.done is not None and output.info is not None
             elapsed += 1
-            probed = output.info["hand_probes_object"].any(axis=1) | (since_probe >= 0)
-            since_probe = np.where(probed, since_probe + 1, -1)  # 0 at the first probe's step
+            since_probe = np.where(env.episode_probed, since_probe + 1, -1)  # 0 at the first probe's step
             if after_probe_steps > 0:
                 due = (since_probe >= 0) & (since_probe < after_probe_steps)
             else:
